@@ -1,0 +1,1 @@
+"""Kinematics of the tetrahedron: pivots, rigid constraints, DPKM, IPKM, reference motor, limits."""

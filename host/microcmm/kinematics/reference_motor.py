@@ -1,0 +1,55 @@
+"""The thesis's reference-motor method (thesis 4.3.1 eq. 4–9 and 5.3.1).
+
+The motors are open-loop and inaccurate, so only one stationary motor's height ``z_ref``
+is trusted; the other two pivot heights follow from the laser lengths and the leg angles by
+the cosine rule, then the tip by trilateration. Each other pivot lies on its straight path,
+so its height solves a quadratic whose two roots merge where that pivot is level with the
+reference one: there ``∂z/∂l`` grows without bound (``∂dz/∂d = d/dz``), which is this
+method's ill-conditioning. Implemented faithfully, to be compared, not to be trusted there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..vec3 import dot
+from .pivots import pair_index, pivot_positions
+from .trilateration import trilaterate
+
+
+def heights_from_reference(z_ref, ref, l, origin, slope, cos_beta, z_hint):
+    """All three pivot heights from the reference motor ``ref`` (0, 1, 2).
+
+    z_ref ``(...)`` mm, l ``(..., 3)`` mm, z_hint ``(..., 3)`` mm picks the root of each
+    quadratic (the nearer one). Returns ``(z (..., 3), discriminant (..., 3))``; a negative
+    discriminant (lengths that do not fit at any height) was clamped to the double root.
+    """
+    z_ref = np.asarray(z_ref)
+    dtype = np.result_type(z_ref, l, origin, slope, cos_beta, float)
+    shape = np.broadcast_shapes(np.shape(l), np.shape(z_hint), z_ref.shape + (3,))
+    z = np.array(np.broadcast_to(z_hint, shape), dtype=dtype)
+    disc_all = np.zeros(shape, dtype=dtype)
+    z[..., ref] = z_ref
+    p_ref = origin[..., ref, :] + slope[..., ref, :] * z_ref[..., None]
+    for j in range(3):
+        if j == ref:
+            continue
+        c = cos_beta[..., pair_index(ref, j)]
+        d2 = l[..., ref] ** 2 + l[..., j] ** 2 - 2.0 * l[..., ref] * l[..., j] * c
+        w = origin[..., j, :] - p_ref
+        s = slope[..., j, :]
+        a, b = dot(s, s), dot(s, w)
+        disc = b * b - a * (dot(w, w) - d2)
+        root = np.sqrt(np.where(np.real(disc) < 0, 0.0, disc))
+        hi, lo = (-b + root) / a, (-b - root) / a
+        hint = np.real(z[..., j])
+        z[..., j] = np.where(np.abs(np.real(hi) - hint) <= np.abs(np.real(lo) - hint), hi, lo)
+        disc_all[..., j] = disc
+    return z, disc_all
+
+
+def tip_from_reference(z_ref, ref, l, origin, slope, cos_beta, z_hint):
+    """The reference-motor estimate: ``(z (..., 3), P (..., 3))`` in mm."""
+    z, _ = heights_from_reference(z_ref, ref, l, origin, slope, cos_beta, z_hint)
+    P, _ = trilaterate(pivot_positions(origin, slope, z), l)
+    return z, P

@@ -1,0 +1,388 @@
+"""The machine: its description (loaded from a machine file) and its kinematics.
+
+Units: millimetres and radians inside; every array of points has shape ``(..., 3)``; per
+leg arrays are in leg order a, b, c. See ``docs/api.md`` for the whole API.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from . import machinefile
+from .batch import chunked
+from .errors import MachineFileError
+from .kinematics.ipkm import motor_heights
+from .kinematics.limits import Reach, joint_swing
+from .kinematics.pivots import pivot_positions
+from .kinematics.reference_motor import tip_from_reference
+from .kinematics.rigid import constraint_jacobians, leg_lengths
+from .kinematics.trilateration import trilaterate
+from .vec3 import inv3, norm
+
+# name -> kind of its epsilon; thesis Table 6 / 7 symbols in the comments
+ERROR_SOURCES = {
+    "pivot_x": "length",  # x_i: joint run-out + runner-block parallelism
+    "pivot_y": "length",  # y_i
+    "pivot_z": "length",  # z_i: motor position / backlash, run-out
+    "laser_reading": "length",  # r_i
+    "dead_distance": "length",  # d_i
+    "abbe_angle": "angle",  # alpha_i: laser beam angle to the ball centre
+    "abbe_offset": "length",  # Abbé offset of the beam from the ball centre
+    "cosine_angle": "angle",  # theta_i: cosine error r (cos theta - 1)
+    "leg_angle": "angle",  # beta_i: deformation of the angles between legs
+}
+DISTRIBUTIONS = ("uniform", "normal")
+
+
+@dataclass(frozen=True)
+class Motor:
+    """Linear motor (mm, mm/s): travel, home and neutral heights, microstep, top speed."""
+
+    travel_min: float
+    travel_max: float
+    home: float
+    neutral: float
+    microstep: float
+    max_speed: float
+
+
+@dataclass(frozen=True)
+class Laser:
+    """Laser distance sensor (mm, Hz): measuring range, start of range, rate, resolution, linearity."""
+
+    model: str
+    range: float
+    start_of_range: float
+    rate: float
+    resolution: float
+    linearity: float
+
+
+@dataclass(frozen=True)
+class Probe:
+    """Touch-trigger probe (mm, rad): ball, stylus, repeatability (2σ), pre-travel, overtravel."""
+
+    model: str
+    ball_diameter: float
+    stylus_length: float
+    repeatability_2sigma: float
+    pretravel_variation: float
+    overtravel_xy: float
+    overtravel_z: float
+
+
+@dataclass(frozen=True)
+class ErrorSource:
+    """One error source's budget: ``epsilon`` = 3σ (thesis eq. 35) in mm or rad."""
+
+    name: str
+    epsilon: float
+    distribution: str
+
+    @property
+    def sigma(self) -> float:
+        """Standard deviation (mm or rad)."""
+        return self.epsilon / 3.0
+
+
+@dataclass(frozen=True)
+class Budget:
+    """A named set of error budgets (e.g. "prototype", "design")."""
+
+    name: str
+    description: str
+    sources: dict[str, ErrorSource]
+
+
+class Solution(tuple):
+    """A pair of arrays that unpacks like a tuple, with its :class:`Reach` report attached."""
+
+    def __new__(cls, first, second, reach: Reach):
+        self = super().__new__(cls, (first, second))
+        self.reach = reach
+        return self
+
+
+class Machine:
+    """One tetrahedron micro-CMM. Build with :meth:`Machine.load`."""
+
+    def __init__(self, *, name, description, origin, slope, beta, dead_distance, leg_min,
+                 leg_max, motor, laser, probe, swing_limit, envelope_size, budgets,
+                 source="<memory>", sha256=""):
+        self.name, self.description = name, description
+        self.origin = np.asarray(origin, dtype=float)  # (3, 3): (g_i, m_i, 0)
+        self.slope = np.asarray(slope, dtype=float)  # (3, 3): (h_i, n_i, 1)
+        self.beta = np.asarray(beta, dtype=float)  # (3,) rad: ab, bc, ca
+        self.cos_beta = np.cos(self.beta)
+        self.dead_distance = np.asarray(dead_distance, dtype=float)  # (3,) mm
+        self.leg_min, self.leg_max = leg_min, leg_max
+        self.motor, self.laser, self.probe = motor, laser, probe
+        self.swing_limit = swing_limit
+        self.envelope_size = envelope_size
+        self.budgets: dict[str, Budget] = budgets
+        self.source, self.sha256 = source, sha256
+
+    # ----------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> Machine:
+        """Load and validate a machine file; ``None`` loads the shipped default (prototype)."""
+        if path is None:
+            path = resources.files("microcmm") / "machines" / "prototype.toml"
+        root, raw = machinefile.read(Path(str(path)))
+        machine = cls(**_parse(root), source=str(path), sha256=hashlib.sha256(raw).hexdigest())
+        machine._check_geometry()
+        return machine
+
+    def _check_geometry(self) -> None:
+        """Refuse a description whose neutral pose is not a valid rigid pose."""
+        z = np.full(3, self.motor.neutral)
+        l, ok, _ = leg_lengths(self.pivots(z), self.cos_beta)
+        P, h2 = trilaterate(self.pivots(z), l)
+        if not ok or h2 <= 0 or np.any(l <= 0):
+            raise MachineFileError(self.source, "pivots / tetrahedron.angles_deg",
+                                   "no rigid tetrahedron hangs from the pivots at the neutral height")
+        for leg in range(3):
+            if not self.leg_min <= l[leg] <= self.leg_max:
+                raise MachineFileError(
+                    self.source, "tetrahedron.leg_min_mm / leg_max_mm",
+                    f"leg {'abc'[leg]} is {l[leg]:.3f} mm at the neutral pose, outside "
+                    f"{self.leg_min:g}…{self.leg_max:g} mm: the pivots cannot be reached")
+            r = l[leg] - self.dead_distance[leg]
+            if not 0 <= r <= self.laser.range:
+                raise MachineFileError(
+                    self.source, f"tetrahedron.dead_distance_mm[{leg}]",
+                    f"laser {'abc'[leg]} would read {r:.3f} mm at the neutral pose, outside its "
+                    f"range 0…{self.laser.range:g} mm")
+
+    # --------------------------------------------------------------- kinematics
+    def pivots(self, z):
+        """Pivot centres ``(..., 3, 3)`` mm (leg, xyz) for motor heights ``z (..., 3)`` mm."""
+        return pivot_positions(self.origin, self.slope, np.asarray(z))
+
+    def forward(self, z, l0=None, check=None) -> Solution:
+        """Rigid-machine truth model: motor heights ``z (..., 3)`` mm -> ``(P, l)`` mm.
+
+        ``l0`` warm-starts the cosine-rule Newton. The result carries ``.reach``; a single
+        pose that breaks a limit raises :class:`ReachError` (``check`` forces either way).
+        """
+        z = np.asarray(z, dtype=float)
+        P, l, converged, iters, swing = chunked(self._forward, z, l0)
+        reach = Reach(self, z, l, swing, converged, iters)
+        self._maybe_check(reach, check, "motor position")
+        return Solution(P, l, reach)
+
+    def _forward(self, z, l0):
+        p = self.pivots(z)
+        l, converged, iters = leg_lengths(p, self.cos_beta, l0)
+        P, h2 = trilaterate(p, l)
+        return P, l, converged & (h2 > 0), iters, self._swing(p, P, l)
+
+    def inverse(self, P, z0=None, check=None) -> Solution:
+        """IPKM: tips ``P (..., 3)`` mm -> ``(z, l)`` mm, by Newton from ``z0`` or the neutral linearisation.
+
+        The result carries ``.reach`` (per point: converged, which limits are broken); a
+        single target that is unreachable raises :class:`ReachError` before anything moves.
+        """
+        P = np.asarray(P, dtype=float)
+        if z0 is None:
+            z0 = self.neutral_z + np.einsum("ij,...j->...i", self._neutral["idkm"],
+                                            P - self._neutral["P"])
+        z, l, converged, iters, swing = chunked(self._inverse, P, z0)
+        reach = Reach(self, z, l, swing, converged, iters)
+        self._maybe_check(reach, check, f"target {np.round(P, 4).tolist()} mm" if P.ndim == 1 else "target")
+        return Solution(z, l, reach)
+
+    def _inverse(self, P, z0):
+        z, converged, iters = motor_heights(P, self.origin, self.slope, self.cos_beta, z0)
+        p = self.pivots(z)
+        l = norm(p - P[..., None, :])
+        return z, l, converged, iters, self._swing(p, P, l)
+
+    def dpkm(self, z, l):
+        """DPKM: tip ``(..., 3)`` mm from motor heights ``z (..., 3)`` and leg lengths ``l (..., 3)`` mm.
+
+        Trilateration in the pivots' own frame, defined for level pivots too. Raises
+        :class:`ValueError` where the legs cannot meet (no real solution).
+        """
+        P, h2 = chunked(lambda zc, lc: trilaterate(self.pivots(zc), lc),
+                        np.asarray(z, dtype=float), np.asarray(l, dtype=float))
+        if np.any(h2 < 0):
+            bad = np.argwhere(np.atleast_1d(h2 < 0))[0]
+            raise ValueError(f"leg lengths do not meet at one tip (point {tuple(bad.tolist())}): "
+                             "the spheres around the pivots do not intersect")
+        return P
+
+    def dpkm_reference(self, z_ref, ref_leg: int, l, z_hint):
+        """The thesis's reference-motor method: ``(z_all (..., 3), P (..., 3))`` in mm.
+
+        ``z_ref (...)`` is the trusted height of motor ``ref_leg`` (0, 1, 2 for a, b, c); the
+        other heights come from the cosine rule, choosing the root nearer ``z_hint (..., 3)``.
+        """
+        return tip_from_reference(np.asarray(z_ref, dtype=float), ref_leg, np.asarray(l, dtype=float),
+                                  self.origin, self.slope, self.cos_beta, np.asarray(z_hint, dtype=float))
+
+    def jacobian(self, z):
+        """DDKM ``∂P/∂z (..., 3, 3)`` (row: tip axis, column: motor) at motor heights ``z``."""
+        E_P, E_z = self._constraint_jacobians(z)
+        return -(inv3(E_P) @ E_z)
+
+    def inverse_jacobian(self, z):
+        """IDKM ``∂z/∂P (..., 3, 3)`` at motor heights ``z``: the inverse of :meth:`jacobian`."""
+        E_P, E_z = self._constraint_jacobians(z)
+        return -(inv3(E_z) @ E_P)
+
+    def _constraint_jacobians(self, z):
+        z = np.asarray(z, dtype=float)
+        P, _ = self.forward(z, check=False)
+        return constraint_jacobians(P, self.pivots(z), self.slope, self.cos_beta)
+
+    # ------------------------------------------------------------ poses, limits
+    @property
+    def neutral_z(self):
+        """Motor heights ``(3,)`` mm of the neutral pose (pivots level, envelope centre)."""
+        return np.full(3, self.motor.neutral)
+
+    @cached_property
+    def _neutral(self):
+        z = self.neutral_z
+        p = self.pivots(z)
+        l, _, _ = leg_lengths(p, self.cos_beta)
+        P, _ = trilaterate(p, l)
+        u = p - P[None, :]
+        E_P, E_z = constraint_jacobians(P, p, self.slope, self.cos_beta)
+        return {"P": P, "l": l, "u": u / norm(u)[:, None], "idkm": -(inv3(E_z) @ E_P)}
+
+    @property
+    def envelope_centre(self):
+        """Centre ``(3,)`` mm of the work envelope: the tip at the neutral pose."""
+        return self._neutral["P"].copy()
+
+    @property
+    def envelope_bounds(self):
+        """``(lo (3,), hi (3,))`` mm of the work envelope cube."""
+        c, h = self.envelope_centre, self.envelope_size / 2
+        return c - h, c + h
+
+    def leg_directions(self, z, P):
+        """Unit vectors tip→pivot ``(..., 3, 3)`` for motor heights ``z`` and tips ``P``."""
+        u = self.pivots(z) - np.asarray(P)[..., None, :]
+        return u / norm(u)[..., None]
+
+    def tilt(self, z, P):
+        """Probe tilt (rad): the tetrahedron's axis (sum of the unit legs) against the vertical.
+
+        The stylus hangs along that axis, which is vertical within 0.01° at the neutral pose.
+        """
+        axis = np.sum(self.leg_directions(z, P), axis=-2)
+        return np.arccos(np.clip(axis[..., 2] / norm(axis), -1.0, 1.0))
+
+    def laser_reading(self, l):
+        """Laser readings ``r = l − d`` (mm) for leg lengths ``l (..., 3)``."""
+        return np.asarray(l) - self.dead_distance
+
+    def _swing(self, p, P, l):
+        """Joint swing angles (rad) ``(..., 3)`` of pivots ``p`` holding legs ``l`` to tip ``P``."""
+        return joint_swing((p - P[..., None, :]) / l[..., None], self._neutral["u"])
+
+    @staticmethod
+    def _maybe_check(reach: Reach, check, what: str) -> None:
+        if check is None:
+            check = np.ndim(reach.ok) == 0
+        if check:
+            reach.check(what)
+
+
+def _parse(root: machinefile.Table) -> dict:
+    """Machine constructor arguments from a machine file's root table."""
+    fmt = root.text("format")
+    if fmt != "microcmm-machine/1":
+        root._fail("format", f"unsupported format {fmt!r}, this version reads 'microcmm-machine/1'")
+    piv, tet, mot = root.table("pivots"), root.table("tetrahedron"), root.table("motor")
+    las, prb, jnt, env = root.table("laser"), root.table("probe"), root.table("joint"), root.table("envelope")
+    g, m = piv.quantities("g", "length"), piv.quantities("m", "length")
+    h, n = piv.numbers("h", lo=-0.5, hi=0.5), piv.numbers("n", lo=-0.5, hi=0.5)
+    motor = Motor(
+        travel_min=mot.quantity("travel_min", "length"),
+        travel_max=mot.quantity("travel_max", "length"),
+        home=mot.quantity("home", "length"),
+        neutral=mot.quantity("neutral", "length"),
+        microstep=mot.quantity("microstep", "length", positive=True),
+        max_speed=mot.quantity("max_speed", "speed", positive=True),
+    )
+    if not motor.travel_min < motor.travel_max:
+        mot._fail("travel_max_mm", "must be above travel_min")
+    for field in ("home", "neutral"):
+        if not motor.travel_min <= getattr(motor, field) <= motor.travel_max:
+            mot._fail(f"{field}_mm", "must lie inside the motor travel")
+    leg_min = tet.quantity("leg_min", "length", positive=True)
+    leg_max = tet.quantity("leg_max", "length", positive=True)
+    if not leg_min < leg_max:
+        tet._fail("leg_max_mm", "must be above leg_min")
+    args = dict(
+        name=root.text("name"),
+        description=root.text("description", default=""),
+        origin=[[g[i], m[i], 0.0] for i in range(3)],
+        slope=[[h[i], n[i], 1.0] for i in range(3)],
+        beta=tet.quantities("angles", "angle", positive=True, hi=math.pi * 2 / 3),
+        dead_distance=tet.quantities("dead_distance", "length", positive=True),
+        leg_min=leg_min,
+        leg_max=leg_max,
+        motor=motor,
+        laser=Laser(
+            model=las.text("model"),
+            range=las.quantity("range", "length", positive=True),
+            start_of_range=las.quantity("start_of_range", "length", lo=0.0),
+            rate=las.quantity("rate", "rate", positive=True),
+            resolution=las.quantity("resolution", "length", positive=True),
+            linearity=las.quantity("linearity", "length", lo=0.0),
+        ),
+        probe=Probe(
+            model=prb.text("model"),
+            ball_diameter=prb.quantity("ball_diameter", "length", positive=True),
+            stylus_length=prb.quantity("stylus_length", "length", positive=True),
+            repeatability_2sigma=prb.quantity("repeatability_2sigma", "length", lo=0.0),
+            pretravel_variation=prb.quantity("pretravel_variation", "length", lo=0.0),
+            overtravel_xy=prb.quantity("overtravel_xy", "angle", positive=True),
+            overtravel_z=prb.quantity("overtravel_z", "length", positive=True),
+        ),
+        swing_limit=jnt.quantity("swing_limit", "angle", positive=True, hi=math.pi / 2),
+        envelope_size=env.quantity("size", "length", positive=True),
+        budgets=_budgets(root.table("budget")),
+    )
+    for table in (piv, tet, mot, las, prb, jnt, env):
+        table.finish()
+    root.finish()
+    return args
+
+
+def _budgets(table: machinefile.Table) -> dict[str, Budget]:
+    budgets = {}
+    for name, bt in table.tables().items():
+        sources = {}
+        for key in bt.data:
+            if key == "description":
+                continue
+            if key not in ERROR_SOURCES:
+                bt._fail(key, f"unknown error source (known: {', '.join(ERROR_SOURCES)})")
+            st = bt.table(key)
+            dist = st.text("distribution", default="uniform")
+            if dist not in DISTRIBUTIONS:
+                st._fail("distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+            sources[key] = ErrorSource(key, st.quantity("epsilon", ERROR_SOURCES[key], lo=0.0), dist)
+            st.finish()
+        for key in ERROR_SOURCES:
+            if key not in sources:
+                bt._fail(key, "missing error source")
+        budgets[name] = Budget(name, bt.text("description", default=""), sources)
+        bt.finish()
+    if not budgets:
+        table._fail("<name>", "at least one budget is needed")
+    table.finish()
+    return budgets

@@ -42,7 +42,3 @@ def add_common(parser: argparse.ArgumentParser) -> None:
     """Options every command has: the machine file and JSON output."""
     parser.add_argument("--machine", metavar="FILE", help="machine file (default: the shipped prototype)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

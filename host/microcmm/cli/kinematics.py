@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from rich.console import Console
 from rich.table import Table
 
 from ..machine import Machine
+from .output import console
 
 
 def register(sub) -> None:
@@ -68,7 +68,7 @@ def run_inverse(args) -> dict:
 
 
 def render_machine(r: dict) -> None:
-    c = Console()
+    c = console()
     c.print(f"[bold]{r['name']}[/bold] — {r['description']}\n{r['source']}  sha256 {r['sha256'][:16]}…")
     t = Table("leg", "pivot origin (g, m) mm", "slope (h, n)", "dead distance mm", "angle to next °")
     for i, leg in enumerate("abc"):
@@ -84,7 +84,7 @@ def render_machine(r: dict) -> None:
 
 
 def render_pose(r: dict) -> None:
-    c = Console()
+    c = console()
     t = Table("leg", "motor mm", "leg mm", "laser mm", "joint swing °")
     for i, leg in enumerate("abc"):
         t.add_row(leg, f"{r['motor_mm'][i]:.6f}", f"{r['leg_mm'][i]:.6f}",

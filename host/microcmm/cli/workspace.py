@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from rich.console import Console
 from rich.table import Table
 
 from .. import workspace
 from ..machine import Machine
+from .output import console
 
 
 def register(sub) -> None:
@@ -32,7 +32,7 @@ def _v(values, fmt="{:.3f}") -> str:
 
 
 def render(r: dict) -> None:
-    c = Console()
+    c = console()
     e = r["envelope"]
     c.print(f"[bold]Workspace of '{r['machine']}'[/bold]")
     verdict = "[green]inside the workspace[/green]" if e["inside"] else \

@@ -17,6 +17,16 @@ from .pivots import pair_index, pivot_positions
 from .trilateration import trilaterate
 
 
+def singular_height(z_ref, ref, j, origin, slope):
+    """Height (mm) of pivot ``j`` nearest to the reference pivot: where the method is singular.
+
+    The pivot paths lean a little, so this is a few mm from exact level (``z_j = z_ref``).
+    """
+    w = origin[..., j, :] - (origin[..., ref, :] + slope[..., ref, :] * np.asarray(z_ref)[..., None])
+    s = slope[..., j, :]
+    return -dot(s, w) / dot(s, s)
+
+
 def heights_from_reference(z_ref, ref, l, origin, slope, cos_beta, z_hint):
     """All three pivot heights from the reference motor ``ref`` (0, 1, 2).
 

@@ -1,0 +1,26 @@
+# The two quick-start commands: `make demo` (the main job) and `make test` (the whole suite).
+# Both create the project's virtual environment in .venv on first use.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: demo test bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $@
+
+demo: $(VENV)/.installed
+	$(BIN)/microcmm workspace --out out/workspace
+
+test: $(VENV)/.installed
+	$(BIN)/ruff check host tests tools protocol firmware
+	$(BIN)/pytest
+
+bench: $(VENV)/.installed
+	$(BIN)/python tools/bench_kinematics.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .hypothesis

@@ -1,0 +1,58 @@
+"""The command line, run as a user runs it: the console script, JSON output, exit codes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from microcmm.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "microcmm.cli", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_workspace_json_and_plots(tmp_path):
+    r = run_cli("workspace", "--json", "--no-optimise", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["envelope"]["inside"]
+    assert out["cube_at_envelope_centre"]["edge_mm"] > 100
+    assert len(out["plots"]) == 4
+    for p in out["plots"]:
+        with open(p, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_workspace_human_output(tmp_path, capsys):
+    assert main(["workspace", "--no-optimise", "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "inside the workspace" in text and "bounded by" in text
+
+
+def test_inverse_refuses_unreachable_target_with_exit_2():
+    r = run_cli("inverse", "14.4", "-217.7", "200")
+    assert r.returncode == 2
+    assert "unreachable" in r.stderr and "motor a" in r.stderr
+    r = run_cli("inverse", "14.4", "-217.7", "200", "--json")
+    assert r.returncode == 2 and json.loads(r.stdout)["type"] == "ReachError"
+
+
+@pytest.mark.parametrize("cmd", [["forward", "300", "300", "300"], ["inverse", "14.4", "-217.7", "-9.3"]])
+def test_pose_commands_json(cmd):
+    r = run_cli(*cmd, "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["reachable"] and len(out["motor_mm"]) == 3
+
+
+def test_machine_command_reports_bad_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("format = 'microcmm-machine/1'\nname = 'x'\n")
+    r = run_cli("machine", "--machine", str(bad))
+    assert r.returncode == 2 and "field 'pivots': missing" in r.stderr
+    r = run_cli("machine", "--json")
+    assert json.loads(r.stdout)["name"] == "prototype"

@@ -1,0 +1,94 @@
+"""The machine file: the default loads with MACHINE.md's numbers; bad files are refused by field."""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+from microcmm import Machine, MachineFileError
+
+DEFAULT = (resources.files("microcmm") / "machines" / "prototype.toml").read_text()
+
+
+def test_default_machine_parameters(machine):
+    assert machine.name == "prototype"
+    np.testing.assert_allclose(machine.origin[:, 0], [148.59, -253.75, 140.74])
+    np.testing.assert_allclose(machine.slope[:, 1], [0.0201, 0.0192, 0.0153])
+    np.testing.assert_allclose(np.degrees(machine.beta), [68.746, 68.545, 68.638])
+    np.testing.assert_allclose(machine.dead_distance, [384.047, 379.906, 379.402])
+    assert machine.motor.microstep == pytest.approx(0.09921875e-3)
+    assert machine.laser.resolution == pytest.approx(0.05)
+    assert machine.probe.overtravel_xy == pytest.approx(math.radians(22))
+    assert len(machine.sha256) == 64
+
+
+def test_budgets_both_presets(machine):
+    proto, design = machine.budgets["prototype"], machine.budgets["design"]
+    assert proto.sources["pivot_z"].epsilon == pytest.approx(0.250)
+    assert proto.sources["pivot_z"].sigma == pytest.approx(0.250 / 3)
+    assert proto.sources["leg_angle"].epsilon == pytest.approx(math.radians(0.05))
+    assert design.sources["dead_distance"].epsilon == pytest.approx(1e-5)
+    assert {s.distribution for s in proto.sources.values()} == {"uniform"}
+    assert set(proto.sources) == set(design.sources)
+
+
+def load_text(tmp_path, text):
+    path = tmp_path / "m.toml"
+    path.write_text(text)
+    return Machine.load(path)
+
+
+def test_edited_copy_loads_and_hashes_differently(tmp_path, machine):
+    m = load_text(tmp_path, DEFAULT.replace("name = \"prototype\"", "name = \"copy\""))
+    assert m.name == "copy" and m.sha256 != machine.sha256
+
+
+def test_units_are_converted(tmp_path, machine):
+    m = load_text(tmp_path, DEFAULT.replace("microstep_um = 0.09921875", "microstep_nm = 99.21875"))
+    assert m.motor.microstep == pytest.approx(machine.motor.microstep)
+
+
+@pytest.mark.parametrize("old, new, field, reason", [
+    ("leg_min_mm = 330.0\n", "", "tetrahedron.leg_min_<unit>", "missing"),
+    ("dead_distance_mm =", "dead_distance_deg =", "tetrahedron.dead_distance_deg", "wrong unit"),
+    ("range_mm = 100.0", "range_furlong = 100.0", "laser.range_furlong", "unknown unit"),
+    ("rate_hz = 750.0", "rate_hz = \"fast\"", "laser.rate_hz", "must be a number"),
+    ("rate_hz = 750.0", "rate_hz = nan", "laser.rate_hz", "finite"),
+    ("max_speed_mm_s = 4.0", "max_speed_mm_s = inf", "motor.max_speed_mm_s", "finite"),
+    ("h = [0.0075, 0.0082, 0.0069]", "h = [0.0075, 0.0082]", "pivots.h", "list of 3"),
+    ("swing_limit_deg = 40.0", "swing_limit_deg = -4", "joint.swing_limit_deg", "> 0"),
+    ("home_mm = 150.0", "home_mm = 10.0", "motor.home_mm", "inside the motor travel"),
+    ("size_mm = 100.0", "size_inch = 4", "envelope.size_inch", "unknown unit"),
+    ("[envelope]", "[envelope]\nsize_um = 4", "envelope.size_mm", "given twice"),
+    ("[probe]", "[probe]\ncolour = \"red\"", "probe.colour", "unknown field"),
+    ("format = \"microcmm-machine/1\"", "format = \"microcmm-machine/9\"", "format", "unsupported"),
+    ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }",
+     "pivot_z = { epsilon_um = -250.0, distribution = \"uniform\" }",
+     "budget.prototype.pivot_z.epsilon_um", "≥ 0"),
+    ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }", "pivot_q = { epsilon_um = 1 }",
+     "budget.prototype.pivot_q", "unknown error source"),
+    ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }", "",
+     "budget.prototype.pivot_z", "missing error source"),
+    ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }",
+     "pivot_z = { epsilon_um = 250.0, distribution = \"cauchy\" }", "budget.prototype.pivot_z.distribution",
+     "must be one of"),
+    ("dead_distance_mm = [384.047, 379.906, 379.402]", "dead_distance_mm = [384.047, 379.906, 300.0]",
+     "tetrahedron.dead_distance_mm[2]", "outside its range"),
+    ("leg_max_mm = 500.0", "leg_max_mm = 400.0", "tetrahedron.leg_min_mm / leg_max_mm", "cannot be reached"),
+])
+def test_bad_file_names_field_and_reason(tmp_path, old, new, field, reason):
+    assert old in DEFAULT
+    with pytest.raises(MachineFileError) as err:
+        load_text(tmp_path, DEFAULT.replace(old, new, 1))
+    assert err.value.field == field
+    assert reason in err.value.reason
+    assert str(tmp_path / "m.toml") in str(err.value)
+
+
+def test_unreadable_and_invalid_files(tmp_path):
+    with pytest.raises(MachineFileError, match="cannot read"):
+        Machine.load(tmp_path / "absent.toml")
+    with pytest.raises(MachineFileError, match="not valid TOML"):
+        load_text(tmp_path, "name = [unclosed")

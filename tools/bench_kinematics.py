@@ -20,6 +20,7 @@ import json  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+
 from microcmm import Machine  # noqa: E402
 from microcmm.kinematics import thesis  # noqa: E402
 

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+
 from microcmm.cli import main
 
 

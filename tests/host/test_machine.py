@@ -7,6 +7,7 @@ from importlib import resources
 
 import numpy as np
 import pytest
+
 from microcmm import Machine, MachineFileError
 
 DEFAULT = (resources.files("microcmm") / "machines" / "prototype.toml").read_text()

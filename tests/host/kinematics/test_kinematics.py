@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from microcmm import ReachError
 from microcmm.kinematics import thesis
 from microcmm.kinematics.reference_motor import singular_height
 from microcmm.kinematics.rigid import pivot_distances_sq
 from microcmm.vec3 import norm
-
 from tests.conftest import envelope_points
 
 TOL_MM = 1e-9

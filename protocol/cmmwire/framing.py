@@ -1,0 +1,130 @@
+# Frames: 0x00, stuffed(header + payload + CRC-32), 0x00.
+#
+# header = version u8, message id u8, sequence u16 (little-endian); CRC-32 (binascii,
+# little-endian) over header and payload. A delimiter on both sides means garbage between
+# frames only ever spoils itself. The decoder is a pure function of the bytes fed to it:
+# it never raises, and counts every frame it rejects by reason.
+
+import struct
+from binascii import crc32
+
+from .codec import BY_ID, BY_NAME, Message
+from .stuffing import max_stuffed, stuff, unstuff
+from .table import PROTOCOL_VERSION
+
+HEADER = "<BBH"
+HEADER_SIZE = 4
+CRC_SIZE = 4
+MAX_PAYLOAD = 240
+MAX_STUFFED = max_stuffed(HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE)
+DELIMITER = b"\x00"
+
+REJECTS = ("bad_stuffing", "short", "bad_crc", "bad_version", "unknown_id", "bad_payload",
+           "wrong_direction", "oversize")
+
+
+def encode(name, seq, fields):
+    """The bytes of one frame, delimiters included, for message ``name`` with ``fields`` (dict)."""
+    spec = BY_NAME[name]
+    payload = spec.encode(fields)
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError("%s payload is %d bytes, at most %d" % (name, len(payload), MAX_PAYLOAD))
+    body = struct.pack(HEADER, PROTOCOL_VERSION, spec.id, seq & 0xFFFF) + payload
+    body += struct.pack("<I", crc32(body) & 0xFFFFFFFF)
+    return DELIMITER + stuff(body) + DELIMITER
+
+
+def new_stats():
+    """Counters of a decoder: frames and bytes in, and every rejected frame by reason."""
+    stats = {"rx_frames": 0, "rx_bytes": 0, "discarded_bytes": 0}
+    for reason in REJECTS:
+        stats[reason] = 0
+    return stats
+
+
+class Decoder:
+    """Bytes in, messages out. ``accept`` is the direction to accept (None: both)."""
+
+    def __init__(self, accept=None, stats=None):
+        self.accept = accept
+        self.stats = new_stats() if stats is None else stats
+        self.peer_version = None  # version of the last frame refused for its version
+        self._buf = bytearray()
+        self._overflow = False
+
+    def feed(self, data):
+        """Feed received bytes; returns the list of messages completed by them."""
+        out = []
+        self.stats["rx_bytes"] += len(data)
+        start, n = 0, len(data)
+        while start < n:
+            k = data.find(DELIMITER, start)
+            if k < 0:
+                self._take(data[start:])
+                break
+            self._take(data[start:k])
+            self._end(out)
+            start = k + 1
+        return out
+
+    def rejected(self):
+        """Total of rejected frames."""
+        total = 0
+        for reason in REJECTS:
+            total += self.stats[reason]
+        return total
+
+    def _take(self, chunk):
+        if self._overflow:
+            self.stats["discarded_bytes"] += len(chunk)
+        elif len(self._buf) + len(chunk) > MAX_STUFFED:
+            self._overflow = True
+            self.stats["oversize"] += 1
+            self.stats["discarded_bytes"] += len(self._buf) + len(chunk)
+            self._buf = bytearray()
+        else:
+            self._buf.extend(chunk)
+
+    def _end(self, out):
+        if self._overflow:
+            self._overflow = False
+            return
+        if not self._buf:
+            return  # idle delimiter
+        raw = bytes(self._buf)
+        self._buf = bytearray()
+        msg = self._decode(raw)
+        if msg is None:
+            self.stats["discarded_bytes"] += len(raw)
+        else:
+            self.stats["rx_frames"] += 1
+            out.append(msg)
+
+    def _reject(self, reason):
+        self.stats[reason] += 1
+        return None
+
+    def _decode(self, raw):
+        try:
+            body = unstuff(raw)
+        except ValueError:
+            return self._reject("bad_stuffing")
+        if len(body) < HEADER_SIZE + CRC_SIZE:
+            return self._reject("short")
+        crc = struct.unpack_from("<I", body, len(body) - CRC_SIZE)[0]
+        if crc32(body[:-CRC_SIZE]) & 0xFFFFFFFF != crc:
+            return self._reject("bad_crc")
+        version, mid, seq = struct.unpack_from(HEADER, body, 0)
+        if version != PROTOCOL_VERSION:
+            self.peer_version = version
+            return self._reject("bad_version")
+        spec = BY_ID.get(mid)
+        if spec is None:
+            return self._reject("unknown_id")
+        if self.accept is not None and spec.direction != self.accept:
+            return self._reject("wrong_direction")
+        try:
+            fields = spec.decode(body[HEADER_SIZE:-CRC_SIZE])
+        except (ValueError, IndexError):
+            return self._reject("bad_payload")
+        return Message(spec, seq, fields)

@@ -1,0 +1,112 @@
+"""Reliable delivery in-process: exactly once, in order, under any schedule of losses."""
+
+from __future__ import annotations
+
+import random
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import cmmwire
+from cmmwire.reliable import Receiver, Sender, seq_diff
+
+IDENTITY = {"tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
+            "max_payload": 240, "config_crc": 0, "board": "test", "build": "test"}
+
+
+def test_seq_diff_wraps():
+    assert seq_diff(0, 0xFFFF) == 1 and seq_diff(0xFFFF, 0) == -1 and seq_diff(5, 3) == 2
+
+
+def run_link(rng, n, p_loss_h2c, p_loss_c2h, p_dup, start_seq=0, rounds=4000):
+    host = cmmwire.HostLink(session=rng.randrange(65536), rto_us=2000)
+    host.sender.next_seq = start_seq
+    ctl = cmmwire.ControllerLink(IDENTITY)
+    ctl.receiver.expected = start_seq
+    ctl.session = host.session
+    host.identity = "skip handshake"
+    delivered = []
+
+    def handler(msg):
+        delivered.append(msg.segment_id)
+        return msg.segment_id % 5  # a result code the host must get back for this very command
+
+    seqs = {host.command("segment", segment_id=i, start_tick=0, duration_us=1, accel_us=0, decel_us=0,
+                         steps=[i, 0, 0], flags=0): i for i in range(n)}
+    results = {}
+    now = 0
+    for _ in range(rounds):
+        now += 1000
+        frames = host.data_to_send(now).split(b"\x00\x00")
+        for f in frames:
+            if f and rng.random() >= p_loss_h2c:
+                copies = 2 if rng.random() < p_dup else 1
+                for _ in range(copies):
+                    ctl.receive_data(b"\x00" + f.strip(b"\x00") + b"\x00", handler)
+        back = ctl.data_to_send()
+        for f in back.split(b"\x00\x00"):
+            if f and rng.random() >= p_loss_c2h:
+                host.receive_data(b"\x00" + f.strip(b"\x00") + b"\x00", now)
+        for seq, code in host.results():
+            assert seq not in results
+            results[seq] = code
+        if len(results) == n:
+            break
+    return delivered, results, seqs, host, ctl
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32), st.floats(0, 0.4), st.floats(0, 0.4), st.floats(0, 0.3),
+       st.sampled_from([0, 65530]))
+def test_exactly_once_in_order_under_loss(seed, p1, p2, pdup, start):
+    delivered, results, seqs, host, ctl = run_link(random.Random(seed), 40, p1, p2, pdup, start)
+    assert delivered == list(range(40))
+    assert {seqs[s]: c for s, c in results.items()} == {i: i % 5 for i in range(40)}
+    assert not host.sender.unacked and not host.sender.waiting
+
+
+def test_window_bounds_frames_in_flight():
+    s = Sender(window=4)
+    for _ in range(10):
+        s.queue(lambda seq: bytes([seq]))
+    assert len(s.poll(0)) == 4 and len(s.unacked) == 4 and len(s.waiting) == 6
+    assert s.poll(100) == []  # nothing new until an ack, no retransmit before the timeout
+    again = s.poll(10**6)
+    assert len(again) == 4 and s.stats["retransmits"] == 4
+
+
+def test_sender_gives_up_after_max_tries():
+    s = Sender(window=2, rto_us=1000, max_tries=3)
+    s.queue(lambda seq: b"x")
+    t = 0
+    for _ in range(10):
+        s.poll(t)
+        t += 10**6
+    assert s.failed
+
+
+def test_receiver_classifies_duplicates_and_gaps():
+    r = Receiver()
+    assert r.classify(0) == Receiver.DELIVER
+    r.delivered(0)
+    assert r.classify(0) == Receiver.DUPLICATE and r.classify(2) == Receiver.AHEAD
+    assert r.ack() == {"last": 0, "codes": [0]}
+    assert r.stats == {"delivered": 1, "duplicates": 1, "out_of_order": 1}
+
+
+def test_urgent_command_acts_at_once_and_only_once():
+    ctl = cmmwire.ControllerLink(IDENTITY)
+    ran = []
+
+    def handler(msg):
+        ran.append((msg.name, msg.seq))
+        return 0
+
+    jog = cmmwire.encode("jog", 0, {"speed": [1, 1, 1], "duration_ms": 5})
+    estop = cmmwire.encode("estop", 1, {"reason": 1})
+    ctl.receive_data(estop, handler)  # jog 0 was lost: e-stop 1 arrives ahead of sequence
+    assert ran == [("estop", 1)]
+    ctl.receive_data(estop, handler)  # a duplicate of it changes nothing
+    ctl.receive_data(jog + estop, handler)  # retransmission in order
+    assert ran == [("estop", 1), ("jog", 0)]
+    assert ctl.receiver.expected == 2

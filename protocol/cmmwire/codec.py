@@ -55,31 +55,32 @@ class Spec:
             out.extend(data)
         return bytes(out)
 
-    def decode(self, payload):
-        """Dict of field values from payload bytes. Raises ValueError on a bad length."""
-        if len(payload) < self.fixed_size:
+    def decode(self, buf, start=0, stop=None):
+        """Dict of field values from the payload ``buf[start:stop]``. Raises ValueError on a bad length."""
+        stop = len(buf) if stop is None else stop
+        if stop - start < self.fixed_size:
             raise ValueError("short payload")
-        flat = struct.unpack_from(self.fmt, payload, 0)
+        flat = struct.unpack_from(self.fmt, buf, start)
         values, i = {}, 0
         for fname, count in self.fixed:
             values[fname] = flat[i] if count == 1 else list(flat[i:i + count])
             i += count
-        pos = self.fixed_size
+        pos = start + self.fixed_size
         for fname, ftype, code in self.var:
-            if pos >= len(payload):
+            if pos >= stop:
                 raise ValueError("short payload")
-            n = payload[pos]
+            n = buf[pos]
             size = n if code == "s" else n * struct.calcsize(code)
             end = pos + 1 + size
-            if end > len(payload):
+            if end > stop:
                 raise ValueError("short payload")
             if code == "s":
-                v = bytes(payload[pos + 1:end])
+                v = bytes(buf[pos + 1:end])
                 values[fname] = v.decode() if ftype == "str" else v
             else:
-                values[fname] = list(struct.unpack_from("<%d%s" % (n, code), payload, pos + 1))
+                values[fname] = list(struct.unpack_from("<%d%s" % (n, code), buf, pos + 1))
             pos = end
-        if pos != len(payload):
+        if pos != stop:
             raise ValueError("long payload")
         return values
 

@@ -22,46 +22,61 @@ def max_stuffed(n):
     return n + 1 + (n + 1) // RUN_MAX + 1
 
 
+def _emit(out, piece, special):
+    """Append the blocks of one run of literals that ends in ``special`` (0 or 1 for 0x03)."""
+    while len(piece) > RUN_MAX:
+        out.append(ALPHABET[_FULL])
+        out.extend(piece[:RUN_MAX])
+        piece = piece[RUN_MAX:]
+    out.append(ALPHABET[2 * len(piece) + special])
+    out.extend(piece)
+
+
 def stuff(data):
     """Encode ``data`` (bytes-like) so that the result contains neither 0x00 nor 0x03."""
-    data = bytes(data) + b"\x00"
+    data = bytes(data)
     out = bytearray()
-    pos, end = 0, len(data)
-    while pos < end:
-        k0 = data.find(b"\x00", pos)  # never -1: the virtual terminator is there
-        k3 = data.find(b"\x03", pos, k0)
-        k = k3 if k3 >= 0 else k0
-        run = k - pos
-        if run > RUN_MAX:
-            out.append(ALPHABET[_FULL])
-            out.extend(data[pos:pos + RUN_MAX])
-            pos += RUN_MAX
-            continue
-        out.append(ALPHABET[2 * run + (1 if k == k3 else 0)])
-        out.extend(data[pos:k])
-        pos = k + 1
+    # split() scans in C; the runs between zeros are short in binary payloads, so the common
+    # case (no 0x03, no long run) is kept to two calls per run
+    if b"\x03" not in data:
+        extend, append = out.extend, out.append
+        for part in data.split(b"\x00"):  # each part ends in a 0x00 (the last one: virtual)
+            if len(part) > RUN_MAX:
+                _emit(out, part, 0)
+            else:
+                append(ALPHABET[2 * len(part)])
+                extend(part)
+        return bytes(out)
+    for part in data.split(b"\x00"):
+        pieces = part.split(b"\x03")
+        for piece in pieces[:-1]:
+            _emit(out, piece, 1)
+        _emit(out, pieces[-1], 0)
     return bytes(out)
 
 
 def unstuff(enc):
     """Decode a stuffed frame (without its delimiter). Raises ValueError if it is malformed."""
     out = bytearray()
+    extend, append, index = out.extend, out.append, _INDEX
     pos, end = 0, len(enc)
     special = 0
     while pos < end:
-        q = _INDEX[enc[pos]]
+        q = index[enc[pos]]
         if q == 0xFF:
             raise ValueError("reserved byte 0x%02x in a frame" % enc[pos])
         if q == _FULL:
             n, special = RUN_MAX, -1
         else:
             n, special = q >> 1, (3 if q & 1 else 0)
-        if pos + 1 + n > end:
-            raise ValueError("frame truncated inside a block")
-        out.extend(enc[pos + 1:pos + 1 + n])
-        if special >= 0:
-            out.append(special)
-        pos += 1 + n
+        pos += 1
+        if n:
+            if pos + n > end:
+                raise ValueError("frame truncated inside a block")
+            extend(enc[pos:pos + n])
+            pos += n
+        if special >= 0 and pos < end:  # the last block's special is the virtual 0x00
+            append(special)
     if special != 0:
         raise ValueError("frame does not end with its terminator block")
-    return bytes(out[:-1])
+    return bytes(out)

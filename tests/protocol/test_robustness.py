@@ -10,14 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cmmwire
-from cmmwire.framing import MAX_STUFFED
-from cmmwire.stuffing import stuff
+from cmmwire.framing import MAX_STUFFED, whiten
+from cmmwire.stuffing import stuff, unstuff
 
 GOOD = cmmwire.encode("heartbeat", 0, {"nonce": 77})
 
 
 def frame_of(body: bytes) -> bytes:
-    return b"\x00" + stuff(body + struct.pack("<I", crc32(body))) + b"\x00"
+    return b"\x00" + stuff(whiten(body + struct.pack("<I", crc32(body)))) + b"\x00"
 
 
 @settings(max_examples=300)
@@ -89,7 +89,7 @@ def test_handshake_mismatch_names_both_versions():
 
     host = cmmwire.HostLink(session=5)
     frame = cmmwire.encode("identity", 0, dict(identity, table_hash=cmmwire.TABLE_HASH))
-    body = bytearray(cmmwire.stuffing.unstuff(frame[1:-1])[:-4])
+    body = bytearray(whiten(unstuff(frame[1:-1]))[:-4])
     body[0] = 2
     host.receive_data(frame_of(bytes(body)), 0)
     assert host.handshake_error() == f"controller speaks protocol v2, host v{cmmwire.PROTOCOL_VERSION}"

@@ -57,3 +57,20 @@ def test_machine_command_reports_bad_file(tmp_path):
     assert r.returncode == 2 and "field 'pivots': missing" in r.stderr
     r = run_cli("machine", "--json")
     assert json.loads(r.stdout)["name"] == "prototype"
+
+
+def test_proto_decode_reads_a_capture(tmp_path):
+    import cmmwire
+
+    state = {"tick": 5, "steps": [1, -2, 3], "flags": 0, "queue": 0, "segment_id": 0, "event_seq": 0}
+    capture = cmmwire.encode("state", 3, state) + b"\x03garbage\x00" + cmmwire.encode("heartbeat", 0, {"nonce": 9})
+    (tmp_path / "cap.bin").write_bytes(capture)
+    (tmp_path / "cap.hex").write_text(capture.hex(" "))
+    for args in (["cap.bin"], ["--hex", "cap.hex"]):
+        r = run_cli("proto", "decode", str(tmp_path / args[-1]), *args[:-1], "--json")
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+        assert [m["name"] for m in out["messages"]] == ["state", "heartbeat"]
+        assert out["messages"][0]["fields"]["steps"] == [1, -2, 3] and out["rejected"] == 1
+    r = run_cli("proto", "decode", str(tmp_path / "cap.bin"), "--hex")
+    assert r.returncode == 2 and "not hex" in r.stderr

@@ -11,9 +11,9 @@ import json
 import sys
 
 from ..errors import MicroCMMError
-from . import kinematics, workspace
+from . import kinematics, proto, workspace
 
-GROUPS = (kinematics, workspace)
+GROUPS = (kinematics, workspace, proto)
 
 
 def main(argv=None) -> int:

@@ -18,6 +18,6 @@ for name, fields in (("state", STATE), ("laser_batch", LASER)):
     enc = time.ticks_diff(time.ticks_us(), t) / n
     dec = cmmwire.Decoder()
     t = time.ticks_us()
-    for i in range(n):
+    for _ in range(n):
         dec.feed(frame)
     print("%s %.2f %.2f" % (name, enc, time.ticks_diff(time.ticks_us(), t) / n))

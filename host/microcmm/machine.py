@@ -33,8 +33,7 @@ ERROR_SOURCES = {
     "pivot_z": "length",  # z_i: motor position / backlash, run-out
     "laser_reading": "length",  # r_i
     "dead_distance": "length",  # d_i
-    "abbe_angle": "angle",  # alpha_i: laser beam angle to the ball centre
-    "abbe_offset": "length",  # Abbé offset of the beam from the ball centre
+    "abbe_angle": "angle",  # alpha_i: laser beam angle to the ball centre (times abbe_offset)
     "cosine_angle": "angle",  # theta_i: cosine error r (cos theta - 1)
     "leg_angle": "angle",  # beta_i: deformation of the angles between legs
 }
@@ -80,7 +79,10 @@ class Probe:
 
 @dataclass(frozen=True)
 class ErrorSource:
-    """One error source's budget: ``epsilon`` = 3σ (thesis eq. 35) in mm or rad."""
+    """One error source's budget ``epsilon`` (mm or rad) and how it is distributed.
+
+    ``uniform``: drawn in ±epsilon (thesis 4.5.2); ``normal``: epsilon is 3σ (thesis eq. 35).
+    """
 
     name: str
     epsilon: float
@@ -88,17 +90,18 @@ class ErrorSource:
 
     @property
     def sigma(self) -> float:
-        """Standard deviation (mm or rad)."""
-        return self.epsilon / 3.0
+        """Standard deviation (mm or rad) of the distribution: ε/√3 (uniform) or ε/3 (normal)."""
+        return self.epsilon / (math.sqrt(3.0) if self.distribution == "uniform" else 3.0)
 
 
 @dataclass(frozen=True)
 class Budget:
-    """A named set of error budgets (e.g. "prototype", "design")."""
+    """A named set of error budgets (e.g. "prototype", "design") and the Abbé offset (mm)."""
 
     name: str
     description: str
     sources: dict[str, ErrorSource]
+    abbe_offset: float
 
 
 class Solution(tuple):
@@ -367,7 +370,7 @@ def _budgets(table: machinefile.Table) -> dict[str, Budget]:
     for name, bt in table.tables().items():
         sources = {}
         for key in bt.data:
-            if key == "description":
+            if key == "description" or key.startswith("abbe_offset_"):
                 continue
             if key not in ERROR_SOURCES:
                 bt._fail(key, f"unknown error source (known: {', '.join(ERROR_SOURCES)})")
@@ -380,7 +383,8 @@ def _budgets(table: machinefile.Table) -> dict[str, Budget]:
         for key in ERROR_SOURCES:
             if key not in sources:
                 bt._fail(key, "missing error source")
-        budgets[name] = Budget(name, bt.text("description", default=""), sources)
+        budgets[name] = Budget(name, bt.text("description", default=""), sources,
+                               bt.quantity("abbe_offset", "length", lo=0.0))
         bt.finish()
     if not budgets:
         table._fail("<name>", "at least one budget is needed")

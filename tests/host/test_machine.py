@@ -28,7 +28,8 @@ def test_default_machine_parameters(machine):
 def test_budgets_both_presets(machine):
     proto, design = machine.budgets["prototype"], machine.budgets["design"]
     assert proto.sources["pivot_z"].epsilon == pytest.approx(0.250)
-    assert proto.sources["pivot_z"].sigma == pytest.approx(0.250 / 3)
+    assert proto.sources["pivot_z"].sigma == pytest.approx(0.250 / math.sqrt(3))  # uniform in ±ε
+    assert proto.abbe_offset == pytest.approx(0.2) and design.abbe_offset == pytest.approx(0.5e-3)
     assert proto.sources["leg_angle"].epsilon == pytest.approx(math.radians(0.05))
     assert design.sources["dead_distance"].epsilon == pytest.approx(1e-5)
     assert {s.distribution for s in proto.sources.values()} == {"uniform"}
@@ -93,3 +94,9 @@ def test_unreadable_and_invalid_files(tmp_path):
         Machine.load(tmp_path / "absent.toml")
     with pytest.raises(MachineFileError, match="not valid TOML"):
         load_text(tmp_path, "name = [unclosed")
+
+
+def test_normal_source_reads_epsilon_as_three_sigma(tmp_path):
+    m = load_text(tmp_path, DEFAULT.replace('pivot_z = { epsilon_um = 250.0, distribution = "uniform" }',
+                                            'pivot_z = { epsilon_um = 250.0, distribution = "normal" }'))
+    assert m.budgets["prototype"].sources["pivot_z"].sigma == pytest.approx(0.250 / 3)

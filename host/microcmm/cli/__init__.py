@@ -11,9 +11,9 @@ import json
 import sys
 
 from ..errors import MicroCMMError
-from . import kinematics, proto, workspace
+from . import errors, kinematics, proto, workspace
 
-GROUPS = (kinematics, workspace, proto)
+GROUPS = (kinematics, workspace, errors, proto)
 
 
 def main(argv=None) -> int:

@@ -5,13 +5,14 @@ are level, in the middle of the envelope. Here the solution is written in the fr
 three pivots span (e_x along p_a→p_b, e_y in their plane, e_z normal to it), which is
 defined for any non-collinear pivots; of the two mirror solutions the one below the pivot
 plane is the machine's (the tetrahedron hangs vertex down).
+
+The arithmetic runs on contiguous component arrays (one copy in, one out): on the
+``(..., 3, 3)`` layout every operation would stride across memory, three times slower.
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from ..vec3 import cross, dot, norm
 
 
 def trilaterate(p, l):
@@ -21,21 +22,25 @@ def trilaterate(p, l):
     pivot plane; ``h2 < 0`` means the three spheres do not meet (then P is the foot point,
     for real input). Holomorphic in ``p`` and ``l``, so complex-step derivatives are exact.
     """
-    p0, p1, p2 = p[..., 0, :], p[..., 1, :], p[..., 2, :]
-    a, b = p1 - p0, p2 - p0
-    d = norm(a)
-    ex = a / d[..., None]
-    i = dot(ex, b)
-    t = b - i[..., None] * ex
-    j = norm(t)
-    ey = t / j[..., None]
-    ez = cross(ex, ey)
-    l0s, l1s, l2s = l[..., 0] ** 2, l[..., 1] ** 2, l[..., 2] ** 2
+    shape = np.broadcast_shapes(np.shape(p)[:-2], np.shape(l)[:-1])
+    pc = np.ascontiguousarray(np.moveaxis(np.broadcast_to(p, shape + (3, 3)), (-2, -1), (0, 1)))
+    lc = np.ascontiguousarray(np.moveaxis(np.broadcast_to(l, shape + (3,)), -1, 0))
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = pc
+    ux, uy, uz = bx - ax, by - ay, bz - az  # a -> b
+    vx, vy, vz = cx - ax, cy - ay, cz - az  # a -> c
+    d = np.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / d, uy / d, uz / d  # e_x
+    i = ux * vx + uy * vy + uz * vz
+    tx, ty, tz = vx - i * ux, vy - i * uy, vz - i * uz
+    j = np.sqrt(tx * tx + ty * ty + tz * tz)
+    tx, ty, tz = tx / j, ty / j, tz / j  # e_y
+    nx, ny, nz = uy * tz - uz * ty, uz * tx - ux * tz, ux * ty - uy * tx  # e_z
+    l0s, l1s, l2s = lc[0] * lc[0], lc[1] * lc[1], lc[2] * lc[2]
     x = (l0s - l1s + d * d) / (2 * d)
     y = (l0s - l2s + i * i + j * j) / (2 * j) - i * x / j
     h2 = l0s - x * x - y * y
     root = np.sqrt(h2) if np.iscomplexobj(h2) else np.sqrt(np.maximum(h2, 0.0))
-    below = np.where(np.real(ez[..., 2]) > 0, -1.0, 1.0)
-    h = below * root
-    P = p0 + x[..., None] * ex + y[..., None] * ey + h[..., None] * ez
+    h = np.where(np.real(nz) > 0, -root, root)
+    P = np.stack((ax + x * ux + y * tx + h * nx, ay + x * uy + y * ty + h * ny, az + x * uz + y * tz + h * nz),
+                 axis=-1)
     return P, h2

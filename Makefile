@@ -21,6 +21,8 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_kinematics.py
+	$(BIN)/python tools/bench_protocol.py
+	$(BIN)/python tools/bench_errors.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

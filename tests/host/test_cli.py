@@ -74,3 +74,33 @@ def test_proto_decode_reads_a_capture(tmp_path):
         assert out["messages"][0]["fields"]["steps"] == [1, -2, 3] and out["rejected"] == 1
     r = run_cli("proto", "decode", str(tmp_path / "cap.bin"), "--hex")
     assert r.returncode == 2 and "not hex" in r.stderr
+
+
+def test_errors_point_json_and_histograms(tmp_path):
+    r = run_cli("errors", "point", "14.4", "-217.7", "-9.3", "--n", "5000", "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    (p,) = json.loads(r.stdout)["points"]
+    assert p["agree"] and len(p["am_sigma_um"]) == 3 and p["coverage_95"]["k"] == pytest.approx(2.796, abs=1e-3)
+    assert open(p["plots"][0], "rb").read(4) == b"\x89PNG"
+
+
+def test_errors_table8_and_agreement_human_output():
+    r = run_cli("errors", "table8")
+    assert r.returncode == 0 and "thesis" in r.stdout and "715.764" in r.stdout
+    r = run_cli("errors", "agreement", "--points", "4", "--n", "4000", "--no-plots", "--json")
+    assert r.returncode == 0 and len(json.loads(r.stdout)["points"]) == 4
+
+
+def test_errors_points_csv_errors_name_the_line(tmp_path):
+    good = tmp_path / "pts.csv"
+    good.write_text("x_mm,y_mm,z_mm\n14.4,-217.7,-9.3\n20,-200,0\n")
+    r = run_cli("errors", "points", str(good), "--n", "2000", "--json")
+    assert r.returncode == 0 and len(json.loads(r.stdout)["points"]) == 2
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x_mm,y_mm,z_mm\n14.4,-217.7,-9.3\n20,abc,0\n")
+    r = run_cli("errors", "points", str(bad))
+    assert r.returncode == 2 and "bad.csv:3" in r.stderr
+    r = run_cli("errors", "point", "14.4", "-217.7", "-9.3", "--budget", "nope")
+    assert r.returncode == 2 and "unknown budget 'nope'" in r.stderr
+    r = run_cli("errors", "point", "14.4", "-217.7", "400")
+    assert r.returncode == 2 and "unreachable" in r.stderr

@@ -104,6 +104,20 @@ class Budget:
     abbe_offset: float
 
 
+@dataclass(frozen=True)
+class Readings:
+    """How raw readings become geometry, per leg (identity until a calibration says otherwise).
+
+    Pivot height ``z = home + motor_offset + motor_scale · (motor reading − home)`` (mm);
+    leg length ``l = dead_distance + laser_offset + laser_scale · laser reading`` (mm).
+    """
+
+    motor_scale: tuple = (1.0, 1.0, 1.0)
+    motor_offset: tuple = (0.0, 0.0, 0.0)
+    laser_scale: tuple = (1.0, 1.0, 1.0)
+    laser_offset: tuple = (0.0, 0.0, 0.0)
+
+
 class Solution(tuple):
     """A pair of arrays that unpacks like a tuple, with its :class:`Reach` report attached."""
 
@@ -118,7 +132,7 @@ class Machine:
 
     def __init__(self, *, name, description, origin, slope, beta, dead_distance, leg_min,
                  leg_max, motor, laser, probe, swing_limit, envelope_size, budgets,
-                 source="<memory>", sha256=""):
+                 readings=Readings(), calibration=None, source="<memory>", sha256=""):
         self.name, self.description = name, description
         self.origin = np.asarray(origin, dtype=float)  # (3, 3): (g_i, m_i, 0)
         self.slope = np.asarray(slope, dtype=float)  # (3, 3): (h_i, n_i, 1)
@@ -130,7 +144,15 @@ class Machine:
         self.swing_limit = swing_limit
         self.envelope_size = envelope_size
         self.budgets: dict[str, Budget] = budgets
+        self.readings: Readings = readings
+        self.calibration: dict | None = calibration  # identified parameters, covariance, provenance
         self.source, self.sha256 = source, sha256
+        self._args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+
+    def copy_with(self, **changes) -> Machine:
+        """A new machine with some description fields replaced (e.g. identified parameters)."""
+        args = dict(self._args, **changes)
+        return Machine(**args)
 
     # ----------------------------------------------------------------- loading
     @classmethod
@@ -359,10 +381,42 @@ def _parse(root: machinefile.Table) -> dict:
         envelope_size=env.quantity("size", "length", positive=True),
         budgets=_budgets(root.table("budget")),
     )
+    if "readings" in root.data:
+        rd = root.table("readings")
+        args["readings"] = Readings(
+            motor_scale=tuple(rd.numbers("motor_scale", positive=True)),
+            motor_offset=tuple(rd.quantities("motor_offset", "length")),
+            laser_scale=tuple(rd.numbers("laser_scale", positive=True)),
+            laser_offset=tuple(rd.quantities("laser_offset", "length")),
+        )
+        rd.finish()
+    if "calibration" in root.data:
+        args["calibration"] = _calibration(root.table("calibration"))
     for table in (piv, tet, mot, las, prb, jnt, env):
         table.finish()
     root.finish()
     return args
+
+
+def _calibration(table: machinefile.Table) -> dict:
+    """The provenance and parameter covariance a calibration wrote (names, SI-internal values)."""
+    names = table._raw("parameters")
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        table._fail("parameters", "must be a list of parameter names")
+    values = table.numbers("values", count=len(names))
+    cov = table._raw("covariance")
+    if (not isinstance(cov, list) or len(cov) != len(names)
+            or any(not isinstance(r, list) or len(r) != len(names) for r in cov)):
+        table._fail("covariance", f"must be a {len(names)} × {len(names)} matrix")
+    C = np.array([[table._number(f"covariance[{i}][{j}]", v, False, None, None) for j, v in enumerate(r)]
+                  for i, r in enumerate(cov)])
+    if not np.allclose(C, C.T) or np.any(np.linalg.eigvalsh(C) < -1e-12 * max(np.abs(C).max(), 1e-300)):
+        table._fail("covariance", "must be symmetric and positive semi-definite")
+    out = {"parameters": names, "values": np.array(values), "covariance": C}
+    for key in list(table.data):
+        if key not in out:
+            out[key] = table._raw(key)
+    return out
 
 
 def _budgets(table: machinefile.Table) -> dict[str, Budget]:

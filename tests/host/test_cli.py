@@ -104,3 +104,23 @@ def test_errors_points_csv_errors_name_the_line(tmp_path):
     assert r.returncode == 2 and "unknown budget 'nope'" in r.stderr
     r = run_cli("errors", "point", "14.4", "-217.7", "400")
     assert r.returncode == 2 and "unreachable" in r.stderr
+
+
+def test_calibrate_simulate_identify_kinematic_and_use(tmp_path):
+    sim = tmp_path / "sim"
+    assert run_cli("calibrate", "simulate", "--out", str(sim)).returncode == 0
+    r = run_cli("calibrate", "pivots", str(sim / "balls.csv"), "--json")
+    assert r.returncode == 0, r.stderr
+    assert set(json.loads(r.stdout)["legs"]) == {"a", "b", "c"}
+    r = run_cli("calibrate", "kinematic", str(sim / "poses.csv"), "--out", str(tmp_path / "cal.toml"), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert len(out["not_identifiable"]) == 3 and out["residual_rms_after_um"]["motor"] < 5
+    r = run_cli("errors", "point", "14.4", "-217.7", "-9.3", "--machine", str(tmp_path / "cal.toml"), "--n", "2000",
+                "--no-plots", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["points"][0]["calibration_sigma_um"][0] < 20
+    bad = tmp_path / "bad.csv"
+    bad.write_text("leg,motor_mm,swivel,x_mm,y_mm,z_mm\nd,1,1,1,1,1\n")
+    r = run_cli("calibrate", "pivots", str(bad))
+    assert r.returncode == 2 and "bad.csv:2: field 'leg'" in r.stderr

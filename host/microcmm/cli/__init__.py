@@ -11,9 +11,9 @@ import json
 import sys
 
 from ..errors import MicroCMMError
-from . import errors, kinematics, proto, workspace
+from . import calibrate, errors, kinematics, proto, workspace
 
-GROUPS = (kinematics, workspace, errors, proto)
+GROUPS = (kinematics, workspace, errors, calibrate, proto)
 
 
 def main(argv=None) -> int:

@@ -139,6 +139,10 @@ def render_points(r: dict) -> None:
         c.print(f"MC {p['mc_draws']:,} draws; 95 % region: ellipsoid k = {cov['k']:.3f}, semi-axes {semi} µm, "
                 f"holding {100 * cov['fraction_inside']:.1f} % of the draws; largest shares: "
                 + ", ".join(f"{k} {100 * v:.1f} %" for k, v in top))
+        if p.get("calibration_sigma_um"):
+            c.print("from the calibration's parameter covariance: σ " + " ".join(
+                f"{v:.3f}" for v in p["calibration_sigma_um"]) + " µm; AM with it: σ " + " ".join(
+                f"{v:.3f}" for v in p["am_with_calibration_sigma_um"]) + " µm")
     for path in r["points"][0].get("plots", []):
         c.print(f"wrote {path}")
 

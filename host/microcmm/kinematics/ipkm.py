@@ -21,11 +21,13 @@ MAX_ITER = 40
 def motor_heights(P, origin, slope, cos_beta, z0, tol=HEIGHT_TOL_MM, max_iter=MAX_ITER):
     """Motor heights ``z (..., 3)`` mm for tips ``P (..., 3)`` mm, from the start ``z0 (..., 3)``.
 
-    origin, slope ``(3, 3)`` per leg, cos_beta ``(3,)``. Returns ``(z, converged, iters)``.
+    origin, slope ``(3, 3)`` per leg, cos_beta ``(3,)``, real or complex (holomorphic: iterated to
+    convergence, the imaginary part carries the exact derivative). Returns ``(z, converged, iters)``.
     """
-    P = np.asarray(P, dtype=float)
+    P = np.asarray(P)
     shape = P.shape[:-1]
-    zt = np.array(np.broadcast_to(z0, P.shape), dtype=float).reshape(-1, 3).T
+    dtype = np.result_type(P, z0, origin, slope, cos_beta, float)  # complex for complex-step derivatives
+    zt = np.array(np.broadcast_to(z0, P.shape), dtype=dtype).reshape(-1, 3).T
     z, done, iters = _newton(P.reshape(-1, 3).T, origin, slope, cos_beta, zt, tol, max_iter)
     return z.reshape(P.shape), done.reshape(shape), iters.reshape(shape)
 

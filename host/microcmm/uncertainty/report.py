@@ -52,14 +52,36 @@ def singular_distance(machine, z, ref: int):
     return np.min(np.abs(z[..., others] - star), axis=-1)
 
 
+def calibration_covariance(machine, pose):
+    """Tip covariance ``(..., 3, 3)`` mm² from the uncertainty of a calibration's parameters, or None.
+
+    The machine file of a kinematic calibration carries the 30 parameters' covariance; it
+    propagates through the tips the machine reports from its readings (complex step).
+    """
+    from ..calibration.kinematic import tip_covariance
+    from ..calibration.parameters import NAMES, Geometry, vector
+
+    cal = machine.calibration
+    if not cal or list(cal.get("parameters", [])) != list(NAMES):
+        return None
+    theta, C = vector(machine), np.asarray(cal["covariance"])
+    keep = np.flatnonzero(np.diag(C) > 0)
+    g = Geometry(theta, machine.motor.home)
+    z, l = np.atleast_2d(pose.z), np.atleast_2d(pose.l)
+    out = tip_covariance(theta, keep, C[np.ix_(keep, keep)], machine.motor.home, g.motor_reading(z),
+                         g.laser_reading(l))
+    return out.reshape(np.shape(pose.P)[:-1] + (3, 3))
+
+
 def point(machine, P, budget="prototype", est="trilateration", n=20_000, use_adaptive=False, seed=0) -> dict:
-    """AM and MC side by side at one tip ``P`` (3,) mm."""
+    """AM and MC side by side at one tip ``P`` (3,) mm; with a calibration's covariance, its part too."""
     sv, f = sources(machine, budget), estimator(est)
     pose = pose_at(machine, P)
     am = analytical(f, machine, pose, sv)
     mc = adaptive(f, machine, pose, sv, seed=seed) if use_adaptive else simulate(f, machine, pose, sv, n, seed)
     k, semi, axes = mc.ellipsoid()
     shares = am.grouped_shares()
+    cal = calibration_covariance(machine, pose)
     return {
         "point_mm": np.asarray(P, dtype=float).tolist(), "estimator": est, "budget": budget,
         "am_sigma_um": (am.sigma * UM).tolist(), "mc_sigma_um": (mc.sigma * UM).tolist(),
@@ -72,6 +94,8 @@ def point(machine, P, budget="prototype", est="trilateration", n=20_000, use_ada
                         "fraction_inside": mc.coverage()},
         "shares": {k: float(v) for k, v in shares.items()},
         "agree": bool(np.all(np.abs(am.sigma / mc.sigma - 1) <= AGREEMENT)),
+        "calibration_sigma_um": None if cal is None else (np.sqrt(np.diag(cal)) * UM).tolist(),
+        "am_with_calibration_sigma_um": None if cal is None else (np.sqrt(np.diag(am.cov + cal)) * UM).tolist(),
         "_mc": mc,
     }
 

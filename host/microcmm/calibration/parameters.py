@@ -1,0 +1,78 @@
+"""The machine's geometric parameters as one vector θ (30,), in the units named in UNITS.
+
+Per leg a, b, c: pivot path g, m (mm), h, n (slopes); per pair ab, bc, ca: β (rad); per leg:
+dead distance (mm), laser scale and offset (mm), motor scale and offset (mm). ``SCALES`` are
+the parameters' typical uncertainties before calibration (the prototype budget), which make
+the Jacobian's columns comparable for the rank test and the optimiser.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..machine import Readings
+
+GROUPS = ("g", "m", "h", "n", "beta", "dead_distance", "motor_offset", "motor_scale", "laser_scale",
+          "laser_offset")
+UNIT = {"g": "mm", "m": "mm", "h": "1", "n": "1", "beta": "rad", "dead_distance": "mm", "motor_offset": "mm",
+        "motor_scale": "1", "laser_scale": "1", "laser_offset": "mm"}
+SCALE = {"g": 0.05, "m": 0.05, "h": 2e-4, "n": 2e-4, "beta": 1e-3, "dead_distance": 0.11, "motor_offset": 0.25,
+         "motor_scale": 3e-4, "laser_scale": 2e-3, "laser_offset": 0.05}
+NAMES = tuple(f"{g} {part}" for g in GROUPS for part in (("ab", "bc", "ca") if g == "beta" else ("a", "b", "c")))
+UNITS = tuple(UNIT[n.split()[0]] for n in NAMES)
+SCALES = np.repeat([SCALE[g] for g in GROUPS], 3)
+SIZE = len(NAMES)  # 30
+
+
+def _slice(group: str) -> slice:
+    k = GROUPS.index(group)
+    return slice(3 * k, 3 * k + 3)
+
+
+def vector(machine) -> np.ndarray:
+    """θ of a machine."""
+    rd = machine.readings
+    parts = {"g": machine.origin[:, 0], "m": machine.origin[:, 1], "h": machine.slope[:, 0],
+             "n": machine.slope[:, 1], "beta": machine.beta, "dead_distance": machine.dead_distance,
+             "motor_offset": rd.motor_offset, "motor_scale": rd.motor_scale, "laser_scale": rd.laser_scale,
+             "laser_offset": rd.laser_offset}
+    return np.concatenate([np.asarray(parts[g], dtype=float) for g in GROUPS])
+
+
+class Geometry:
+    """θ unpacked into the arrays the kinematics use (real or complex, for complex step)."""
+
+    def __init__(self, theta, home: float):
+        t = {g: theta[..., _slice(g)] for g in GROUPS}
+        zeros, ones = np.zeros_like(t["g"]), np.ones_like(t["g"])
+        self.origin = np.stack((t["g"], t["m"], zeros), axis=-1)
+        self.slope = np.stack((t["h"], t["n"], ones), axis=-1)
+        self.cos_beta = np.cos(t["beta"])
+        self.dead_distance = t["dead_distance"]
+        self.motor_offset, self.motor_scale = t["motor_offset"], t["motor_scale"]
+        self.laser_scale, self.laser_offset = t["laser_scale"], t["laser_offset"]
+        self.home = home
+
+    def pivot_height(self, motor_reading):
+        """Pivot heights (mm) from motor readings (mm)."""
+        return self.home + self.motor_offset + self.motor_scale * (motor_reading - self.home)
+
+    def motor_reading(self, z):
+        return self.home + (z - self.home - self.motor_offset) / self.motor_scale
+
+    def leg_length(self, laser_reading):
+        return self.dead_distance + self.laser_offset + self.laser_scale * laser_reading
+
+    def laser_reading(self, l):
+        return (l - self.dead_distance - self.laser_offset) / self.laser_scale
+
+
+def apply(machine, theta):
+    """A copy of ``machine`` with the parameters θ."""
+    t = {g: np.asarray(theta[_slice(g)], dtype=float) for g in GROUPS}
+    origin = np.stack((t["g"], t["m"], np.zeros(3)), axis=-1)
+    slope = np.stack((t["h"], t["n"], np.ones(3)), axis=-1)
+    readings = Readings(tuple(t["motor_scale"]), tuple(t["motor_offset"]), tuple(t["laser_scale"]),
+                        tuple(t["laser_offset"]))
+    return machine.copy_with(origin=origin, slope=slope, beta=t["beta"], dead_distance=t["dead_distance"],
+                             readings=readings)

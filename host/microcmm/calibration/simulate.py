@@ -1,0 +1,84 @@
+"""Synthetic calibration data: a "true" machine perturbed at a budget, and what it would read.
+
+For tests, for the benchmark and for trying the calibration without a machine: the true
+machine differs from the nominal one by draws within the prototype budget (pivot paths,
+angles, dead distances, motor offsets and scales, laser scales and offsets); reference tips
+and readings carry the stated noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kinematic import Observations
+from .model import predict_readings
+from .parameters import GROUPS, SIZE, vector
+
+# half-widths of the uniform perturbation of each parameter group (prototype budget, MACHINE.md 5, 8)
+PERTURBATION = {"g": 0.05, "m": 0.05, "h": 50e-3 / 300, "n": 50e-3 / 300, "beta": np.radians(0.05),
+                "dead_distance": 0.11, "motor_offset": 0.25, "motor_scale": 90e-3 / 300,
+                "laser_scale": 200e-3 / 100, "laser_offset": 0.05}
+NOISE = {"motor": 2.5e-3 / 2, "laser": 10e-3, "ref": 1e-3}  # mm: motor repeatability, averaged laser, master CMM
+
+
+def true_theta(machine, seed: int = 0) -> np.ndarray:
+    """θ of a machine that differs from ``machine`` by uniform draws within PERTURBATION."""
+    rng = np.random.default_rng(seed)
+    half = np.repeat([PERTURBATION[g] for g in GROUPS], 3)
+    return vector(machine) + rng.uniform(-1, 1, SIZE) * half
+
+
+def observe(machine, theta_true, P, seed: int = 1, noise=None) -> tuple[Observations, np.ndarray]:
+    """What the true machine reads at tips ``P (N, 3)`` and what the reference instrument says.
+
+    Returns ``(observations, true readings (N, 6))``.
+    """
+    noise = NOISE if noise is None else noise
+    rng = np.random.default_rng(seed)
+    start = machine.inverse(P, check=False)[0]
+    z, r = predict_readings(theta_true, machine.motor.home, P, start)
+    obs = Observations(z + rng.normal(0, noise["motor"], z.shape), r + rng.normal(0, noise["laser"], r.shape),
+                       P + rng.normal(0, noise["ref"], P.shape), noise["motor"], noise["laser"], noise["ref"])
+    return obs, np.concatenate((z, r), axis=-1)
+
+
+def ball_centres(machine, theta_true, motor_mm, n_swivel: int = 8, holder_mm: float = 30.0, seed: int = 2,
+                 noise_mm: float = 1e-3):
+    """Master-CMM ball centres on the runner-block holders: ``{leg: (motor (k,), [(n_swivel, 3)] * k)}``.
+
+    The ball sits ``holder_mm`` from the pivot; the joint swivels it over a ±40° cone.
+    """
+    from .parameters import Geometry
+
+    rng = np.random.default_rng(seed)
+    g = Geometry(theta_true, machine.motor.home)
+    out = {}
+    for leg in range(3):
+        balls = []
+        for mz in motor_mm:
+            z = g.pivot_height(np.full(3, float(mz)))[leg]
+            pivot = g.origin[leg] + g.slope[leg] * z
+            th = rng.uniform(0, np.radians(40), n_swivel)
+            ph = np.linspace(0, 2 * np.pi, n_swivel, endpoint=False) + rng.uniform(0, 0.3)
+            u = np.stack((np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), -np.cos(th)), axis=-1)
+            balls.append(pivot + holder_mm * u + rng.normal(0, noise_mm, u.shape))
+        out[leg] = (np.asarray(motor_mm, dtype=float), balls)
+    return out
+
+
+def leg_points(machine, theta_true, P, n: int = 10, seed: int = 3, noise_mm: float = 1e-3):
+    """Points along each leg's axis (mm) with the tetrahedron at tip ``P (3,)``: three ``(n, 3)`` arrays."""
+    from ..kinematics.ipkm import motor_heights
+    from ..kinematics.pivots import pivot_positions
+    from .parameters import Geometry
+
+    rng = np.random.default_rng(seed)
+    g = Geometry(theta_true, machine.motor.home)
+    z, _, _ = motor_heights(P, g.origin, g.slope, g.cos_beta, machine.inverse(P)[0])
+    p = pivot_positions(g.origin, g.slope, z)
+    out = []
+    for leg in range(3):
+        u = (p[leg] - P) / np.linalg.norm(p[leg] - P)
+        t = np.linspace(60, 300, n)
+        out.append(P + t[:, None] * u + rng.normal(0, noise_mm, (n, 3)))
+    return out

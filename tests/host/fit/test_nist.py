@@ -1,0 +1,83 @@
+"""Feature fits against the NIST Algorithm Testing System reference pairs (tests/data/nist-l2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from microcmm.fit import UnderConstrained, fit_line, fit_plane, fit_sphere
+
+DATA = Path(__file__).resolve().parents[2] / "data" / "nist-l2"
+
+
+def load(kind: str, name: str):
+    lines = (DATA / kind / f"{name}.ds").read_text().split("\n")
+    n = int(lines[0])
+    pts = np.array([[float(v) for v in ln.split()] for ln in lines[1:n + 1]])
+    ref = np.array([float(v) for v in (DATA / kind / f"{name}.fit").read_text().split()])
+    return pts, ref
+
+
+@pytest.mark.parametrize("name", ["sph5", "sph14", "sph20"])
+def test_sphere(name):
+    pts, ref = load("Sphere", name)
+    f = fit_sphere(pts)
+    np.testing.assert_allclose(f.params["centre"], ref[:3], rtol=0, atol=1e-11)
+    assert f.params["diameter"] == pytest.approx(ref[3], abs=1e-11)
+
+
+@pytest.mark.parametrize("name", ["pla7", "pla22"])
+def test_plane(name):
+    pts, ref = load("Plane", name)
+    f = fit_plane(pts)
+    n = f.params["normal"] * np.sign(f.params["normal"] @ ref[3:6])
+    np.testing.assert_allclose(n, ref[3:6], atol=1e-12)
+    assert abs((f.params["point"] - ref[:3]) @ n) < 1e-11
+
+
+def test_line3d():
+    pts, ref = load("Line3d", "lin3")
+    f = fit_line(pts)
+    d = f.params["direction"] * np.sign(f.params["direction"] @ ref[3:6])
+    np.testing.assert_allclose(d, ref[3:6], atol=1e-12)
+    offset = f.params["point"] - ref[:3]
+    assert np.linalg.norm(offset - (offset @ d) * d) < 1e-10  # distance between the lines
+
+
+def test_sphere_on_a_cap_beats_the_algebraic_fit():
+    """LESSONS: a 30° cap with 0.05 mm noise biases the algebraic radius; the geometric fit is not."""
+    from microcmm.fit.sphere import algebraic_sphere
+
+    rng = np.random.default_rng(1)
+    R, errs_geo, errs_alg = 10.0, [], []
+    for _ in range(20):
+        th = rng.uniform(0, np.radians(30), 200)
+        ph = rng.uniform(0, 2 * np.pi, 200)
+        pts = R * np.stack((np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)), -1)
+        pts += rng.normal(0, 0.05, pts.shape)
+        errs_geo.append(fit_sphere(pts).params["radius"] - R)
+        errs_alg.append(algebraic_sphere(pts)[1] - R)
+    assert abs(np.mean(errs_geo)) < 0.3 * abs(np.mean(errs_alg))
+
+
+def test_covariance_matches_scatter_of_repeated_fits():
+    rng = np.random.default_rng(2)
+    th = rng.uniform(0, np.pi, 50)
+    ph = rng.uniform(0, 2 * np.pi, 50)
+    base = 5 * np.stack((np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)), -1)
+    fits = [fit_sphere(base + rng.normal(0, 0.01, base.shape), cov=np.eye(3) * 1e-4) for _ in range(400)]
+    radii = np.array([f.params["radius"] for f in fits])
+    predicted = np.sqrt(fits[0].cov[3, 3])
+    assert np.std(radii) == pytest.approx(predicted, rel=0.15)
+
+
+def test_under_constrained_fits_are_reported():
+    with pytest.raises(UnderConstrained, match="at least 5"):
+        fit_sphere(np.zeros((4, 3)))
+    tiny = np.array([[np.cos(a), np.sin(a), 1e-9 * a] for a in np.linspace(0, 1e-4, 10)])
+    with pytest.raises(UnderConstrained):
+        fit_sphere(tiny * 10 + 1)
+    with pytest.raises(ValueError, match="NaN"):
+        fit_plane([[0, 0, 0], [1, 0, 0], [0, 1, 0], [np.nan, 1, 1]])

@@ -36,7 +36,7 @@ def run_link(rng, n, p_loss_h2c, p_loss_c2h, p_dup, start_seq=0, rounds=4000):
     results = {}
     now = 0
     for _ in range(rounds):
-        now += 1000
+        now += 10_000  # one exchange per 10 ms: a retransmit timeout passes in a few rounds
         frames = host.data_to_send(now).split(b"\x00\x00")
         for f in frames:
             if f and rng.random() >= p_loss_h2c:

@@ -1,0 +1,385 @@
+# The controller: one fixed-rate loop that owns time.
+#
+# Rate: 1 kHz (1 ms tick). The lasers deliver a frame every 1.333 ms (750 Hz), so every
+# frame is collected within one tick of its arrival; motion is updated every tick, and a
+# probe trigger (latched with its own timestamp by the board's IRQ) stops the motors within
+# one tick: at the top probing speed of 1 mm/s that is 1 µm of travel, far below the probe's
+# 5.5 mm overtravel. Faster would buy nothing the lasers can see and cost the unix port its
+# headroom. Motion exists only as queued segments; a silent host stops it (dead-man).
+
+import gc
+import time
+from binascii import crc32
+
+from cmmwire import ControllerLink
+from cmmwire.codec import BY_NAME
+from cmmwire.table import (
+    DONE_COMPLETE,
+    DONE_EXPIRED,
+    DONE_FAULT,
+    DONE_PROBE,
+    DONE_STOPPED,
+    SEGMENT_PROBE,
+    STATE_ARMED,
+    STATE_CONFIGURED,
+    STATE_ESTOP,
+    STATE_FAULT,
+    STATE_HOMED_A,
+    STATE_HOMING,
+    STATE_MOVING,
+    STATE_TRIGGERED,
+)
+
+from . import BUILD
+from .motion import Limits, MotionQueue, Segment
+
+LOOP_US = 1000
+EVENT_RING = 16
+PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
+FAULT_DEADMAN, FAULT_ESTOP, FAULT_LIMIT, FAULT_PROBE, FAULT_HOME = 1, 2, 3, 4, 8
+
+
+class Controller:
+    def __init__(self, board):
+        self.board = board
+        self.link = ControllerLink({"tick_hz": 1000000, "loop_hz": 1000000 // LOOP_US,
+                                    "step_fm": board.step_fm, "window": 8, "max_payload": 240, "config_crc": 0,
+                                    "board": board.name, "build": BUILD})
+        self.motion = MotionQueue()
+        self.limits = Limits(board.travel_min, board.travel_max, board.speed_max, board.accel_max)
+        self.configured = False
+        self.deadman_us = 250000
+        self.state_period_us = 20000
+        self.laser_batch = 25
+        self.fault = 0
+        self.estop = False
+        self.homed = 0
+        self.homing = None
+        self.armed_until = None
+        self.triggered = None
+        self.jog = None
+        self.last_rx = board.ticks_us()
+        self.last_state = 0
+        self.last_stats = 0
+        self.event_seq = 0
+        self.events = []
+        self.batch = []
+        self.batch_no = 0
+        self.batch_first = None
+        self.overflow = 0
+        self.recent = []  # last laser frames (index, tick, r) for probe events
+        self.post_trigger = None
+        self.stats = {"loop_sum": 0, "loop_n": 0, "loop_max": 0, "irq_max": 0, "gc_max": 0, "underruns": 0,
+                      "tx_dropped": 0}
+        self.running = True
+
+    # ---------------------------------------------------------------- commands
+    def handle(self, msg):
+        name = msg.name
+        if name == "heartbeat":
+            self.link.send("heartbeat_reply", {"nonce": msg.nonce, "tick": self.board.ticks_us() & 0xFFFFFFFF})
+            return 0
+        if name == "clock_query":
+            self.link.send("clock", {"token": msg.token, "tick": self.board.ticks_us() & 0xFFFFFFFF})
+            return 0
+        if name == "estop":
+            self.stop_all(DONE_FAULT)
+            self.estop = True
+            self.latch(FAULT_ESTOP, msg.reason, "e-stop from host")
+            return 0
+        if name == "stop":
+            self.stop_all(DONE_STOPPED)
+            return 0
+        if name == "clear_fault":
+            if msg.code in (0, self.fault):
+                self.fault = 0
+                self.estop = False
+            return 0
+        if name == "configure":
+            return self.configure(msg)
+        if name == "resend_events":
+            for ev in self.events:
+                if ((ev[1]["event_seq"] - msg.from_event) & 0xFFFF) < 0x8000:
+                    self.link.send(ev[0], ev[1])
+            return 0
+        if self.fault:
+            return 6
+        if not self.configured:
+            return 11
+        if name == "segment":
+            return self.queue_segment(msg)
+        if name == "arm_probe":
+            self.armed_until = self.board.ticks_us() + msg.expiry_ms * 1000
+            self.triggered = None
+            return 0
+        if name == "extend_probe":
+            if self.armed_until is None:
+                return 9
+            self.armed_until = self.board.ticks_us() + msg.expiry_ms * 1000
+            return 0
+        if name == "jog":
+            return self.start_jog(msg)
+        if name == "home":
+            if self.motion.moving():
+                return 8
+            self.homing = [msg.axes, msg.speed, self.board.ticks_us()]
+            return 0
+        return 1
+
+    def configure(self, msg):
+        for axis in range(3):
+            lo, hi = msg.travel_min[axis], msg.travel_max[axis]
+            if not (self.board.travel_min[axis] <= lo < hi <= self.board.travel_max[axis]):
+                return 5
+            if msg.speed_max[axis] <= 0 or msg.speed_max[axis] > self.board.speed_max[axis] or msg.accel_max[axis] <= 0:
+                return 3
+        if not (0 < msg.laser_batch <= 70) or msg.deadman_ms == 0:
+            return 3
+        self.limits = Limits(msg.travel_min, msg.travel_max, msg.speed_max, msg.accel_max)
+        self.deadman_us = msg.deadman_ms * 1000
+        self.state_period_us = msg.state_period_ms * 1000
+        self.laser_batch = msg.laser_batch
+        self.configured = True
+        self.link.identity["config_crc"] = crc32(BY_NAME["configure"].encode(msg.fields)) & 0xFFFFFFFF
+        return 0
+
+    def queue_segment(self, msg):
+        now = self.board.ticks_us()
+        if msg.start_tick and ((msg.start_tick - now) & 0xFFFFFFFF) >= 0x80000000:
+            self.stats["underruns"] += 1
+            return 10
+        if msg.flags & SEGMENT_PROBE and self.armed_until is None:
+            return 9
+        start = self.extend(msg.start_tick, now) if msg.start_tick else 0
+        seg = Segment(msg.segment_id, start, msg.duration_us, msg.accel_us, msg.decel_us, msg.steps, msg.flags)
+        return self.motion.push(seg, self.board.step_positions(), self.limits)
+
+    def extend(self, tick32, now):
+        """A u32 tick from the host as this board's full tick (nearest to now)."""
+        d = (tick32 - now) & 0xFFFFFFFF
+        return now + (d - 0x100000000 if d >= 0x80000000 else d)
+
+    def start_jog(self, msg):
+        if self.motion.moving():
+            return 8
+        for axis in range(3):
+            if abs(msg.speed[axis]) > self.limits.speed_max[axis]:
+                return 3
+        self.jog = [list(msg.speed), self.board.ticks_us(), msg.duration_ms * 1000, self.board.step_positions()]
+        return 0
+
+    # ------------------------------------------------------------------ safety
+    def latch(self, code, detail, text):
+        if not self.fault:
+            self.fault = code
+        self.event("fault", {"code": code, "tick": self.board.ticks_us() & 0xFFFFFFFF, "detail": detail,
+                             "text": text})
+
+    def event(self, name, fields):
+        self.event_seq = (self.event_seq + 1) & 0xFFFF
+        fields["event_seq"] = self.event_seq
+        self.events.append((name, fields))
+        if len(self.events) > EVENT_RING:
+            self.events.pop(0)
+        self.link.send(name, fields)
+
+    def stop_all(self, reason):
+        seg = self.motion.current
+        moving = self.motion.moving() or self.jog is not None or self.homing is not None
+        self.motion.flush()
+        self.jog = None
+        self.homing = None
+        self.board.hold()
+        if moving:
+            self.event("move_done", {"segment_id": seg.id if seg else 0, "tick": self.board.ticks_us() & 0xFFFFFFFF,
+                                     "steps": self.board.step_positions(), "reason": reason})
+
+    # -------------------------------------------------------------------- loop
+    def tick(self, now):
+        board = self.board
+        data = board.serial_read()
+        if data and self.link.receive_data(data, self.handle):
+            self.last_rx = now
+        trig = board.probe_latch()
+        if trig is not None:
+            self.on_trigger(now, trig)
+        if self.armed_until is not None and now >= self.armed_until and self.triggered is None:
+            self.armed_until = None
+            if self.motion.current and self.motion.current.flags & SEGMENT_PROBE:
+                self.stop_all(DONE_EXPIRED)
+        moving = self.motion.moving() or self.jog is not None or self.homing is not None
+        if moving and now - self.last_rx > self.deadman_us:
+            self.stop_all(DONE_FAULT)
+            self.latch(FAULT_DEADMAN, (now - self.last_rx) // 1000, "dead-man timeout: host silent")
+        self.step_motion(now)
+        self.collect_lasers(now)
+        if self.state_period_us and now - self.last_state >= self.state_period_us:
+            self.last_state = now
+            self.send_state(now)
+        if now - self.last_stats >= 1000000:
+            self.last_stats = now
+            self.send_stats(now)
+        out = self.link.data_to_send()
+        if out:
+            if board.serial_room() >= len(out):
+                board.serial_write(out)
+            else:
+                self.stats["tx_dropped"] += 1
+
+    def step_motion(self, now):
+        board = self.board
+        if self.homing is not None:
+            self.step_homing(now)
+            return
+        if self.jog is not None:
+            speed, t0, dur, origin = self.jog
+            t = min(now - t0, dur)
+            target = [origin[i] + speed[i] * t // 1000000 for i in range(3)]
+            if any(not self.limits.travel_min[i] <= target[i] <= self.limits.travel_max[i] for i in range(3)):
+                self.stop_all(DONE_FAULT)
+                self.latch(FAULT_LIMIT, 0, "jog reached a soft limit")
+                return
+            board.set_steps(target)
+            if t >= dur:
+                self.jog = None
+                self.event("move_done", {"segment_id": 0, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
+                                         "reason": DONE_COMPLETE})
+            return
+        target, done = self.motion.update(now, board.step_positions())
+        if target is not None:
+            board.set_steps(target)
+        if done is not None:
+            self.event("move_done", {"segment_id": done.id, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
+                                     "reason": DONE_COMPLETE})
+
+    def step_homing(self, now):
+        axes, speed, last = self.homing
+        self.homing[2] = now
+        board = self.board
+        pos = board.step_positions()
+        target = list(pos)
+        left = 0
+        for axis in range(3):
+            if axes & (1 << axis) and not board.home_sensor(axis):
+                target[axis] = pos[axis] - max(1, speed * (now - last) // 1000000)
+                left += 1
+        if left:
+            board.set_steps(target)
+            return
+        for axis in range(3):
+            if axes & (1 << axis):
+                board.zero(axis)
+                self.homed |= 1 << axis
+        self.homing = None
+        self.event("move_done", {"segment_id": 0, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
+                                 "reason": DONE_COMPLETE})
+
+    def on_trigger(self, now, trig):
+        tick, steps, frame = trig
+        self.stats["irq_max"] = max(self.stats["irq_max"], now - tick)
+        seg = self.motion.current
+        if self.armed_until is None or seg is None or not seg.flags & SEGMENT_PROBE:
+            self.stop_all(DONE_FAULT)
+            self.latch(FAULT_PROBE, frame, "probe trigger outside an armed move")
+            return
+        self.stop_all(DONE_PROBE)
+        self.armed_until = None
+        self.triggered = (tick, now, steps, frame, seg.id)
+        self.post_trigger = frame + PROBE_WINDOW  # send once the frames after it have arrived
+
+    def collect_lasers(self, now):
+        for frame in self.board.laser_frames():
+            index, tick, raw = frame
+            self.recent.append(frame)
+            if len(self.recent) > 4 * PROBE_WINDOW:
+                self.recent.pop(0)
+            if not self.batch:
+                self.batch_first = (index, tick)
+            self.batch.extend(raw)
+            if len(self.batch) >= 3 * self.laser_batch:
+                self.send_batch()
+        if self.post_trigger is not None and self.recent and self.recent[-1][0] >= self.post_trigger:
+            self.send_probe_event()
+
+    def send_batch(self):
+        index, tick = self.batch_first
+        self.link.send("laser_batch", {"batch": self.batch_no, "first_tick": tick & 0xFFFFFFFF, "first_frame": index,
+                                       "period_us": self.board.laser_period_us, "overflow": self.overflow,
+                                       "samples": self.batch})
+        self.batch_no = (self.batch_no + 1) & 0xFFFFFFFF
+        self.batch = []
+        self.overflow = 0
+
+    def send_probe_event(self):
+        tick, latch, steps, frame, seg_id = self.triggered
+        frames = [f for f in self.recent if frame - PROBE_WINDOW < f[0] <= frame + PROBE_WINDOW]
+        samples = []
+        for f in frames:
+            samples.extend(f[2])
+        first = frames[0] if frames else (frame, tick, ())
+        self.event("probe_event", {"trigger_tick": tick & 0xFFFFFFFF, "latch_tick": latch & 0xFFFFFFFF,
+                                   "steps": steps, "segment_id": seg_id, "frame": first[0],
+                                   "before": sum(1 for f in frames if f[0] <= frame),
+                                   "frame_tick": first[1] & 0xFFFFFFFF, "samples": samples})
+        self.post_trigger = None
+
+    def flags(self):
+        f = 0
+        if self.motion.moving() or self.jog is not None:
+            f |= STATE_MOVING
+        if self.armed_until is not None:
+            f |= STATE_ARMED
+        if self.triggered is not None:
+            f |= STATE_TRIGGERED
+        if self.fault:
+            f |= STATE_FAULT
+        if self.estop:
+            f |= STATE_ESTOP
+        if self.homing is not None:
+            f |= STATE_HOMING
+        if self.configured:
+            f |= STATE_CONFIGURED
+        return f | (self.homed * STATE_HOMED_A)
+
+    def send_state(self, now):
+        seg = self.motion.current
+        self.link.send("state", {"tick": now & 0xFFFFFFFF, "steps": self.board.step_positions(),
+                                 "flags": self.flags(), "queue": self.motion.depth(),
+                                 "segment_id": seg.id if seg else self.motion.last_id, "event_seq": self.event_seq})
+
+    def send_stats(self, now):
+        s, st = self.stats, self.link.all_stats()
+        rejects = (st["bad_stuffing"] + st["short"] + st["bad_crc"] + st["bad_version"] + st["unknown_id"]
+                   + st["bad_payload"] + st["wrong_direction"] + st["oversize"])
+        cap = 65535
+        self.link.send("stats", {
+            "tick": now & 0xFFFFFFFF, "loop_avg_us": min(s["loop_sum"] // max(s["loop_n"], 1), cap),
+            "loop_max_us": min(s["loop_max"], cap), "irq_latency_max_us": min(s["irq_max"], cap),
+            "gc_max_us": min(s["gc_max"], cap), "underruns": s["underruns"] & cap, "queue": self.motion.depth(),
+            "rx_frames": st["rx_frames"] & 0xFFFFFFFF, "rx_errors": rejects & cap, "duplicates": st["duplicates"] & cap,
+            "out_of_order": st["out_of_order"] & cap, "tx_frames": st["tx_frames"] & 0xFFFFFFFF,
+            "tx_dropped": s["tx_dropped"] & cap})
+        s["loop_sum"] = s["loop_n"] = s["loop_max"] = 0
+
+    def run(self):
+        """The loop: one tick every LOOP_US of board time, GC in the slack so it never lands mid-tick."""
+        board = self.board
+        gc.disable()
+        next_tick = board.ticks_us()
+        while self.running:
+            now = board.ticks_us()
+            t0 = time.ticks_us()
+            self.tick(now)
+            took = time.ticks_diff(time.ticks_us(), t0)
+            s = self.stats
+            s["loop_sum"] += took
+            s["loop_n"] += 1
+            if took > s["loop_max"]:
+                s["loop_max"] = took
+            g0 = time.ticks_us()
+            gc.collect()
+            g = time.ticks_diff(time.ticks_us(), g0)
+            if g > s["gc_max"]:
+                s["gc_max"] = g
+            next_tick += LOOP_US
+            board.sleep_until(next_tick)

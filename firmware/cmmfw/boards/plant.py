@@ -1,0 +1,216 @@
+# The simulated machine under the sim board: the only physics below the host.
+#
+# Written on purpose without the host's kinematics, so that each checks the other: its own
+# Newton on the cosine-rule equations for the leg lengths and its own trilateration.
+# Motors: step counts -> carriage height with scale error, backlash and a smooth position
+# error; lasers: true leg lengths -> raw 14-bit codes with noise, resolution, linearity,
+# pipeline lag, range limits and error codes; probe: contact with workpieces after
+# pre-travel, with its overtravel limit.
+
+import math
+
+ERROR_CODE = 16371  # ILD 13xx: no valid target (out of range)
+
+
+def sub(a, b):
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def scale(a, k):
+    return [a[0] * k, a[1] * k, a[2] * k]
+
+
+def add(a, b):
+    return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+
+
+def unit(a):
+    return scale(a, 1.0 / math.sqrt(dot(a, a)))
+
+
+class Noise:
+    """xorshift32 and Box–Muller: MicroPython's random has no gauss() and no generator objects."""
+
+    def __init__(self, seed):
+        self.x = (seed * 2654435761) & 0xFFFFFFFF or 1
+
+    def uniform(self):
+        x = self.x
+        x ^= (x << 13) & 0xFFFFFFFF
+        x ^= x >> 17
+        x ^= (x << 5) & 0xFFFFFFFF
+        self.x = x
+        return (x + 0.5) / 4294967296.0
+
+    def gauss(self, mu, sigma):
+        return mu + sigma * math.sqrt(-2.0 * math.log(self.uniform())) * math.cos(2 * math.pi * self.uniform())
+
+
+class Workpiece:
+    """Signed clearance (mm) of the stylus ball centre from the surface, minus the ball radius."""
+
+    def __init__(self, spec):
+        self.kind = spec["kind"]
+        self.spec = spec
+
+    def clearance(self, P, ball_r):
+        s = self.spec
+        if self.kind == "sphere":
+            return math.sqrt(dot(sub(P, s["centre"]), sub(P, s["centre"]))) - s["radius"] - ball_r
+        if self.kind == "plane":
+            return dot(sub(P, s["point"]), unit(s["normal"])) - ball_r
+        if self.kind == "block":  # axis-aligned box [lo, hi]
+            lo, hi = s["lo"], s["hi"]
+            d = [max(lo[k] - P[k], 0.0, P[k] - hi[k]) for k in range(3)]
+            outside = math.sqrt(dot(d, d))
+            if outside > 0:
+                return outside - ball_r
+            return -min(min(P[k] - lo[k], hi[k] - P[k]) for k in range(3)) - ball_r
+        if self.kind == "ring":  # inner cylinder, vertical axis, between z0 and z1
+            c = s["centre"]
+            if not s["z0"] <= P[2] <= s["z1"]:
+                return 1e9
+            r = math.sqrt((P[0] - c[0]) ** 2 + (P[1] - c[1]) ** 2)
+            return s["radius"] - r - ball_r
+        raise ValueError("unknown workpiece kind %s" % self.kind)
+
+
+class Plant:
+    def __init__(self, cfg, seed=1):
+        m = cfg["machine"]
+        self.origin, self.slope = m["origin"], m["slope"]
+        self.cos_beta = [math.cos(b) for b in m["beta"]]
+        self.dead = m["dead_distance"]
+        self.home, self.microstep = m["home"], m["microstep"]
+        self.motor_scale = m.get("motor_scale", [1.0, 1.0, 1.0])
+        self.backlash = m.get("backlash", [0.0, 0.0, 0.0])
+        self.position_error = m.get("position_error", [0.0, 0.0, 0.0])  # amplitude, mm, over the travel
+        # where the carriages stand at power-up, above home (mm): step counts start at 0 there and mean
+        # nothing absolute until homing finds the home sensor
+        self.power_up = list(m.get("power_up", [0.0, 0.0, 0.0]))
+        las = cfg["laser"]
+        self.range, self.noise, self.lin = las["range"], las["noise"], las["linearity"]
+        self.lag = las["lag_frames"]
+        p = cfg["probe"]
+        self.ball_r, self.pretravel, self.overtravel = p["ball_diameter"] / 2, p["pretravel"], p["overtravel"]
+        self.workpieces = [Workpiece(w) for w in cfg.get("workpieces", [])]
+        self.rng = Noise(seed)
+        self.steps = [0, 0, 0]
+        self.last_dir = [1, 1, 1]
+        self.l = None
+        self.history = []  # recent true leg lengths, for the lasers' pipeline lag
+        self.update()
+
+    # motors -----------------------------------------------------------------
+    def carriage(self, axis):
+        """True pivot height (mm) from the step count: scale error, backlash, position error."""
+        nominal = self.steps[axis] * self.microstep
+        z = self.home + self.power_up[axis] + nominal * self.motor_scale[axis]
+        z -= self.last_dir[axis] * self.backlash[axis] / 2
+        return z + self.position_error[axis] * math.sin((z - self.home) / 300.0 * math.pi)
+
+    def at_home(self, axis):
+        """The magnetic home sensor: the carriage at or below the home height."""
+        return self.carriage(axis) <= self.home
+
+    def zero(self, axis):
+        """Homing found the sensor: the carriage is at home, its step count becomes 0."""
+        self.power_up[axis] += self.steps[axis] * self.microstep * self.motor_scale[axis]
+        self.steps[axis] = 0
+        self.update()
+
+    def move(self, targets):
+        for axis in range(3):
+            d = targets[axis] - self.steps[axis]
+            if d:
+                self.last_dir[axis] = 1 if d > 0 else -1
+                self.steps[axis] = targets[axis]
+        self.update()
+
+    # the rigid tetrahedron ---------------------------------------------------
+    def pivots(self):
+        out = []
+        for i in range(3):
+            z = self.carriage(i)
+            o, s = self.origin[i], self.slope[i]
+            out.append([o[0] + s[0] * z, o[1] + s[1] * z, z])
+        return out
+
+    def legs(self, p):
+        """Leg lengths by Newton on |p_i - p_j|^2 = l_i^2 + l_j^2 - 2 l_i l_j cos b_ij, warm-started."""
+        D2 = [dot(sub(p[i], p[(i + 1) % 3]), sub(p[i], p[(i + 1) % 3])) for i in range(3)]
+        c = self.cos_beta
+        l = list(self.l) if self.l else [math.sqrt(sum(D2) / 3 / (2 - 2 * c[0]))] * 3
+        for _ in range(50):
+            f = [l[i] ** 2 + l[(i + 1) % 3] ** 2 - 2 * l[i] * l[(i + 1) % 3] * c[i] - D2[i] for i in range(3)]
+            a = [2 * (l[i] - l[(i + 1) % 3] * c[i]) for i in range(3)]
+            b = [2 * (l[(i + 1) % 3] - l[i] * c[i]) for i in range(3)]
+            # J = [[a0, b0, 0], [0, a1, b1], [b2, 0, a2]]: eliminate by hand
+            det = a[0] * a[1] * a[2] + b[0] * b[1] * b[2]
+            d0 = (f[0] * a[1] * a[2] - b[0] * (f[1] * a[2] - b[1] * f[2])) / det
+            d1 = (f[1] - b[1] * ((f[2] - b[2] * d0) / a[2])) / a[1]
+            d2 = (f[2] - b[2] * d0) / a[2]
+            l = [l[0] - d0, l[1] - d1, l[2] - d2]
+            if max(abs(d0), abs(d1), abs(d2)) < 1e-11:
+                break
+        return l
+
+    def tip(self, p, l):
+        """The vertex below the pivots: intersection of three spheres by vector algebra."""
+        n = cross(sub(p[1], p[0]), sub(p[2], p[0]))
+        if n[2] > 0:
+            n = scale(n, -1.0)
+        # the point of the pivot plane equidistant in the power sense, then down along n
+        nn = dot(n, n)
+        k = [dot(p[i], p[i]) - l[i] ** 2 for i in range(3)]
+        # solve 2 (p1-p0).x = k1-k0, 2 (p2-p0).x = k2-k0, n.x = n.p0 for the foot point x
+        r1, r2 = scale(sub(p[1], p[0]), 2.0), scale(sub(p[2], p[0]), 2.0)
+        rhs = [k[1] - k[0], k[2] - k[0], dot(n, p[0])]
+        rows = [r1, r2, n]
+        det = dot(rows[0], cross(rows[1], rows[2]))
+        x = scale(add(add(scale(cross(rows[1], rows[2]), rhs[0]), scale(cross(rows[2], rows[0]), rhs[1])),
+                      scale(cross(rows[0], rows[1]), rhs[2])), 1.0 / det)
+        h2 = l[0] ** 2 - dot(sub(x, p[0]), sub(x, p[0]))
+        return add(x, scale(n, math.sqrt(max(h2, 0.0)) / math.sqrt(nn)))
+
+    def update(self):
+        p = self.pivots()
+        self.l = self.legs(p)
+        self.P = self.tip(p, self.l)
+        self.p = p
+        self.history.append(list(self.l))
+        if len(self.history) > 64:
+            self.history.pop(0)
+
+    # lasers -----------------------------------------------------------------
+    def laser_codes(self):
+        """Raw codes of the three lasers for one frame, from the lengths `lag` frames ago."""
+        l = self.history[-1 - min(self.lag, len(self.history) - 1)]
+        out = []
+        for i in range(3):
+            r = l[i] - self.dead[i]
+            r += self.lin * math.sin(2 * math.pi * r / self.range) + self.rng.gauss(0.0, self.noise)
+            if not 0.0 <= r <= self.range:
+                out.append(ERROR_CODE)
+                continue
+            out.append(int((r / self.range + 0.01) / 1.02 * 16368 + 0.5))
+        return out
+
+    # probe --------------------------------------------------------------------
+    def penetration(self):
+        """How far (mm) the ball is past first contact with the nearest workpiece (< 0: clear)."""
+        best = -1e9
+        for w in self.workpieces:
+            best = max(best, -w.clearance(self.P, self.ball_r))
+        return best
+
+    def triggered(self):
+        return self.penetration() >= self.pretravel

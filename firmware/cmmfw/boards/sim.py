@@ -1,0 +1,172 @@
+# The sim board: the controller under the MicroPython unix port, on a simulated machine.
+#
+# Serial: the process's stdin/stdout, which the launcher connects to a pty and relays to
+# socket://127.0.0.1:PORT, so the host, pyserial and mpremote talk to it as to a USB board.
+# Like a USB CDC driver, the serial reader turns a received 0x03 into KeyboardInterrupt, so
+# mpremote can always interrupt the controller into the REPL. Time runs at `time_scale`
+# times real time. Ground truth (the true tip, for tests only) is served as JSON lines on
+# 127.0.0.1:truth_port.
+
+import json
+import select
+import socket
+import sys
+import time
+
+from .plant import Plant
+
+CHUNK = 512
+
+
+class SimBoard:
+    name = "sim"
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        m = cfg["machine"]
+        self.scale = float(cfg.get("time_scale", 1.0))
+        self.plant = Plant(cfg, cfg.get("seed", 1))
+        self.step_fm = [int(round(m["microstep"] * 1e12))] * 3
+        self.travel_mm = (m["travel_min"], m["travel_max"])
+        self.speed_max = [int(m["max_speed"] / m["microstep"])] * 3
+        self.accel_max = [int(m.get("max_accel", 20.0) / m["microstep"])] * 3
+        self.laser_period_us = int(cfg["laser"]["period_us"])
+        self.t0 = time.ticks_us()
+        self.elapsed = 0  # real us, accumulated across ticks_us wraps
+        self.last_raw = self.t0
+        self.next_frame_tick = 0
+        self.frame = 0
+        self.latched = None
+        self.last_tick = 0
+        self.last_pen = self.plant.penetration()
+        self.max_penetration = self.last_pen
+        self.poll = select.poll()
+        self.poll.register(sys.stdin.buffer, select.POLLIN)
+        self.stdin, self.stdout = sys.stdin.buffer, sys.stdout.buffer
+        self.truth = None
+        self.truth_clients = []
+        port = cfg.get("truth_port")
+        if port:
+            s = socket.socket()
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(socket.getaddrinfo("127.0.0.1", port)[0][-1])
+            s.listen(2)
+            s.setblocking(False)
+            self.truth = s
+
+    def _travel(self, end):
+        """Hard travel limit in steps from where the step count is zero now (moves with homing)."""
+        p, out = self.plant, []
+        for axis in range(3):
+            zero_at = p.home + p.power_up[axis]
+            out.append(int((self.travel_mm[end] - zero_at) / (p.microstep * p.motor_scale[axis])))
+        return out
+
+    @property
+    def travel_min(self):
+        return self._travel(0)
+
+    @property
+    def travel_max(self):
+        return self._travel(1)
+
+    # time --------------------------------------------------------------------
+    def ticks_us(self):
+        raw = time.ticks_us()
+        self.elapsed += time.ticks_diff(raw, self.last_raw)
+        self.last_raw = raw
+        return int(self.elapsed * self.scale)
+
+    def sleep_until(self, tick):
+        self.serve_truth()
+        wait = (tick - self.ticks_us()) / self.scale
+        if wait > 0:
+            time.sleep_us(int(wait))
+
+    # serial ------------------------------------------------------------------
+    def serial_read(self):
+        out = bytearray()
+        while len(out) < CHUNK and self.poll.poll(0):
+            b = self.stdin.read(1)
+            if not b:
+                raise SystemExit  # the relay went away: like unplugging the board
+            if b[0] == 3:
+                raise KeyboardInterrupt  # what a USB CDC driver does with Ctrl-C
+            out.extend(b)
+        return bytes(out)
+
+    def serial_write(self, data):
+        self.stdout.write(data)
+
+    def serial_room(self):
+        return 65536
+
+    # motors ------------------------------------------------------------------
+    def step_positions(self):
+        return list(self.plant.steps)
+
+    def set_steps(self, targets):
+        before, now = self.last_pen, None
+        self.plant.move(targets)
+        pen = self.plant.penetration()
+        if pen > self.max_penetration:
+            self.max_penetration = pen
+        now = self.ticks_us()
+        if self.latched is None and pen >= self.plant.pretravel > before:
+            # the trigger edge happened inside this tick: the IRQ stamps the crossing itself
+            f = (self.plant.pretravel - before) / (pen - before)
+            tick = self.last_tick + int((now - self.last_tick) * f)
+            self.latched = (tick, list(targets), self.frame - 1)
+        self.last_pen, self.last_tick = pen, now
+
+    def hold(self):
+        pass  # steps are applied at once here: nothing in flight to abort
+
+    def zero(self, axis):
+        self.plant.zero(axis)
+
+    def home_sensor(self, axis):
+        return self.plant.at_home(axis)
+
+    def probe_latch(self):
+        out, self.latched = self.latched, None
+        return out
+
+    # lasers ------------------------------------------------------------------
+    def laser_frames(self):
+        now = self.ticks_us()
+        out = []
+        while self.next_frame_tick <= now:
+            out.append((self.frame, self.next_frame_tick, self.plant.laser_codes()))
+            self.frame += 1
+            self.next_frame_tick += self.laser_period_us
+        return out
+
+    # ground truth ---------------------------------------------------------------
+    def serve_truth(self):
+        if self.truth is None:
+            return
+        try:
+            c, _ = self.truth.accept()
+            c.setblocking(False)
+            self.truth_clients.append(c)
+        except OSError:
+            pass
+        for c in list(self.truth_clients):
+            try:
+                line = c.recv(64)
+            except OSError:
+                continue
+            if not line:
+                self.truth_clients.remove(c)
+                c.close()
+                continue
+            p = self.plant
+            c.send(json.dumps({"tick": self.ticks_us(), "tip": p.P, "legs": p.l, "pivots": p.p, "steps": p.steps,
+                               "penetration": p.penetration(), "max_penetration": self.max_penetration,
+                               "frame": self.frame}).encode() + b"\n")
+
+
+def load():
+    with open("sim.json") as f:
+        return SimBoard(json.load(f))

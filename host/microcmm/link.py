@@ -1,0 +1,137 @@
+"""The host's end of the serial link: any pyserial URL, the handshake, commands and streams.
+
+A thin I/O shell around the sans-IO ``cmmwire.HostLink``: it owns the port, keeps the
+controller's dead-man timer fed with heartbeats, and hands received messages to the caller.
+Synchronous and single-threaded; the daemon runs it on its own thread.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import serial
+
+import cmmwire
+
+from .errors import MicroCMMError
+
+HEARTBEAT_S = 0.05
+IDENTIFY_S = 0.1
+
+
+class LinkError(MicroCMMError, ConnectionError):
+    """The controller cannot be reached, refused the handshake, or went silent."""
+
+
+class Link:
+    """``with Link(url) as link: link.command("configure", ...)``."""
+
+    def __init__(self, url: str, timeout: float = 5.0, heartbeat: bool = True):
+        self.url, self.timeout, self.heartbeat = url, timeout, heartbeat
+        self.port = None
+        self.proto = None
+        self.inbox: list = []
+        self.results: dict[int, int] = {}
+        self.t0 = time.monotonic()
+        self._last_beat = 0.0
+        self._nonce = 0
+
+    def now_us(self) -> int:
+        return int((time.monotonic() - self.t0) * 1e6)
+
+    def open(self) -> Link:
+        try:
+            self.port = serial.serial_for_url(self.url, timeout=0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise LinkError(f"{self.url}: cannot open: {exc}") from exc
+        self.proto = cmmwire.HostLink(session=int.from_bytes(os.urandom(2), "little"))
+        deadline, last = time.monotonic() + self.timeout, -1.0
+        while self.proto.identity is None:
+            if time.monotonic() > deadline:
+                why = self.proto.handshake_error() or "no answer"
+                raise LinkError(f"{self.url}: handshake failed: {why}")
+            if self.proto.error:
+                raise LinkError(f"{self.url}: handshake refused: {self.proto.error}")
+            if time.monotonic() - last > IDENTIFY_S:
+                self.proto.connect()
+                last = time.monotonic()
+            self.poll(0.01)
+        self.inbox = [m for m in self.inbox if m.name != "identity"]
+        return self
+
+    @property
+    def identity(self):
+        return self.proto.identity
+
+    def poll(self, wait: float = 0.0) -> list:
+        """Exchange bytes once (after sleeping ``wait`` s); new messages are appended to ``inbox``."""
+        if wait:
+            time.sleep(wait)
+        now = time.monotonic()
+        if self.heartbeat and self.proto.identity is not None and now - self._last_beat > HEARTBEAT_S:
+            self._nonce = (self._nonce + 1) & 0xFFFF
+            self.proto.datagram("heartbeat", nonce=self._nonce)
+            self._last_beat = now
+        try:
+            out = self.proto.data_to_send(self.now_us())
+            if out:
+                self.port.write(out)
+            data = self.port.read(65536)
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.url}: link lost: {exc}") from exc
+        msgs = self.proto.receive_data(data, self.now_us()) if data else []
+        self.inbox.extend(m for m in msgs if m.name != "heartbeat_reply")
+        for seq, code in self.proto.results():
+            self.results[seq] = code
+        if self.proto.sender.failed:
+            raise LinkError(f"{self.url}: controller stopped acknowledging commands")
+        return msgs
+
+    def send(self, name: str, **fields) -> int:
+        """Queue a command; returns its sequence number."""
+        return self.proto.command(name, **fields)
+
+    def command(self, name: str, timeout: float | None = None, **fields) -> int:
+        """Send a command and wait for its result code (0 = accepted; see cmmwire.ERRORS)."""
+        seq = self.send(name, **fields)
+        deadline = time.monotonic() + (timeout or self.timeout)
+        while seq not in self.results:
+            if time.monotonic() > deadline:
+                raise LinkError(f"{self.url}: no acknowledgement of {name}")
+            self.poll(0.002)
+        return self.results.pop(seq)
+
+    def wait_for(self, name: str, timeout: float | None = None, where=None):
+        """The first message called ``name`` (matching ``where(msg)``) from the inbox, waiting for it."""
+        deadline = time.monotonic() + (timeout or self.timeout)
+        while True:
+            for k, m in enumerate(self.inbox):
+                if m.name == name and (where is None or where(m)):
+                    return self.inbox.pop(k)
+            if time.monotonic() > deadline:
+                raise LinkError(f"{self.url}: no {name} within {timeout or self.timeout:g} s")
+            self.poll(0.002)
+
+    def fresh(self, name: str, timeout: float | None = None):
+        """The next ``name`` message sent after this call (older ones in the inbox are dropped)."""
+        self.poll()
+        self.drain(name)
+        return self.wait_for(name, timeout)
+
+    def drain(self, name: str | None = None) -> list:
+        """Remove and return the inbox messages called ``name`` (all with None)."""
+        out = [m for m in self.inbox if name is None or m.name == name]
+        self.inbox = [m for m in self.inbox if not (name is None or m.name == name)]
+        return out
+
+    def close(self) -> None:
+        if self.port is not None:
+            self.port.close()
+            self.port = None
+
+    def __enter__(self) -> Link:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()

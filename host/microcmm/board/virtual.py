@@ -38,6 +38,13 @@ def micropython() -> str:
     return found
 
 
+# what a board does at power-up: run main.py if it has one, then (on exit or Ctrl-C) the REPL
+BOOT = """import os
+if "main.py" in os.listdir():
+    import main
+"""
+
+
 def firmware_files() -> list[tuple[Path, str]]:
     """(source, path on the board) of everything the controller needs on its flash."""
     out = [(FIRMWARE / "main.py", "main.py")]
@@ -99,6 +106,7 @@ class VirtualBoard:
                 (self.flash / dst).parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(src, self.flash / dst)
         (self.flash / "sim.json").write_text(json.dumps(self.config))
+        (self.flash / "boot.py").write_text(BOOT)
         self.master, slave = pty.openpty()
         tty.setraw(slave)
         self.slave = slave
@@ -114,10 +122,12 @@ class VirtualBoard:
     def _boot(self):
         self.boots += 1
         with open(self.log, "ab") as log:
-            self.proc = subprocess.Popen([micropython(), "-i", "main.py"], cwd=self.flash, stdin=self.slave,
+            self.proc = subprocess.Popen([micropython(), "-i", "boot.py"], cwd=self.flash, stdin=self.slave,
                                          stdout=self.slave, stderr=log, close_fds=True)
 
     def _wait_truth(self, timeout=15.0):
+        if not (self.flash / "main.py").exists():
+            return  # a blank board: only its REPL answers, until it is flashed
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             try:

@@ -11,9 +11,9 @@ import json
 import sys
 
 from ..errors import MicroCMMError
-from . import calibrate, errors, kinematics, proto, workspace
+from . import board, calibrate, errors, kinematics, proto, workspace
 
-GROUPS = (kinematics, workspace, errors, calibrate, proto)
+GROUPS = (kinematics, workspace, errors, calibrate, board, proto)
 
 
 def main(argv=None) -> int:
@@ -31,6 +31,8 @@ def main(argv=None) -> int:
         else:
             print(f"error: {exc}", file=sys.stderr)
         return 2
+    if result is None:  # long-running commands (a board, a daemon) print as they go
+        return 0
     if getattr(args, "json", False):
         print(json.dumps(result, indent=2))
     else:

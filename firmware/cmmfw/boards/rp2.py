@@ -1,0 +1,155 @@
+# The Raspberry Pi Pico board (RP2040).
+#
+# Steps: one PIO state machine per motor turns (count, half-period) words into pulses, so
+# Python is never in the step path: each 1 ms tick the controller's target becomes one word
+# per motor, spread evenly over the next tick. Direction pins are set before the word goes.
+# Lasers: the ILD 1302's 4-20 mA outputs through shunts on the three ADC inputs (GPIO 26-28),
+# sampled at the laser rate in the tick and scaled to the sensors' 14-bit code space (the
+# RS422 digital output needs three UARTs, one more than the RP2040 has).
+# Probe: a hard Pin IRQ on the TP8's trigger output latches (tick, steps, laser frame) into
+# preallocated storage; the loop reports it. Home sensors: one input per motor (low = home).
+# Serial: the USB CDC REPL port, read without blocking; a received 0x03 interrupts into the
+# REPL, which no frame can contain. Configuration: board.json on the flash.
+
+import json
+import select
+import sys
+import time
+
+import machine
+import rp2
+
+SYS_HZ = 125_000_000
+PIO_HZ = 2_000_000  # 0.5 us per PIO cycle
+
+
+@rp2.asm_pio(set_init=rp2.PIO.OUT_LOW, out_shiftdir=rp2.PIO.SHIFT_RIGHT)
+def stepper():
+    # word: bits 0-15 pulses - 1, bits 16-31 half-period in PIO cycles - 2
+    label("idle")
+    pull(block)  # noqa: F821 (names of the PIO assembler)
+    out(x, 16)  # noqa: F821
+    out(isr, 16)  # noqa: F821
+    label("pulse")
+    set(pins, 1)  # noqa: F821
+    mov(y, isr)  # noqa: F821
+    label("high")
+    jmp(y_dec, "high")  # noqa: F821
+    set(pins, 0)  # noqa: F821
+    mov(y, isr)  # noqa: F821
+    label("low")
+    jmp(y_dec, "low")  # noqa: F821
+    jmp(x_dec, "pulse")  # noqa: F821
+    jmp("idle")  # noqa: F821
+
+
+class Rp2Board:
+    name = "rp2"
+
+    def __init__(self, cfg):
+        m = cfg["machine"]
+        self.step_fm = [int(round(m["microstep"] * 1e12))] * 3
+        self.travel_min = [0] * 3
+        self.travel_max = [int((m["travel_max"] - m["home"]) / m["microstep"])] * 3
+        self.speed_max = [int(m["max_speed"] / m["microstep"])] * 3
+        self.accel_max = [int(m.get("max_accel", 20.0) / m["microstep"])] * 3
+        self.laser_period_us = int(cfg.get("laser_period_us", 1333))
+        self.loop_us = int(cfg.get("loop_us", 1000))
+        pins = cfg["pins"]
+        self.dir = [machine.Pin(p, machine.Pin.OUT) for p in pins["dir"]]
+        self.sm = []
+        for k, p in enumerate(pins["step"]):
+            sm = rp2.StateMachine(k, stepper, freq=PIO_HZ, set_base=machine.Pin(p))
+            sm.active(1)
+            self.sm.append(sm)
+        self.home = [machine.Pin(p, machine.Pin.IN, machine.Pin.PULL_UP) for p in pins["home"]]
+        self.adc = [machine.ADC(ch) for ch in pins.get("adc", (0, 1, 2))]
+        self.positions = [0, 0, 0]
+        self.frame = 0
+        self.next_frame = 0
+        self.latch = [0, 0, 0, 0, 0]  # tick, steps a, b, c, frame: written by the IRQ, no allocation
+        self.latched = False
+        self.probe = machine.Pin(pins["probe"], machine.Pin.IN, machine.Pin.PULL_UP)
+        self.probe.irq(self._trigger, machine.Pin.IRQ_FALLING, hard=True)
+        self.elapsed, self.last_raw = 0, time.ticks_us()
+        self.poll = select.poll()
+        self.poll.register(sys.stdin, select.POLLIN)
+
+    def _trigger(self, pin):
+        if not self.latched:
+            lt = self.latch
+            lt[0] = self.ticks_us()
+            lt[1], lt[2], lt[3] = self.positions[0], self.positions[1], self.positions[2]
+            lt[4] = self.frame - 1
+            self.latched = True
+
+    def ticks_us(self):
+        raw = time.ticks_us()
+        self.elapsed += time.ticks_diff(raw, self.last_raw)
+        self.last_raw = raw
+        return self.elapsed
+
+    def sleep_until(self, tick):
+        wait = tick - self.ticks_us()
+        if wait > 0:
+            time.sleep_us(wait)
+
+    def serial_read(self):
+        out = bytearray()
+        while len(out) < 256 and self.poll.poll(0):
+            out.extend(sys.stdin.buffer.read(1))
+        return bytes(out)
+
+    def serial_write(self, data):
+        sys.stdout.buffer.write(data)
+
+    def serial_room(self):
+        return 4096  # a full CDC buffer blocks the write for up to 500 ms: the host reads continuously
+
+    def step_positions(self):
+        return list(self.positions)
+
+    def set_steps(self, targets):
+        for k in range(3):
+            d = targets[k] - self.positions[k]
+            if not d:
+                continue
+            self.dir[k].value(1 if d > 0 else 0)
+            n = abs(d)
+            half = max(PIO_HZ * self.loop_us // 1_000_000 // (2 * n) - 2, 1)
+            self.sm[k].put(((half & 0xFFFF) << 16) | ((n - 1) & 0xFFFF))
+            self.positions[k] = targets[k]
+
+    def hold(self):
+        for sm in self.sm:
+            sm.restart()  # drop the word in flight: the carriage stops within a tick's steps
+
+    def zero(self, axis):
+        self.positions[axis] = 0
+
+    def home_sensor(self, axis):
+        return self.home[axis].value() == 0
+
+    def probe_latch(self):
+        if not self.latched:
+            return None
+        lt = self.latch
+        out = (lt[0], [lt[1], lt[2], lt[3]], lt[4])
+        self.latched = False
+        return out
+
+    def laser_frames(self):
+        now = self.ticks_us()
+        out = []
+        while self.next_frame <= now:
+            # 4-20 mA over the 16-bit ADC reading -> the 14-bit code space of the digital output
+            codes = [max(0, min(16383, (a.read_u16() * 16383 // 65535 - 3277) * 16383 // 13106)) for a in self.adc]
+            out.append((self.frame, self.next_frame, codes))
+            self.frame += 1
+            self.next_frame += self.laser_period_us
+        return out
+
+
+def load():
+    with open("board.json") as f:
+        return Rp2Board(json.load(f))

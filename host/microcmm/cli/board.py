@@ -1,0 +1,58 @@
+"""``microcmm board sim`` (start a virtual board) and ``microcmm flash URL`` (deploy the firmware)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+
+from ..board import VirtualBoard, sim_config
+from ..board.flash import flash
+from ..machine import Machine
+from .output import console
+
+
+def register(sub) -> None:
+    from . import add_common
+
+    p = sub.add_parser("board", help="virtual boards")
+    bsub = p.add_subparsers(dest="board_command", required=True, metavar="KIND")
+    q = bsub.add_parser("sim", help="start a virtual board (the firmware on the unix port) and print its URL")
+    q.add_argument("--port", type=int, default=0, help="TCP port (default: a free one)")
+    q.add_argument("--time-scale", type=float, default=1.0, help="board time per real time (default 1)")
+    q.add_argument("--true-machine", help="machine file of the simulated machine (default: --machine)")
+    q.add_argument("--workpieces", help="JSON list of workpieces, e.g. "
+                   "'[{\"kind\": \"sphere\", \"centre\": [14.4, -217.7, -30], \"radius\": 10}]'")
+    q.add_argument("--blank", action="store_true", help="start with an empty flash (to try microcmm flash)")
+    add_common(q)
+    q.set_defaults(run=run_sim, render=None)
+
+    q = sub.add_parser("flash", help="deploy the firmware with mpremote to a board URL (/dev/ttyACM0, socket://…)")
+    q.add_argument("url")
+    q.add_argument("--no-restart", action="store_true")
+    add_common(q)
+    q.set_defaults(run=run_flash, render=render_flash)
+
+
+def run_sim(args) -> None:
+    m = Machine.load(args.true_machine or args.machine)
+    work = json.loads(args.workpieces) if args.workpieces else []
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with VirtualBoard(sim_config(m, workpieces=work, time_scale=args.time_scale), port=args.port,
+                      deploy=not args.blank) as board:
+        info = {"url": board.url, "flash": str(board.flash), "truth_port": board.config["truth_port"]}
+        print(json.dumps(info) if args.json else f"virtual board at {board.url} (flash {board.flash}); "
+              "Ctrl-C to stop", flush=True)
+        stop.wait()
+    return None
+
+
+def run_flash(args) -> dict:
+    return flash(args.url, restart=not args.no_restart)
+
+
+def render_flash(r: dict) -> None:
+    console().print(f"flashed {r['files']} files ({r['bytes']} bytes, {r['free_bytes']} free) to {r['url']}, "
+                    f"verified by SHA-256; protocol table {r['table_hash']}")

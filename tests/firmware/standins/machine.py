@@ -1,0 +1,32 @@
+# Stand-in for MicroPython's `machine` on the unix port: just enough of Pin and ADC to
+# import and exercise the rp2 board. Records what the board does; never touches hardware.
+class Pin:
+    OUT, IN, PULL_UP, IRQ_FALLING = 1, 0, 1, 2
+    pins = {}
+
+    def __init__(self, n, mode=0, pull=None):
+        self.n, self.mode, self.v, self.handler = n, mode, 1, None
+        Pin.pins[n] = self
+
+    def value(self, v=None):
+        if v is None:
+            return self.v
+        self.v = v
+
+    def irq(self, handler, trigger, hard=False):
+        self.handler = handler
+
+    def fire(self):
+        """Test hook: a falling edge on this pin."""
+        self.v = 0
+        if self.handler:
+            self.handler(self)
+
+
+class ADC:
+    def __init__(self, ch):
+        self.ch = ch
+        self.u16 = 32768
+
+    def read_u16(self):
+        return self.u16

@@ -212,6 +212,9 @@ class Controller:
             self.stop_all(DONE_FAULT)
             self.latch(FAULT_DEADMAN, (now - self.last_rx) // 1000, "dead-man timeout: host silent")
         self.step_motion(now)
+        trig = board.probe_latch()  # an edge during this tick's steps: stop before the next ones
+        if trig is not None:
+            self.on_trigger(now, trig)
         self.collect_lasers(now)
         if self.state_period_us and now - self.last_state >= self.state_period_us:
             self.last_state = now
@@ -276,6 +279,7 @@ class Controller:
 
     def on_trigger(self, now, trig):
         tick, steps, frame = trig
+        now = self.board.ticks_us()  # the instant the loop takes it over from the IRQ's latch
         self.stats["irq_max"] = max(self.stats["irq_max"], now - tick)
         seg = self.motion.current
         if self.armed_until is None or seg is None or not seg.flags & SEGMENT_PROBE:

@@ -77,7 +77,7 @@ def test_probe_trigger_latches_stops_and_reports(link, board):
     assert done.reason == DONE_PROBE
     ev = link.wait_for("probe_event", timeout=5)
     latency = (ev.latch_tick - ev.trigger_tick) & 0xFFFFFFFF
-    assert 0 <= latency <= 2000  # picked up by the loop in the tick of the contact, or the next
+    assert 0 <= latency <= 1100  # latched in the very tick whose steps made the contact
     per_tick = max(abs(d) for d in down) * 2000 // speed_us + 2  # steps in one tick at peak speed
     assert all(abs(done.steps[i] - ev.steps[i]) <= per_tick for i in range(3))  # stopped within a tick
     assert 1 <= ev.before <= 4 and len(ev.samples) % 3 == 0 and len(ev.samples) >= 15

@@ -106,12 +106,12 @@ class SimBoard:
         return list(self.plant.steps)
 
     def set_steps(self, targets):
-        before, now = self.last_pen, None
+        """Apply the tick's steps; a trigger edge on the way is stamped at its interpolated instant."""
+        before, now = self.last_pen, self.ticks_us()
         self.plant.move(targets)
         pen = self.plant.penetration()
         if pen > self.max_penetration:
             self.max_penetration = pen
-        now = self.ticks_us()
         if self.latched is None and pen >= self.plant.pretravel > before:
             # the trigger edge happened inside this tick: the IRQ stamps the crossing itself
             f = (self.plant.pretravel - before) / (pen - before)

@@ -25,22 +25,23 @@ PIO_HZ = 2_000_000  # 0.5 us per PIO cycle
 
 @rp2.asm_pio(set_init=rp2.PIO.OUT_LOW, out_shiftdir=rp2.PIO.SHIFT_RIGHT)
 def stepper():
-    # word: bits 0-15 pulses - 1, bits 16-31 half-period in PIO cycles - 2
+    # word: bits 0-15 pulses - 1, bits 16-31 half-period in PIO cycles - 2 (the instruction names
+    # are provided by the assembler while it runs this function)
     label("idle")
-    pull(block)  # noqa: F821 (names of the PIO assembler)
-    out(x, 16)  # noqa: F821
-    out(isr, 16)  # noqa: F821
+    pull(block)
+    out(x, 16)
+    out(isr, 16)
     label("pulse")
-    set(pins, 1)  # noqa: F821
-    mov(y, isr)  # noqa: F821
+    set(pins, 1)
+    mov(y, isr)
     label("high")
-    jmp(y_dec, "high")  # noqa: F821
-    set(pins, 0)  # noqa: F821
-    mov(y, isr)  # noqa: F821
+    jmp(y_dec, "high")
+    set(pins, 0)
+    mov(y, isr)
     label("low")
-    jmp(y_dec, "low")  # noqa: F821
-    jmp(x_dec, "pulse")  # noqa: F821
-    jmp("idle")  # noqa: F821
+    jmp(y_dec, "low")
+    jmp(x_dec, "pulse")
+    jmp("idle")
 
 
 class Rp2Board:

@@ -96,6 +96,8 @@ class Plant:
         # where the carriages stand at power-up, above home (mm): step counts start at 0 there and mean
         # nothing absolute until homing finds the home sensor
         self.power_up = list(m.get("power_up", [0.0, 0.0, 0.0]))
+        # spherical-joint run-out (mm): the pivot centre wanders with the joint's angle, repeatably
+        self.runout = m.get("runout", [0.0, 0.0, 0.0])
         las = cfg["laser"]
         self.range, self.noise, self.lin = las["range"], las["noise"], las["linearity"]
         self.lag = las["lag_frames"]
@@ -106,7 +108,7 @@ class Plant:
         self.steps = [0, 0, 0]
         self.last_dir = [1, 1, 1]
         self.l = None
-        self.history = []  # recent true leg lengths, for the lasers' pipeline lag
+        self.history = []  # true leg lengths at the last laser frames: the sensors' pipeline lag
         self.update()
 
     # motors -----------------------------------------------------------------
@@ -141,7 +143,12 @@ class Plant:
         for i in range(3):
             z = self.carriage(i)
             o, s = self.origin[i], self.slope[i]
-            out.append([o[0] + s[0] * z, o[1] + s[1] * z, z])
+            p = [o[0] + s[0] * z, o[1] + s[1] * z, z]
+            if self.runout[i] and self.l is not None and hasattr(self, "P"):
+                u = unit(sub(p, self.P))  # the leg's direction: the joint's orientation
+                a = self.runout[i]
+                p = [p[0] + a * math.sin(7 * u[0]), p[1] + a * math.sin(7 * u[1]), p[2] + a * math.cos(5 * u[0])]
+            out.append(p)
         return out
 
     def legs(self, p):
@@ -186,14 +193,14 @@ class Plant:
         self.l = self.legs(p)
         self.P = self.tip(p, self.l)
         self.p = p
-        self.history.append(list(self.l))
-        if len(self.history) > 64:
-            self.history.pop(0)
 
     # lasers -----------------------------------------------------------------
     def laser_codes(self):
         """Raw codes of the three lasers for one frame, from the lengths `lag` frames ago."""
-        l = self.history[-1 - min(self.lag, len(self.history) - 1)]
+        self.history.append(list(self.l))
+        if len(self.history) > self.lag + 1:
+            self.history.pop(0)
+        l = self.history[0]
         out = []
         for i in range(3):
             r = l[i] - self.dead[i]

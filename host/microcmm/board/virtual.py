@@ -56,17 +56,24 @@ def firmware_files() -> list[tuple[Path, str]]:
 
 
 def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None, laser_linearity=0.0,
-               lag_frames=4, motor_scale=(1.0, 1.0, 1.0), backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
-               max_accel=20.0, power_up=(0.0, 0.0, 0.0), truth_port=None) -> dict:
-    """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s)."""
+               lag_frames=4, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
+               runout=(0.0, 0.0, 0.0), max_accel=20.0, power_up=(0.0, 0.0, 0.0), truth_port=None) -> dict:
+    """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
+
+    The true machine's pivot paths, angles and dead distances are the plant's; its
+    ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
+    Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
+    ``{"kind": "block", "lo", "hi"}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"}`` (mm).
+    """
     m = machine
+    motor_scale = m.readings.motor_scale if motor_scale is None else motor_scale
     return {
         "machine": {"origin": m.origin.tolist(), "slope": m.slope.tolist(), "beta": m.beta.tolist(),
                     "dead_distance": m.dead_distance.tolist(), "home": m.motor.home,
                     "travel_min": m.motor.travel_min, "travel_max": m.motor.travel_max,
                     "microstep": m.motor.microstep, "max_speed": m.motor.max_speed, "max_accel": max_accel,
                     "motor_scale": list(motor_scale), "backlash": list(backlash),
-                    "position_error": list(position_error), "power_up": list(power_up)},
+                    "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout)},
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
                   "linearity": laser_linearity, "lag_frames": lag_frames, "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter, "pretravel": 1e-3, "overtravel": m.probe.overtravel_z},

@@ -1,0 +1,22 @@
+# The sim plant's own kinematics and workpieces, under the unix port (usage: micropython
+# plant_checks.py FIRMWARE CONFIG_JSON); prints JSON for the CPython test to compare.
+import json
+import sys
+
+sys.path.insert(0, sys.argv[1])
+from cmmfw.boards.plant import Plant, Workpiece  # noqa: E402
+
+with open(sys.argv[2]) as f:
+    cfg = json.load(f)
+plant = Plant(cfg)
+out = {"poses": []}
+for steps in ([0, 0, 0], [1511811, 1511811, 1511811], [1000000, 2000000, 500000], [2500000, 300000, 1800000]):
+    plant.move(steps)
+    out["poses"].append({"steps": steps, "tip": plant.P, "legs": plant.l, "codes": plant.laser_codes()})
+w = {"sphere": Workpiece({"kind": "sphere", "centre": [0, 0, 0], "radius": 10}),
+     "plane": Workpiece({"kind": "plane", "point": [0, 0, 5], "normal": [0, 0, 2]}),
+     "block": Workpiece({"kind": "block", "lo": [0, 0, 0], "hi": [10, 20, 30]}),
+     "ring": Workpiece({"kind": "ring", "centre": [0, 0, 0], "radius": 25, "z0": -5, "z1": 5})}
+pts = [[0, 0, 15], [3, 4, 12], [5, 10, 35], [5, 10, 15], [20, 0, 0], [0, 0, 10]]
+out["clearance"] = {k: [v.clearance(p, 2.0) for p in pts] for k, v in w.items()}
+print(json.dumps(out))

@@ -1,0 +1,57 @@
+"""The sim plant's physics against the host's independent kinematics, and its workpieces."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from microcmm import Machine
+from microcmm.board import sim_config
+from microcmm.board.virtual import FIRMWARE, micropython
+
+HERE = Path(__file__).resolve().parent
+
+
+def run_plant(tmp_path, **kw):
+    m = Machine.load()
+    cfg = sim_config(m, laser_noise=0.0, **kw)
+    (tmp_path / "cfg.json").write_text(json.dumps(cfg))
+    r = subprocess.run([micropython(), str(HERE / "mp" / "plant_checks.py"), str(FIRMWARE), str(tmp_path / "cfg.json")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return m, json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_plant_kinematics_agree_with_the_host(tmp_path):
+    m, out = run_plant(tmp_path, lag_frames=0)
+    for pose in out["poses"]:
+        z = m.motor.home + np.array(pose["steps"]) * m.motor.microstep
+        P, l = m.forward(z, check=False)
+        np.testing.assert_allclose(pose["tip"], P, atol=1e-9)  # two independent implementations
+        np.testing.assert_allclose(pose["legs"], l, atol=1e-9)
+        r = l - m.dead_distance
+        codes = np.array(pose["codes"])
+        inside = (r >= 0) & (r <= m.laser.range)
+        expect = np.round((r / m.laser.range + 0.01) / 1.02 * 16368)
+        assert np.all(codes[inside] == expect[inside])  # noise-free: the 14-bit code of the true reading
+        assert np.all(codes[~inside] == 16371)  # out of range: the sensor's error code
+
+
+def test_plant_motor_errors_move_the_tip(tmp_path):
+    m, out = run_plant(tmp_path, motor_scale=(1.001, 1.0, 1.0), backlash=(0.005, 0.0, 0.0))
+    z = m.motor.home + np.array(out["poses"][2]["steps"]) * m.motor.microstep
+    P, _ = m.forward(z, check=False)
+    assert 0.05 < np.linalg.norm(np.array(out["poses"][2]["tip"]) - P) < 2.0
+
+
+def test_workpiece_clearances(tmp_path):
+    _, out = run_plant(tmp_path)
+    c = out["clearance"]
+    np.testing.assert_allclose(c["sphere"][:2], [15 - 10 - 2, 13 - 10 - 2])
+    np.testing.assert_allclose(c["plane"][:2], [15 - 5 - 2, 12 - 5 - 2])
+    assert c["block"][2] == 5 - 2 and c["block"][3] < 0  # above the block; inside it
+    np.testing.assert_allclose(c["ring"][4], 25 - 20 - 2)
+    assert c["ring"][0] > 1e6  # above the ring's height: not in contact

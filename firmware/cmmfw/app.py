@@ -122,7 +122,7 @@ class Controller:
         if name == "home":
             if self.motion.moving():
                 return 8
-            self.homing = [msg.axes, msg.speed, self.board.ticks_us()]
+            self.homing = [msg.axes, msg.speed, self.board.ticks_us(), 0, None]
             return 0
         return 1
 
@@ -256,18 +256,35 @@ class Controller:
                                      "reason": DONE_COMPLETE})
 
     def step_homing(self, now):
-        axes, speed, last = self.homing
+        """Homing: fast onto the home sensor, back off, then slowly onto it again (a 20th of the
+        speed), so the zero lies within a slow tick's travel of the sensor's edge."""
+        axes, speed, last, phase, backoff = self.homing
         self.homing[2] = now
         board = self.board
         pos = board.step_positions()
         target = list(pos)
-        left = 0
+        rate = speed if phase == 0 else max(speed // 20, 1)
+        step = max(1, rate * (now - last) // 1000000)
+        busy = False
         for axis in range(3):
-            if axes & (1 << axis) and not board.home_sensor(axis):
-                target[axis] = pos[axis] - max(1, speed * (now - last) // 1000000)
-                left += 1
-        if left:
+            if not axes & (1 << axis):
+                continue
+            if phase == 1:  # back off until the sensor is clear and a margin further
+                if board.home_sensor(axis) or pos[axis] < backoff[axis]:
+                    target[axis] = pos[axis] + step
+                    busy = True
+            elif not board.home_sensor(axis):
+                target[axis] = pos[axis] - step
+                busy = True
+        if busy:
             board.set_steps(target)
+            return
+        if phase == 0:
+            margin = max(speed // 4, 1)  # a quarter second of the fast speed
+            self.homing[3], self.homing[4] = 1, [pos[i] + margin for i in range(3)]
+            return
+        if phase == 1:
+            self.homing[3] = 2
             return
         for axis in range(3):
             if axes & (1 << axis):

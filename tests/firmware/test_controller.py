@@ -138,8 +138,9 @@ def test_estop_stops_and_latches_until_cleared(link):
 
 def test_homing_finds_the_sensor(fast_link, fast_board):
     assert fast_link.command("home", axes=7, speed=int(4 * MM)) == 0
-    fast_link.wait_for("move_done", timeout=10)
+    fast_link.wait_for("move_done", timeout=30)
     st = fast_link.fresh("state")
     assert st.steps == [0, 0, 0] and st.flags & (7 * STATE_HOMED_A) == 7 * STATE_HOMED_A
     truth = fast_board.truth()
-    assert all(abs(p[2] - 150.0) < 0.01 for p in truth["pivots"])  # the pivots at the home height
+    # the slow second approach puts the zero within a few µm of the sensor's edge (home height)
+    assert all(abs(p[2] - 150.0) < 0.01 for p in truth["pivots"])

@@ -53,7 +53,8 @@ def leg_lengths(p, cos_beta, l0=None, tol=LENGTH_TOL_MM, max_iter=MAX_ITER):
     if l0 is None:
         l = np.broadcast_to(np.mean(np.sqrt(D2 / (2.0 - 2.0 * c)), axis=0), D2.shape).copy()
     else:
-        l = np.moveaxis(np.array(np.broadcast_to(l0, p.shape[:-1]), dtype=float), -1, 0)
+        dtype = np.result_type(l0, p, float)  # complex under complex step
+        l = np.moveaxis(np.array(np.broadcast_to(l0, p.shape[:-1]), dtype=dtype), -1, 0)
     iters = np.zeros(D2.shape[1:], dtype=np.int32)
     done = np.zeros(D2.shape[1:], dtype=bool)
     for _ in range(max_iter):
@@ -66,6 +67,35 @@ def leg_lengths(p, cos_beta, l0=None, tol=LENGTH_TOL_MM, max_iter=MAX_ITER):
         if done.all():
             break
     return np.moveaxis(l, 0, -1), done, iters
+
+
+def length_sensitivity(p, slope, l, beta):
+    """``(∂l/∂z, ∂l/∂β)``, each ``(..., 3, 3)``, of the rigid tetrahedron's leg lengths.
+
+    From the cosine-rule system ``G_k = l_i² + l_j² − 2 l_i l_j cos β_k − D_k²(z) = 0``:
+    ``∂l/∂z = G_l⁻¹ ∂D²/∂z`` and ``∂l/∂β = −G_l⁻¹ ∂G/∂β`` (exact, holomorphic). p ``(..., 3, 3)``
+    mm, slope ``(3, 3)``, l ``(..., 3)`` mm, beta ``(..., 3)`` rad (pairs ab, bc, ca).
+    """
+    d = p - np.roll(p, -1, axis=-2)  # p_i - p_next(i)
+    s = np.broadcast_to(slope, d.shape)
+    same = np.moveaxis(2.0 * np.sum(d * s, axis=-1), -1, 0)  # ∂D²_k/∂z_k
+    nxt = np.moveaxis(-2.0 * np.sum(d * np.roll(s, -1, axis=-2), axis=-1), -1, 0)  # ∂D²_k/∂z_next(k)
+    lt = np.moveaxis(l, -1, 0)
+    bt = np.moveaxis(np.broadcast_to(beta, np.shape(l)), -1, 0)
+    c, lj = np.cos(bt), lt[J]
+    a, b = 2.0 * (lt - lj * c), 2.0 * (lj - lt * c)
+    dG_dbeta = 2.0 * lt * lj * np.sin(bt)
+    zero = np.zeros_like(a + same)
+    dz, db = [], []
+    for m in range(3):
+        rhs = zero.copy()
+        rhs[m] = same[m]  # D²_m has z_m as its first pivot ...
+        rhs[(m - 1) % 3] = nxt[(m - 1) % 3]  # ... and D²_(m-1) as its second
+        dz.append(cyclic_solve(a, b, rhs))
+        rhs = zero.copy()
+        rhs[m] = -dG_dbeta[m]
+        db.append(cyclic_solve(a, b, rhs))
+    return tuple(np.moveaxis(np.stack(cols, axis=-1), 0, -2) for cols in (dz, db))
 
 
 def angle_terms(u, cos_beta):

@@ -60,14 +60,14 @@ class AMResult:
         return out
 
 
-def jacobian(estimator, machine, pose: Pose, abbe_offset: float):
+def jacobian(estimator, machine, pose: Pose, sources: SourceVector):
     """``∂P/∂e`` ``(..., 3, 24)`` at the poses, by complex step on ``estimator``."""
 
     def part(P, z, l, r):
         n = P.shape[0]
         e = np.zeros((SIZE, n, SIZE), dtype=complex)
         e[np.arange(SIZE), :, np.arange(SIZE)] = 1j * STEP
-        out = estimator(machine, Pose(P, z, l, r), split(e), abbe_offset)  # (24, n, 3)
+        out = estimator(machine, Pose(P, z, l, r), split(e), sources)  # (24, n, 3)
         return (np.moveaxis(out.imag, 0, -1) / STEP,)
 
     (J,) = chunked(part, pose.P, pose.z, pose.l, pose.r, chunk=CHUNK)
@@ -76,7 +76,7 @@ def jacobian(estimator, machine, pose: Pose, abbe_offset: float):
 
 def analytical(estimator, machine, pose: Pose, sources: SourceVector) -> AMResult:
     """The AM covariance of ``estimator`` at the poses under the budget ``sources``."""
-    J = jacobian(estimator, machine, pose, sources.abbe_offset)
+    J = jacobian(estimator, machine, pose, sources)
     cov = np.einsum("...ik,k,...jk->...ij", J, sources.sigma ** 2, J)
-    P = estimator(machine, pose, split(np.zeros(pose.P.shape[:-1] + (SIZE,))), sources.abbe_offset)
+    P = estimator(machine, pose, split(np.zeros(pose.P.shape[:-1] + (SIZE,))), sources)
     return AMResult(P, J, cov, sources)

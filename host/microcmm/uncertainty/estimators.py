@@ -1,11 +1,12 @@
 """Estimators: readings -> tip, with every error source as an explicit input.
 
-Each estimator is ``f(machine, pose, e, abbe_offset) -> P (..., 3)`` where ``pose`` holds the
-true readings at a point and ``e`` a perturbation (dict name -> ``(..., 3)``, mm or rad,
-broadcasting against the pose). They are built from the machine's own kinematic functions,
-which are holomorphic, so the analytical model differentiates exactly these functions by
-complex step and the Monte-Carlo samples exactly these functions. A new estimator (the
-fused one) plugs in by being added to ESTIMATORS.
+Each estimator is ``f(machine, pose, e, sources) -> P (..., 3)`` where ``pose`` holds the
+true readings at a point, ``e`` a perturbation (dict name -> ``(..., 3)``, mm or rad,
+broadcasting against the pose) and ``sources`` the budget (the Abbé offset; the fused
+estimator's weights). They are built from the machine's own kinematic functions, which are
+holomorphic, so the analytical model differentiates exactly these functions by complex step
+and the Monte-Carlo samples exactly these functions. A new estimator plugs in by being added
+to ESTIMATORS.
 
 Leg length as measured: ``l = (d + δd) + (r + δr) + r (cos θ − 1) + offset · tan α``
 (thesis eq. 36: dead distance, laser reading, cosine and Abbé errors), the cosine term
@@ -21,7 +22,9 @@ import numpy as np
 
 from ..kinematics.pivots import pivot_positions
 from ..kinematics.reference_motor import heights_from_reference
+from ..kinematics.rigid import leg_lengths, length_sensitivity
 from ..kinematics.trilateration import trilaterate
+from .sources import LABELS
 
 
 @dataclass
@@ -42,8 +45,9 @@ def pose_at(machine, P) -> Pose:
     return Pose(P, z, l, machine.laser_reading(l))
 
 
-def measured_lengths(machine, pose: Pose, e: dict, abbe_offset: float):
+def measured_lengths(machine, pose: Pose, e: dict, sources):
     """Leg lengths as the lasers report them under the errors ``e`` (mm)."""
+    abbe_offset = sources.abbe_offset
     half = np.sin(0.5 * e["cosine_angle"])
     return (pose.l + e["dead_distance"] + e["laser_reading"] - 2.0 * pose.r * half * half
             + abbe_offset * np.tan(e["abbe_angle"]))
@@ -55,19 +59,19 @@ def pivot_origins(machine, e: dict):
     return machine.origin + shift
 
 
-def trilateration(machine, pose: Pose, e: dict, abbe_offset: float):
+def trilateration(machine, pose: Pose, e: dict, sources):
     """All three motor heights trusted: the DPKM from the three pivots and lasers."""
     p = pivot_positions(pivot_origins(machine, e), machine.slope, pose.z)
-    P, _ = trilaterate(p, measured_lengths(machine, pose, e, abbe_offset))
+    P, _ = trilaterate(p, measured_lengths(machine, pose, e, sources))
     return P
 
 
 def reference_motor(ref: int):
     """The thesis's method with motor ``ref`` (0, 1, 2) as the stationary, trusted one."""
 
-    def estimate(machine, pose: Pose, e: dict, abbe_offset: float):
+    def estimate(machine, pose: Pose, e: dict, sources):
         origin = pivot_origins(machine, e)
-        l = measured_lengths(machine, pose, e, abbe_offset)
+        l = measured_lengths(machine, pose, e, sources)
         cos_beta = np.cos(machine.beta + e["leg_angle"])
         z, _ = heights_from_reference(pose.z[..., ref], ref, l, origin, machine.slope, cos_beta, pose.z)
         P, _ = trilaterate(pivot_positions(origin, machine.slope, z), l)
@@ -77,7 +81,47 @@ def reference_motor(ref: int):
     return estimate
 
 
+FUSED_STEPS = 4  # Gauss–Newton steps from the motors' own heights: converged to rounding in the envelope
+
+
+def fused(machine, pose: Pose, e: dict, sources):
+    """All six observations on the rigid body, weighted by their uncertainties.
+
+    Unknowns: the pivot heights z and the angles between legs β. Observations: the motors'
+    heights (σ of the budget's pivot_z), the three laser lengths (σ of laser_reading and
+    dead_distance together) and the angles as identified (σ of leg_angle); the lengths follow
+    from (z, β) by the rigid tetrahedron. Gauss–Newton, a fixed number of steps so that the
+    function stays holomorphic for the error model; the tip from the adjusted pivots and lengths.
+    With well-known angles the lasers pin the heights down; with poorly known ones this
+    tends to trilateration, never worse.
+    """
+    origin = pivot_origins(machine, e)
+    l_meas = measured_lengths(machine, pose, e, sources)
+    beta_meas = machine.beta + e["leg_angle"]
+    sig = dict(zip(LABELS, sources.sigma, strict=True))
+    w = np.array([1 / sig["pivot_z a"] ** 2] * 3 + [1 / sig["leg_angle ab"] ** 2] * 3)
+    w_l = 1.0 / (sig["laser_reading a"] ** 2 + sig["dead_distance a"] ** 2)
+    z = np.asarray(pose.z) + 0.0 * l_meas  # the working dtype and shape: complex under complex step
+    beta = beta_meas + 0.0 * z
+    l = None
+    for _ in range(FUSED_STEPS):
+        p = pivot_positions(origin, machine.slope, z)
+        l, _, _ = leg_lengths(p, np.cos(beta), l)
+        Gz, Gb = length_sensitivity(p, machine.slope, l, beta)
+        G = np.concatenate((Gz, Gb), axis=-1)  # ∂l/∂(z, β) (..., 3, 6)
+        x = np.concatenate((z - pose.z, beta - beta_meas), axis=-1)
+        N = np.eye(6) * w + w_l * np.swapaxes(G, -1, -2) @ G
+        g = w * x + w_l * np.einsum("...ki,...k->...i", G, l - l_meas)
+        dx = np.linalg.solve(N, g[..., None])[..., 0]
+        z, beta = z - dx[..., :3], beta - dx[..., 3:]
+    p = pivot_positions(origin, machine.slope, z)
+    l, _, _ = leg_lengths(p, np.cos(beta), l)
+    P, _ = trilaterate(p, l)
+    return P
+
+
 ESTIMATORS = {
+    "fused": fused,
     "trilateration": trilateration,
     "reference_a": reference_motor(0),
     "reference_b": reference_motor(1),

@@ -92,11 +92,11 @@ def _point(pose: Pose) -> Pose:
 
 def _deviations(estimator, machine, pose, sources, rng, n, P0):
     """``n`` draws through the estimator, minus the nominal tip: ``(n, 3)`` mm."""
-    return estimator(machine, pose, split(sources.draw(rng, n)), sources.abbe_offset) - P0
+    return estimator(machine, pose, split(sources.draw(rng, n)), sources) - P0
 
 
 def _nominal(estimator, machine, pose, sources):
-    return estimator(machine, pose, split(np.zeros(24)), sources.abbe_offset)
+    return estimator(machine, pose, split(np.zeros(24)), sources)
 
 
 def simulate(estimator, machine, pose: Pose, sources: SourceVector, n: int = 20_000, seed=0) -> MCResult:

@@ -24,15 +24,15 @@ def proto(machine):
 def test_complex_step_jacobian_matches_central_differences(machine, proto, name):
     f = ESTIMATORS[name]
     pose = pose_at(machine, machine.envelope_centre + [30.0, -25.0, 20.0])  # far from level pivots
-    J = jacobian(f, machine, pose, proto.abbe_offset)
+    J = jacobian(f, machine, pose, proto)
     h = 1e-6
     E = np.eye(SIZE) * h
-    fd = ((f(machine, pose, split(E), proto.abbe_offset) - f(machine, pose, split(-E), proto.abbe_offset)) / (2 * h)).T
+    fd = ((f(machine, pose, split(E), proto) - f(machine, pose, split(-E), proto)) / (2 * h)).T
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-6 * np.abs(J).max())
 
 
 def test_length_sources_enter_alike(machine, proto):
-    J = jacobian(ESTIMATORS["trilateration"], machine, pose_at(machine, machine.envelope_centre), proto.abbe_offset)
+    J = jacobian(ESTIMATORS["trilateration"], machine, pose_at(machine, machine.envelope_centre), proto)
     k_dead, k_read = LABELS.index("dead_distance a"), LABELS.index("laser_reading a")
     np.testing.assert_array_equal(J[:, k_dead], J[:, k_read])
     assert np.all(J[:, LABELS.index("cosine_angle b")] == 0)  # r (cos θ − 1) is flat at θ = 0
@@ -127,8 +127,8 @@ def test_normal_sources_agree_too(machine, proto):
 def test_bad_input_names_it(machine):
     with pytest.raises(ReachError, match="unreachable"):
         pose_at(machine, machine.envelope_centre + [0, 0, 400])
-    with pytest.raises(ValueError, match="unknown estimator 'fused'"):
-        report.estimator("fused")
+    with pytest.raises(ValueError, match="unknown estimator 'kalman'"):
+        report.estimator("kalman")
     with pytest.raises(ValueError, match="unknown budget 'best'"):
         report.sources(machine, "best")
 
@@ -139,3 +139,19 @@ def test_error_map_shows_reference_method_degrading(machine, tmp_path):
     assert tri["max_um"] < 1000 and ref["max_um"] > 100 * tri["max_um"]
     assert ref["median_um"] > 3 * tri["median_um"]
     assert all(open(p, "rb").read(4) == b"\x89PNG" for p in r["plots"])
+
+
+def test_fused_estimator_is_exact_without_errors_and_never_worse(machine, proto):
+    from microcmm.uncertainty.sources import zeros
+
+    pts = report.envelope_points(machine, 12, seed=4)
+    pose = pose_at(machine, pts)
+    assert np.abs(ESTIMATORS["fused"](machine, pose, zeros((12,)), proto) - pts).max() < 1e-9
+    fused = analytical(ESTIMATORS["fused"], machine, pose, proto).sigma_vol
+    tri = analytical(ESTIMATORS["trilateration"], machine, pose, proto).sigma_vol
+    assert np.all(fused <= tri * 1.0001) and np.mean(fused / tri) < 0.995
+
+
+def test_fused_am_and_mc_agree(machine):
+    r = report.agreement(machine, "prototype", "fused", n_points=6, n=20_000)
+    assert r["agree_all"], r["max_relative_difference"]

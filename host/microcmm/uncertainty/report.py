@@ -188,6 +188,16 @@ def _plt():
     return plt
 
 
+def _save(fig, out: Path) -> str:
+    """Lay out, write (PNG) and close a figure; returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return str(out)
+
+
 def plot_histograms(mc, out: Path, title: str) -> str:
     """MC histograms of x, y, z deviations with the normal of the same σ (thesis Fig. 54–56)."""
     plt = _plt()
@@ -202,10 +212,7 @@ def plot_histograms(mc, out: Path, title: str) -> str:
         ax.set_ylabel("density / µm⁻¹")
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return str(out)
+    return _save(fig, out)
 
 
 def plot_agreement(result: dict, out: Path) -> str:
@@ -221,10 +228,7 @@ def plot_agreement(result: dict, out: Path) -> str:
     ax.set_yscale("log" if result["estimator"].startswith("reference") else "linear")
     ax.set_title(f"AM and MC, {result['estimator']}, {result['budget']} budget")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return str(out)
+    return _save(fig, out)
 
 
 def plot_contributions(result: dict, out: Path) -> str:
@@ -240,10 +244,7 @@ def plot_contributions(result: dict, out: Path) -> str:
     ax.set_xlabel("share of the volumetric variance / %")
     ax.set_title(f"Error sources, {result['estimator']}, {result['budget']} budget")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return str(out)
+    return _save(fig, out)
 
 
 def error_map(machine, out_dir, budget="prototype", estimators=("trilateration", "reference_a"), n: int = 41,

@@ -35,7 +35,7 @@ def fast_board():
         yield b
 
 
-def configure(link, deadman_ms=250, state_period_ms=10):
+def configure(link, deadman_ms=500, state_period_ms=10):
     code = link.command("configure", deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
                         laser_period_us=1333, travel_min=[-int(150 * MM)] * 3, travel_max=[int(150 * MM)] * 3,
                         speed_max=[int(4 * MM)] * 3, accel_max=[int(20 * MM)] * 3)
@@ -71,6 +71,6 @@ def link(board):
 
 @pytest.fixture
 def fast_link(fast_board):
-    lk = open_link(fast_board, deadman_ms=2500)  # 250 ms of real time at 10x
+    lk = open_link(fast_board, deadman_ms=10_000)  # 1 s of real time at 10x
     yield lk
     lk.close()

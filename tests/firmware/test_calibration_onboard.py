@@ -76,7 +76,8 @@ def test_kinematic_calibration_on_the_virtual_board():
     cfg = sim_config(true, laser_noise=0.01, time_scale=20.0, power_up=(offset + POWER_UP * scale).tolist())
     rng = np.random.default_rng(3)
     with VirtualBoard(cfg) as board, Link(board.url) as link:
-        assert link.command("configure", deadman_ms=3000, state_period_ms=10, laser_batch=25, laser_period_us=1333,
+        # dead-man 30 s of board time: 1.5 s of real time at 20x, so a busy test process is not a silent host
+        assert link.command("configure", deadman_ms=30_000, state_period_ms=10, laser_batch=25, laser_period_us=1333,
                             travel_min=[-int(140 * MM)] * 3, travel_max=[int(140 * MM)] * 3,
                             speed_max=[int(4 * MM)] * 3, accel_max=[int(20 * MM)] * 3) == 0
         rig = Rig(link, board, m, rng)

@@ -32,6 +32,14 @@ class FaultyPipe:
                 out += self._pass(body)
         return bytes(out)
 
+    def flush(self) -> bytes:
+        """The frame still held for reordering, at the end: with nothing after it, it was not reordered."""
+        if self._held is None:
+            return b""
+        held, self._held = self._held, None
+        self.count["reorder"] -= 1
+        return self._wrap(held)
+
     def _wrap(self, body: bytes) -> bytes:
         return b"\x00" + body + b"\x00"
 

@@ -67,6 +67,10 @@ def run_session(micropython, faults: dict, n_commands: int, n_states: int, seed:
             else:
                 quiet_since = None
             time.sleep(0.0005)
+        conn.sendall(h2c.flush())
+        for msg in host.receive_data(c2h.flush(), now_us()):
+            received.append(msg)
+        time.sleep(0.2)
         conn.close()
         out, err = peer.communicate(timeout=20)
         assert peer.returncode == 0, err

@@ -147,11 +147,14 @@ class Machine:
         self.readings: Readings = readings
         self.calibration: dict | None = calibration  # identified parameters, covariance, provenance
         self.source, self.sha256 = source, sha256
-        self._args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
 
     def copy_with(self, **changes) -> Machine:
         """A new machine with some description fields replaced (e.g. identified parameters)."""
-        args = dict(self._args, **changes)
+        args = {name: getattr(self, name) for name in (
+            "name", "description", "origin", "slope", "beta", "dead_distance", "leg_min", "leg_max", "motor",
+            "laser", "probe", "swing_limit", "envelope_size", "budgets", "readings", "calibration", "source",
+            "sha256")}
+        args.update(changes)
         return Machine(**args)
 
     # ----------------------------------------------------------------- loading
@@ -328,7 +331,7 @@ def _parse(root: machinefile.Table) -> dict:
     """Machine constructor arguments from a machine file's root table."""
     fmt = root.text("format")
     if fmt != "microcmm-machine/1":
-        root._fail("format", f"unsupported format {fmt!r}, this version reads 'microcmm-machine/1'")
+        root.fail("format", f"unsupported format {fmt!r}, this version reads 'microcmm-machine/1'")
     piv, tet, mot = root.table("pivots"), root.table("tetrahedron"), root.table("motor")
     las, prb, jnt, env = root.table("laser"), root.table("probe"), root.table("joint"), root.table("envelope")
     g, m = piv.quantities("g", "length"), piv.quantities("m", "length")
@@ -342,14 +345,14 @@ def _parse(root: machinefile.Table) -> dict:
         max_speed=mot.quantity("max_speed", "speed", positive=True),
     )
     if not motor.travel_min < motor.travel_max:
-        mot._fail("travel_max_mm", "must be above travel_min")
+        mot.fail("travel_max_mm", "must be above travel_min")
     for field in ("home", "neutral"):
         if not motor.travel_min <= getattr(motor, field) <= motor.travel_max:
-            mot._fail(f"{field}_mm", "must lie inside the motor travel")
+            mot.fail(f"{field}_mm", "must lie inside the motor travel")
     leg_min = tet.quantity("leg_min", "length", positive=True)
     leg_max = tet.quantity("leg_max", "length", positive=True)
     if not leg_min < leg_max:
-        tet._fail("leg_max_mm", "must be above leg_min")
+        tet.fail("leg_max_mm", "must be above leg_min")
     args = dict(
         name=root.text("name"),
         description=root.text("description", default=""),
@@ -400,22 +403,22 @@ def _parse(root: machinefile.Table) -> dict:
 
 def _calibration(table: machinefile.Table) -> dict:
     """The provenance and parameter covariance a calibration wrote (names, SI-internal values)."""
-    names = table._raw("parameters")
+    names = table.raw("parameters")
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-        table._fail("parameters", "must be a list of parameter names")
+        table.fail("parameters", "must be a list of parameter names")
     values = table.numbers("values", count=len(names))
-    cov = table._raw("covariance")
+    cov = table.raw("covariance")
     if (not isinstance(cov, list) or len(cov) != len(names)
             or any(not isinstance(r, list) or len(r) != len(names) for r in cov)):
-        table._fail("covariance", f"must be a {len(names)} × {len(names)} matrix")
-    C = np.array([[table._number(f"covariance[{i}][{j}]", v, False, None, None) for j, v in enumerate(r)]
+        table.fail("covariance", f"must be a {len(names)} × {len(names)} matrix")
+    C = np.array([[table.check_number(f"covariance[{i}][{j}]", v, False, None, None) for j, v in enumerate(r)]
                   for i, r in enumerate(cov)])
     if not np.allclose(C, C.T) or np.any(np.linalg.eigvalsh(C) < -1e-12 * max(np.abs(C).max(), 1e-300)):
-        table._fail("covariance", "must be symmetric and positive semi-definite")
+        table.fail("covariance", "must be symmetric and positive semi-definite")
     out = {"parameters": names, "values": np.array(values), "covariance": C}
     for key in list(table.data):
         if key not in out:
-            out[key] = table._raw(key)
+            out[key] = table.raw(key)
     return out
 
 
@@ -427,20 +430,20 @@ def _budgets(table: machinefile.Table) -> dict[str, Budget]:
             if key == "description" or key.startswith("abbe_offset_"):
                 continue
             if key not in ERROR_SOURCES:
-                bt._fail(key, f"unknown error source (known: {', '.join(ERROR_SOURCES)})")
+                bt.fail(key, f"unknown error source (known: {', '.join(ERROR_SOURCES)})")
             st = bt.table(key)
             dist = st.text("distribution", default="uniform")
             if dist not in DISTRIBUTIONS:
-                st._fail("distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+                st.fail("distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
             sources[key] = ErrorSource(key, st.quantity("epsilon", ERROR_SOURCES[key], lo=0.0), dist)
             st.finish()
         for key in ERROR_SOURCES:
             if key not in sources:
-                bt._fail(key, "missing error source")
+                bt.fail(key, "missing error source")
         budgets[name] = Budget(name, bt.text("description", default=""), sources,
                                bt.quantity("abbe_offset", "length", lo=0.0))
         bt.finish()
     if not budgets:
-        table._fail("<name>", "at least one budget is needed")
+        table.fail("<name>", "at least one budget is needed")
     table.finish()
     return budgets

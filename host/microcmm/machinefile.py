@@ -36,62 +36,65 @@ class Table:
         self.data, self.where, self.source = data, where, source
         self.used: set[str] = set()
 
-    def _fail(self, key: str, reason: str):
+    def fail(self, key: str, reason: str):
+        """Refuse the field ``key`` of this table, naming the file and the reason."""
         field = f"{self.where}.{key}" if self.where else key
         raise MachineFileError(self.source, field, reason)
 
     def table(self, key: str) -> Table:
-        value = self._raw(key)
+        value = self.raw(key)
         if not isinstance(value, dict):
-            self._fail(key, f"must be a table, got {type(value).__name__}")
+            self.fail(key, f"must be a table, got {type(value).__name__}")
         return Table(value, f"{self.where}.{key}" if self.where else key, self.source)
 
     def tables(self) -> dict[str, Table]:
         """All sub-tables by name (for open-ended sections such as budgets)."""
         return {k: self.table(k) for k in list(self.data) if isinstance(self.data[k], dict)}
 
-    def _raw(self, key: str):
+    def raw(self, key: str):
+        """The value of ``key`` as TOML gave it (marked as used); refuses a missing key."""
         if key not in self.data:
-            self._fail(key, "missing")
+            self.fail(key, "missing")
         self.used.add(key)
         return self.data[key]
 
     def text(self, key: str, default: str | None = None) -> str:
         if default is not None and key not in self.data:
             return default
-        value = self._raw(key)
+        value = self.raw(key)
         if not isinstance(value, str):
-            self._fail(key, f"must be a string, got {type(value).__name__}")
+            self.fail(key, f"must be a string, got {type(value).__name__}")
         return value
 
-    def _number(self, key: str, value, positive: bool, lo, hi) -> float:
+    def check_number(self, key: str, value, positive: bool = False, lo=None, hi=None) -> float:
+        """``value`` as a finite float within the bounds, or a refusal naming ``key``."""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self._fail(key, f"must be a number, got {type(value).__name__} {value!r}")
+            self.fail(key, f"must be a number, got {type(value).__name__} {value!r}")
         value = float(value)
         if not math.isfinite(value):
-            self._fail(key, f"must be finite, got {value}")
+            self.fail(key, f"must be finite, got {value}")
         if positive and value <= 0:
-            self._fail(key, f"must be > 0, got {value}")
+            self.fail(key, f"must be > 0, got {value}")
         if lo is not None and value < lo:
-            self._fail(key, f"must be ≥ {lo}, got {value}")
+            self.fail(key, f"must be ≥ {lo}, got {value}")
         if hi is not None and value > hi:
-            self._fail(key, f"must be ≤ {hi}, got {value}")
+            self.fail(key, f"must be ≤ {hi}, got {value}")
         return value
 
     def number(self, key: str, positive=False, lo=None, hi=None) -> float:
         """A dimensionless number."""
-        return self._number(key, self._raw(key), positive, lo, hi)
+        return self.check_number(key, self.raw(key), positive, lo, hi)
 
     def numbers(self, key: str, count: int = 3, positive=False, lo=None, hi=None) -> list[float]:
         """A list of ``count`` dimensionless numbers (one per leg)."""
-        value = self._raw(key)
+        value = self.raw(key)
         return self._list(key, value, count, 1.0, positive, lo, hi)
 
     def _list(self, key, value, count, factor, positive, lo, hi):
         if not isinstance(value, list) or len(value) != count:
-            self._fail(key, f"must be a list of {count} numbers (legs a, b, c), got {value!r}")
+            self.fail(key, f"must be a list of {count} numbers (legs a, b, c), got {value!r}")
         return [
-            self._number(f"{key}[{i}]", v, positive, lo, hi) * factor for i, v in enumerate(value)
+            self.check_number(f"{key}[{i}]", v, positive, lo, hi) * factor for i, v in enumerate(value)
         ]
 
     def _unit_key(self, stem: str, kind: str) -> tuple[str, float]:
@@ -101,34 +104,34 @@ class Table:
             others = [k for k in self.data if k.startswith(stem + "_")]
             if others:
                 unit = others[0][len(stem) + 1 :]
-                self._fail(others[0], f"unknown unit '{unit}' (a {kind} is given in one of "
+                self.fail(others[0], f"unknown unit '{unit}' (a {kind} is given in one of "
                            f"{', '.join(u for u, (k, _) in UNITS.items() if k == kind)})")
-            self._fail(f"{stem}_<unit>", f"missing (a {kind}, e.g. {stem}_{_canonical(kind)})")
+            self.fail(f"{stem}_<unit>", f"missing (a {kind}, e.g. {stem}_{_canonical(kind)})")
         if len(found) > 1:
-            self._fail(found[1], f"given twice, also as '{found[0]}'")
+            self.fail(found[1], f"given twice, also as '{found[0]}'")
         key = found[0]
         unit_kind, factor = UNITS[key[len(stem) + 1 :]]
         if unit_kind != kind:
-            self._fail(key, f"wrong unit: '{key[len(stem) + 1:]}' is a {unit_kind}, this field is a {kind}")
+            self.fail(key, f"wrong unit: '{key[len(stem) + 1:]}' is a {unit_kind}, this field is a {kind}")
         return key, factor
 
     def quantity(self, stem: str, kind: str, positive=False, lo=None, hi=None) -> float:
         """A number with its unit in the key, converted to internal units (bounds in internal units)."""
         key, factor = self._unit_key(stem, kind)
-        value = self._number(key, self._raw(key), False, None, None) * factor
-        return self._number(key, value, positive, lo, hi)
+        value = self.check_number(key, self.raw(key), False, None, None) * factor
+        return self.check_number(key, value, positive, lo, hi)
 
     def quantities(self, stem: str, kind: str, count=3, positive=False, lo=None, hi=None):
         """A per-leg list with its unit in the key, converted to internal units."""
         key, factor = self._unit_key(stem, kind)
-        values = self._list(key, self._raw(key), count, factor, False, None, None)
-        return [self._number(f"{key}[{i}]", v, positive, lo, hi) for i, v in enumerate(values)]
+        values = self._list(key, self.raw(key), count, factor, False, None, None)
+        return [self.check_number(f"{key}[{i}]", v, positive, lo, hi) for i, v in enumerate(values)]
 
     def finish(self) -> None:
         """Refuse keys nobody asked for (typos, fields of another format version)."""
         for key in self.data:
             if key not in self.used:
-                self._fail(key, "unknown field")
+                self.fail(key, "unknown field")
 
 
 def _canonical(kind: str) -> str:

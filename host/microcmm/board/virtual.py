@@ -94,6 +94,7 @@ class VirtualBoard:
         self.config = dict(config)
         self.config["truth_port"] = self.config.get("truth_port") or free_port()
         self.port = port or free_port()
+        self._own_flash = flash_dir is None  # a folder of our own is removed again at stop()
         self.flash = Path(flash_dir) if flash_dir else Path(tempfile.mkdtemp(prefix="microcmm-board-"))
         self.deploy, self.restart = deploy, restart
         self.proc = None
@@ -223,6 +224,8 @@ class VirtualBoard:
                 os.close(fd)
             except OSError:
                 pass
+        if self._own_flash:
+            shutil.rmtree(self.flash, ignore_errors=True)
 
     def __enter__(self):
         return self.start()

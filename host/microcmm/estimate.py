@@ -1,0 +1,46 @@
+"""Tips from the machine's readings, with covariance, by the selected estimator.
+
+The readings (motor heights from step counts, laser readings, mm) go through the machine
+file's reading model (motor and laser scale and offset, identity until calibrated), then the
+estimator; the covariance is the error model's AM at that pose under the chosen budget,
+plus the calibration's parameter covariance where the machine file has one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .uncertainty import ESTIMATORS, Pose, SourceVector, analytical
+from .uncertainty.report import calibration_covariance
+from .uncertainty.sources import zeros
+
+DEFAULT_ESTIMATOR = "fused"  # never worse than trilateration (error-model test), far better than reference-motor
+
+
+def geometry_from_readings(machine, motor_mm, laser_mm):
+    """Pivot heights and leg lengths (mm) from motor and laser readings ``(..., 3)`` (mm)."""
+    rd, home = machine.readings, machine.motor.home
+    z = home + np.asarray(rd.motor_offset) + np.asarray(rd.motor_scale) * (np.asarray(motor_mm) - home)
+    r = np.asarray(laser_mm, dtype=float)
+    l = machine.dead_distance + np.asarray(rd.laser_offset) + np.asarray(rd.laser_scale) * r
+    return z, l, r
+
+
+def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype",
+        with_covariance: bool = True):
+    """``(P (..., 3) mm, cov (..., 3, 3) mm² or None)`` from readings ``(..., 3)`` mm."""
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+    if budget not in machine.budgets:
+        raise ValueError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
+    z, l, r = geometry_from_readings(machine, motor_mm, laser_mm)
+    sv = SourceVector(machine.budgets[budget])
+    f = ESTIMATORS[estimator]
+    pose = Pose(np.full(z.shape, np.nan), z, l, r)
+    P = f(machine, pose, zeros(z.shape[:-1]), sv)
+    if not with_covariance:
+        return P, None
+    pose = Pose(P, z, l, r)
+    cov = analytical(f, machine, pose, sv).cov
+    cal = calibration_covariance(machine, pose)
+    return P, cov if cal is None else cov + cal

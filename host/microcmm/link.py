@@ -81,6 +81,8 @@ class Link:
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.url}: link lost: {exc}") from exc
         msgs = self.proto.receive_data(data, self.now_us()) if data else []
+        if self.proto.stats["resyncs"]:
+            raise LinkError(f"{self.url}: the controller restarted (its frame counter went back)")
         self.inbox.extend(m for m in msgs if m.name != "heartbeat_reply")
         for seq, code in self.proto.results():
             self.results[seq] = code

@@ -1,0 +1,103 @@
+"""``microcmm daemon`` (bridge one machine to zenoh) and ``microcmm monitor`` (watch machines)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+
+import zenoh
+
+from ..daemon import Daemon, zenoh_config
+from ..daemon.service import machine_key
+from ..machine import Machine
+
+
+def register(sub) -> None:
+    from . import add_common
+
+    p = sub.add_parser("daemon", help="run the host daemon for one machine: controller link <-> zenoh")
+    p.add_argument("--board", required=True, help="pyserial URL of the controller (/dev/ttyACM0, socket://…)")
+    p.add_argument("--id", default=None, help="machine id in the zenoh keys (default: the machine file's name)")
+    p.add_argument("--listen", action="append", help="zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    p.add_argument("--connect", action="append", help="zenoh endpoint to connect to")
+    p.add_argument("--zenoh-config", help="a zenoh JSON5 configuration file (TLS, users, ACL), used as given")
+    p.add_argument("--state-hz", type=float, default=50.0, help="telemetry state rate (default %(default)s)")
+    add_common(p)
+    p.set_defaults(run=run_daemon, render=None)
+
+    p = sub.add_parser("monitor", help="watch machines on zenoh: state, events, machines appearing and vanishing")
+    p.add_argument("machine_id", nargs="?", default="*")
+    p.add_argument("--connect", action="append", help="zenoh endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config")
+    p.add_argument("--count", type=int, default=0, help="exit after this many lines (0: run until Ctrl-C)")
+    p.add_argument("--json", action="store_true", help="one JSON object per line")
+    p.set_defaults(run=run_monitor, render=None)
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return stop
+
+
+def run_daemon(args) -> None:
+    m = Machine.load(args.machine)
+    cfg = zenoh_config(listen=args.listen or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
+                       connect=args.connect, config_file=args.zenoh_config)
+    daemon = Daemon(args.board, m, args.id or m.name, cfg, state_hz=args.state_hz)
+    stop = _stop_on_signals()
+    print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix, "board": args.board}), flush=True)
+    daemon.run(stop)
+    return None
+
+
+def run_monitor(args) -> None:
+    cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
+                       config_file=args.zenoh_config)
+    who = "*" if args.machine_id == "*" else machine_key(args.machine_id)
+    stop = _stop_on_signals()
+    lines = 0
+
+    def show(kind, machine, payload):
+        nonlocal lines
+        if args.json:
+            print(json.dumps({"kind": kind, "machine": machine, "data": payload}), flush=True)
+        elif kind == "state":
+            print(f"{machine}: tick {payload['tick']} steps {payload['steps']} flags 0x{payload['flags']:04x} "
+                  f"queue {payload['queue']}", flush=True)
+        else:
+            print(f"{machine}: {kind} {payload}", flush=True)
+        lines += 1
+        if args.count and lines >= args.count:
+            stop.set()
+
+    with zenoh.open(cfg) as s:
+        handlers = [
+            ("state", s.declare_subscriber(f"microcmm/{who}/telemetry/state", zenoh.handlers.RingChannel(256))),
+            ("event", s.declare_subscriber(f"microcmm/{who}/events/*", zenoh.handlers.RingChannel(256))),
+            ("alive", s.liveliness().declare_subscriber(f"microcmm/{who}/alive", history=True,
+                                                       handler=zenoh.handlers.RingChannel(64))),
+        ]
+        while not stop.is_set():
+            idle = True
+            for kind, sub in handlers:
+                sample = sub.try_recv()
+                while sample is not None and not stop.is_set():
+                    idle = False
+                    parts = str(sample.key_expr).split("/")
+                    if kind == "alive":
+                        show("appeared" if sample.kind == zenoh.SampleKind.PUT else "vanished", parts[1], {})
+                    else:
+                        data = json.loads(sample.payload.to_string())
+                        show(parts[-1] if kind == "event" else "state", parts[1], data)
+                    sample = sub.try_recv()
+            if idle:
+                time.sleep(0.01)
+        for _, sub in handlers:
+            sub.undeclare()
+    sys.stdout.flush()
+    return None

@@ -1,0 +1,5 @@
+"""The host daemon: one machine's controller link bridged to eclipse-zenoh (see ZENOH keys in service)."""
+
+from .service import Daemon, zenoh_config
+
+__all__ = ["Daemon", "zenoh_config"]

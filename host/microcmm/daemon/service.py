@@ -1,0 +1,200 @@
+"""The daemon: the controller link on its own thread, republished on zenoh.
+
+Keys, under ``microcmm/<machine-id>/``:
+- ``alive``: a liveliness token, held while the controller link is up;
+- ``info`` (queryable): versions, machine file hash, board identity, payload schema;
+- ``telemetry/state``: state samples, rate-limited, congestion control DROP (a slow
+  monitor never stalls the serial path);
+- ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
+- ``cmd/<verb>`` (queryables): status, stop, clear_fault, home, jog — each replies on its
+  own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``.
+Serial I/O happens only on the link thread; zenoh callbacks put requests on a queue and
+read snapshots. Payloads are JSON, schema ``microcmm/1`` (in ``info``).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import re
+import threading
+import time
+
+import zenoh
+
+import cmmwire
+
+from .. import __version__
+from ..link import Link, LinkError
+
+SCHEMA = "microcmm/1"
+RECONNECT_S = 0.5
+
+
+def machine_key(name: str) -> str:
+    """A machine id safe as one zenoh key chunk (no '/', '*', '$', '?', '#', spaces)."""
+    key = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-")
+    if not key:
+        raise ValueError(f"machine id {name!r} has no usable characters")
+    return key
+
+
+def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
+    """Safe defaults: peer mode, multicast scouting and gossip off, explicit endpoints only."""
+    cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    if not config_file:
+        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("scouting/gossip/enabled", "false")
+    if listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return cfg
+
+
+class Daemon:
+    """``Daemon(url, machine, machine_id, cfg).run(stop_event)``."""
+
+    def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0):
+        self.url, self.machine = url, machine
+        self.id = machine_key(machine_id)
+        self.prefix = f"microcmm/{self.id}"
+        self.cfg = cfg
+        self.state_period = 1.0 / state_hz if state_hz > 0 else None
+        self.requests: queue.Queue = queue.Queue()
+        self.snapshot = {"link": "down", "state": None, "fault": None, "needs_homing": True, "identity": None}
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+
+    # ------------------------------------------------------------- zenoh side
+    def run(self, stop: threading.Event | None = None) -> None:
+        """Serve until ``stop`` is set (the caller turns SIGINT/SIGTERM into it)."""
+        stop = stop or self.stop
+        with zenoh.open(self.cfg) as session:
+            self.session = session
+            self.token = None
+            self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state",
+                                                       congestion_control=zenoh.CongestionControl.DROP)
+            queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info)]
+            for verb in ("status", "stop", "clear_fault", "home", "jog"):
+                queryables.append(session.declare_queryable(f"{self.prefix}/cmd/{verb}",
+                                                            lambda q, v=verb: self._on_command(q, v)))
+            worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
+            worker.start()
+            stop.wait()
+            worker.join(timeout=2)
+            for q in queryables:
+                q.undeclare()
+            if self.token is not None:
+                self.token.undeclare()
+
+    def _publish_event(self, kind: str, payload: dict) -> None:
+        self.session.put(f"{self.prefix}/events/{kind}", json.dumps(payload))
+
+    def _on_info(self, query) -> None:
+        with self.lock:
+            ident = self.snapshot["identity"]
+        query.reply(f"{self.prefix}/info", json.dumps({
+            "schema": SCHEMA, "host_version": __version__, "protocol_version": cmmwire.PROTOCOL_VERSION,
+            "table_hash": f"0x{cmmwire.TABLE_HASH:08x}", "machine": self.machine.name,
+            "machine_sha256": self.machine.sha256, "board": ident}))
+
+    def _on_command(self, query, verb: str) -> None:
+        key = f"{self.prefix}/cmd/{verb}"
+        try:
+            args = json.loads(query.payload.to_string()) if query.payload else {}
+        except ValueError:
+            query.reply(key, json.dumps({"error": "payload is not JSON"}))
+            return
+        if verb == "status":  # answered from the snapshot: always, even while a move runs
+            with self.lock:
+                query.reply(key, json.dumps({"ok": dict(self.snapshot)}))
+            return
+        done = threading.Event()
+        box = {}
+        self.requests.put((verb, args, box, done))
+        if not done.wait(timeout=2.0):
+            query.reply(key, json.dumps({"error": "controller busy or unreachable"}))
+            return
+        query.reply(key, json.dumps(box))
+
+    # -------------------------------------------------------------- link side
+    def _link_loop(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            try:
+                with Link(self.url, timeout=2.0) as link:
+                    self._link_up(link)
+                    self._serve(link, stop)
+            except LinkError as exc:
+                self._link_down(str(exc))
+                stop.wait(RECONNECT_S)
+        self._link_down("daemon stopping")
+
+    def _link_up(self, link: Link) -> None:
+        ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}
+        with self.lock:
+            # a controller that just (re)started knows nothing of its position: never guess
+            homed = False
+            self.snapshot.update(link="up", identity=ident, needs_homing=not homed)
+        if self.token is None:
+            self.token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
+        self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": True})
+
+    def _link_down(self, why: str) -> None:
+        with self.lock:
+            was = self.snapshot["link"]
+            self.snapshot.update(link="down")
+        if self.token is not None:
+            self.token.undeclare()
+            self.token = None
+        if was == "up":
+            self._publish_event("link", {"link": "down", "why": why})
+
+    def _serve(self, link: Link, stop: threading.Event) -> None:
+        last_pub = 0.0
+        while not stop.is_set():
+            link.poll(0.001)
+            for msg in link.drain():
+                if msg.name == "state":
+                    homed = msg.flags & (7 * cmmwire.table.STATE_HOMED_A) == 7 * cmmwire.table.STATE_HOMED_A
+                    state = dict(msg.fields, homed=homed)
+                    with self.lock:
+                        self.snapshot["state"] = state
+                        self.snapshot["needs_homing"] = not homed
+                    now = time.monotonic()
+                    if self.state_period and now - last_pub >= self.state_period:
+                        last_pub = now
+                        self.pub_state.put(json.dumps(state))
+                elif msg.name in ("fault", "move_done", "probe_event"):
+                    if msg.name == "fault":
+                        with self.lock:
+                            self.snapshot["fault"] = msg.fields
+                    self._publish_event(msg.name, msg.fields)
+            self._do_requests(link)
+
+    def _do_requests(self, link: Link) -> None:
+        while True:
+            try:
+                verb, args, box, done = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                code = link.command(verb, **self._fields(verb, args))
+                box.update({"ok": cmmwire.ERRORS[code]} if code == 0 else {"error": cmmwire.ERRORS.get(code, code)})
+                if verb == "clear_fault" and code == 0:
+                    with self.lock:
+                        self.snapshot["fault"] = None
+            except (LinkError, TypeError, ValueError, KeyError) as exc:
+                box.update({"error": str(exc)})
+            done.set()
+
+    @staticmethod
+    def _fields(verb: str, args: dict) -> dict:
+        """Wire fields for a verb from the JSON arguments (steps/s, ms); unknown arguments refused."""
+        spec = {"stop": {"flags": 0}, "clear_fault": {"code": 0}, "home": {"axes": 7, "speed": 20000},
+                "jog": {"speed": [0, 0, 0], "duration_ms": 200}}[verb]
+        unknown = set(args) - set(spec)
+        if unknown:
+            raise ValueError(f"{verb}: unknown argument(s) {', '.join(sorted(unknown))}")
+        return dict(spec, **args)

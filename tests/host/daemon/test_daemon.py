@@ -1,0 +1,109 @@
+"""The daemon on a real zenoh session (loopback, multicast off) against the virtual board."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import zenoh
+
+from microcmm import Machine
+from microcmm.board import VirtualBoard, sim_config
+from microcmm.board.virtual import free_port
+from microcmm.daemon import zenoh_config
+from microcmm.daemon.service import machine_key
+
+
+@pytest.fixture(scope="module")
+def rig():
+    port = free_port()
+    with VirtualBoard(sim_config(Machine.load())) as board:
+        d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab 1",
+                              "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
+        try:
+            assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
+            with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+                wait_alive(s, True)
+                yield board, d, s, port
+        finally:
+            if d.poll() is None:
+                d.kill()
+
+
+def wait_alive(s, alive: bool, timeout=15.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        keys = [str(r.ok.key_expr) for r in s.liveliness().get("microcmm/*/alive", timeout=1)]
+        if ("microcmm/lab-1/alive" in keys) == alive:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"machine never became {'alive' if alive else 'absent'}")
+
+
+def ask(s, key, payload=None):
+    replies = list(s.get(key, payload=None if payload is None else json.dumps(payload), timeout=3))
+    assert len(replies) == 1, key
+    r = replies[0]
+    assert str(r.ok.key_expr) == key  # replies on its own concrete key
+    return json.loads(r.ok.payload.to_string())
+
+
+def test_machine_ids_are_sanitised():
+    assert machine_key("lab 1/cmm*") == "lab-1-cmm"
+    with pytest.raises(ValueError):
+        machine_key("///")
+
+
+def test_status_info_and_commands(rig):
+    board, d, s, _ = rig
+    st = ask(s, "microcmm/lab-1/cmd/status")["ok"]
+    assert st["link"] == "up" and st["needs_homing"] and st["identity"]["board"] == "sim"
+    info = ask(s, "microcmm/lab-1/info")
+    assert info["schema"] == "microcmm/1" and info["machine_sha256"] == Machine.load().sha256
+    assert ask(s, "microcmm/lab-1/cmd/clear_fault", {}) == {"ok": "ok"}
+    assert "unknown argument" in ask(s, "microcmm/lab-1/cmd/home", {"bogus": 1})["error"]
+    replies = list(s.get("microcmm/lab-1/cmd/stop", payload="{not json", timeout=3))
+    assert "not JSON" in json.loads(replies[0].ok.payload.to_string())["error"]
+    assert list(s.get("microcmm/lab-2/cmd/status", timeout=1)) == []  # an absent machine: no reply at once
+
+
+def test_state_telemetry_reaches_a_subscriber_and_the_monitor(rig):
+    _, _, s, port = rig
+    got = []
+    sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(smp.payload.to_string()))
+    time.sleep(1.0)
+    sub.undeclare()
+    assert len(got) >= 10 and "steps" in json.loads(got[-1])
+    m = subprocess.run([sys.executable, "-m", "microcmm", "monitor", "--connect", f"tcp/127.0.0.1:{port}", "--count",
+                        "4", "--json"], capture_output=True, text=True, timeout=30)
+    lines = [json.loads(x) for x in m.stdout.splitlines()]
+    assert lines[0]["kind"] == "appeared" and lines[0]["machine"] == "lab-1"
+    assert any(x["kind"] == "state" for x in lines)
+
+
+def test_board_reboot_drops_and_restores_the_link(rig):
+    board, _, s, _ = rig
+    events = []
+    sub = s.declare_subscriber("microcmm/lab-1/events/link", lambda smp: events.append(json.loads(
+        smp.payload.to_string())))
+    board.reboot()
+    deadline = time.monotonic() + 20
+    while [e["link"] for e in events][:2] != ["down", "up"] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    sub.undeclare()
+    assert [e["link"] for e in events][:2] == ["down", "up"] and events[1]["needs_homing"]
+    assert "restarted" in events[0]["why"]
+    wait_alive(s, True)
+
+
+def test_sigterm_stops_within_a_second(rig):
+    _, d, s, _ = rig
+    t = time.monotonic()
+    d.send_signal(signal.SIGTERM)
+    assert d.wait(timeout=5) == 0
+    assert time.monotonic() - t < 1.5
+    wait_alive(s, False, timeout=5)

@@ -1,0 +1,193 @@
+"""Movement and measurement control (thesis 5.3.1, 5.3.2) over a controller Link.
+
+- ``move_to``: refuses an unreachable target before anything moves; coordinated motion along
+  the straight Cartesian path, cut into segments until the tip stays within ``path_tol`` of
+  the line; then closed-loop correction from the lasers until within ``tol``.
+- ``probe``: fast to a pre-position, slow along the approach direction with the probe armed,
+  up to a stated overtravel; the point is computed at the trigger instant (latched step
+  counts; laser samples interpolated there, their pipeline lag included), the ball radius
+  compensated along the approach; then retract. A missed surface is a result, not an error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import cmmwire
+from cmmwire.table import DONE_COMPLETE, DONE_PROBE, SEGMENT_PROBE
+
+from . import estimate
+from .errors import MicroCMMError
+
+LAG_FRAMES = 4  # the ILD 13xx pipeline: a reading describes the length about four frames earlier
+
+
+class MotionError(MicroCMMError, RuntimeError):
+    """The controller refused or aborted a move."""
+
+
+@dataclass
+class Reached:
+    P: np.ndarray  # mm, as the machine measures it
+    cov: np.ndarray  # mm²
+    error_mm: float  # distance to the target
+    corrections: int
+
+
+@dataclass
+class Probed:
+    hit: bool
+    point: np.ndarray | None  # surface point (mm): ball centre + radius along the approach
+    centre: np.ndarray | None  # ball centre at the trigger instant
+    cov: np.ndarray | None
+    trigger_tick: int | None
+    raw: dict | None
+
+
+def laser_mm(codes, range_mm: float):
+    """Raw 14-bit ILD codes -> readings (mm): ``(v · 1.02 / 16368 − 0.01) · range``."""
+    return (np.asarray(codes, dtype=float) * 1.02 / 16368 - 0.01) * range_mm
+
+
+class Sequencer:
+    def __init__(self, link, machine, estimator: str = estimate.DEFAULT_ESTIMATOR, budget: str = "prototype",
+                 speed_mm_s: float = 3.0, probe_speed_mm_s: float = 0.5):
+        self.link, self.m = link, machine
+        self.estimator, self.budget = estimator, budget
+        self.speed, self.probe_speed = speed_mm_s, probe_speed_mm_s
+        self.micro = machine.motor.microstep
+        self.seg_id = 0
+
+    # ------------------------------------------------------------ readings
+    def motor_mm(self, steps):
+        """Motor readings (mm) from step counts of a homed controller."""
+        return self.m.motor.home + np.asarray(steps) * self.micro
+
+    def steps_for(self, z):
+        return np.round((np.asarray(z) - self.m.motor.home) / self.micro).astype(int)
+
+    def configure(self, deadman_ms: int = 500, state_period_ms: int = 10):
+        m = self.m
+        spm = 1.0 / self.micro
+        code = self.link.command(
+            "configure", deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
+            laser_period_us=int(round(1e6 / m.laser.rate)),
+            travel_min=[int((m.motor.travel_min - m.motor.home) * spm)] * 3,
+            travel_max=[int((m.motor.travel_max - m.motor.home) * spm)] * 3,
+            speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(20.0 * spm)] * 3)
+        if code:
+            raise MotionError(f"configure refused: {cmmwire.ERRORS[code]}")
+
+    def home(self, timeout: float = 200.0):
+        code = self.link.command("home", axes=7, speed=int(self.m.motor.max_speed / self.micro))
+        if code:
+            raise MotionError(f"home refused: {cmmwire.ERRORS[code]}")
+        self.link.wait_for("move_done", timeout=timeout)
+
+    def read(self, frames: int = 25):
+        """Motor and laser readings (mm) at rest: the state's steps, lasers averaged over ``frames``."""
+        self.link.fresh("laser_batch")
+        codes = []
+        while len(codes) < frames:
+            b = self.link.wait_for("laser_batch")
+            codes += [b.samples[k:k + 3] for k in range(0, len(b.samples), 3)]
+        r = laser_mm(np.array(codes[:frames]), self.m.laser.range).mean(axis=0)
+        return self.motor_mm(self.link.fresh("state").steps), r
+
+    def where(self):
+        """The tip (mm) and its covariance as the machine measures it now."""
+        z, r = self.read()
+        return estimate.tip(self.m, z, r, self.estimator, self.budget)
+
+    # -------------------------------------------------------------- moves
+    def _segment(self, steps, speed_mm_s, flags=0):
+        steps = [int(s) for s in steps]
+        dist = max(abs(s) for s in steps) * self.micro
+        ramp = 200_000
+        duration = int(dist / speed_mm_s * 1e6) + ramp
+        self.seg_id = (self.seg_id + 1) & 0xFFFF
+        code = self.link.command("segment", segment_id=self.seg_id, start_tick=0, duration_us=max(duration, 2 * ramp),
+                                 accel_us=ramp, decel_us=ramp, steps=steps, flags=flags)
+        if code:
+            raise MotionError(f"segment refused: {cmmwire.ERRORS[code]}")
+        return self.seg_id, duration
+
+    def _run_steps(self, target_steps, speed_mm_s):
+        pos = np.array(self.link.fresh("state").steps)
+        sid, duration = self._segment(np.asarray(target_steps) - pos, speed_mm_s)
+        done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
+        if done.reason != DONE_COMPLETE:
+            raise MotionError(f"move ended early (reason {done.reason})")
+
+    def path(self, P0, P1, path_tol: float = 0.05):
+        """Motor heights along the straight path P0 → P1, as few as keep the tip within path_tol (mm)."""
+        n = 1
+        while True:
+            t = np.linspace(0, 1, n + 1)[:, None]
+            z, _ = self.m.inverse(P0 + t * (P1 - P0))
+            mid = 0.5 * (z[1:] + z[:-1])
+            Pm, _ = self.m.forward(mid, check=False)
+            line = P0 + (0.5 * (t[1:] + t[:-1])) * (P1 - P0)
+            if np.max(np.linalg.norm(Pm - line, axis=-1)) <= path_tol or n >= 256:
+                return z[1:]
+            n *= 2
+
+    def move_to(self, P, tol: float = 0.005, path_tol: float = 0.05, max_corrections: int = 4) -> Reached:
+        """Coordinated move to the tip ``P`` (mm), then closed-loop correction from the lasers."""
+        P = np.asarray(P, dtype=float)
+        self.m.inverse(P)  # ReachError before anything moves
+        here, _ = self.where()
+        for z in self.path(here, P, path_tol):
+            self._run_steps(self.steps_for(z), self.speed)
+        for k in range(max_corrections + 1):
+            got, cov = self.where()
+            err = P - got
+            if np.linalg.norm(err) <= tol or k == max_corrections:
+                return Reached(got, cov, float(np.linalg.norm(err)), k)
+            J_inv = self.m.inverse_jacobian(self.motor_mm(self.link.fresh("state").steps))
+            dz = J_inv @ err
+            self._run_steps(np.array(self.link.fresh("state").steps) + np.round(dz / self.micro).astype(int),
+                            self.speed)
+
+    def probe(self, nominal, direction, prepos_mm: float = 3.0, overtravel_mm: float = 2.0) -> Probed:
+        """Probe the surface point ``nominal`` (mm) approaching along ``direction`` (into the surface)."""
+        d = np.asarray(direction, dtype=float)
+        d /= np.linalg.norm(d)
+        ball = self.m.probe.ball_diameter / 2
+        centre_at_contact = np.asarray(nominal, dtype=float) - ball * d
+        start = centre_at_contact - prepos_mm * d
+        end = centre_at_contact + overtravel_mm * d
+        self.m.inverse(start)
+        self.m.inverse(end)  # both ends reachable, or refused before moving
+        self.move_to(start, tol=0.05)
+        z_end, _ = self.m.inverse(end)
+        pos = np.array(self.link.fresh("state").steps)
+        code = self.link.command("arm_probe", expiry_ms=60_000)
+        if code:
+            raise MotionError(f"arm_probe refused: {cmmwire.ERRORS[code]}")
+        sid, duration = self._segment(self.steps_for(z_end) - pos, self.probe_speed, flags=SEGMENT_PROBE)
+        done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
+        if done.reason != DONE_PROBE:
+            self.move_to(start, tol=0.05)
+            return Probed(False, None, None, None, None, None)
+        ev = self.link.wait_for("probe_event", timeout=5)
+        z_trig = self.motor_mm(ev.steps)
+        r_trig = self.laser_at(ev, ev.trigger_tick)
+        centre, cov = estimate.tip(self.m, z_trig, r_trig, self.estimator, self.budget)
+        self.move_to(start, tol=0.05)
+        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields)
+
+    def laser_at(self, ev, tick: int):
+        """Laser readings (mm) at ``tick``, interpolated between the frames around the trigger.
+
+        Frame k was sampled at ``frame_tick + k · period`` but describes the length ``LAG_FRAMES``
+        periods earlier.
+        """
+        period = 1e6 / self.m.laser.rate
+        codes = np.array(ev.samples, dtype=float).reshape(-1, 3)
+        t = ev.frame_tick + (np.arange(len(codes)) - LAG_FRAMES) * period
+        tt = ((tick - ev.frame_tick + 2**31) % 2**32 - 2**31) + ev.frame_tick  # unwrap the u32 tick
+        r = laser_mm(codes, self.m.laser.range)
+        return np.array([np.interp(tt, t, r[:, k]) for k in range(3)])

@@ -36,6 +36,7 @@ class Link:
         self.t0 = time.monotonic()
         self._last_beat = 0.0
         self._nonce = 0
+        self.urgent: list = []  # (name, fields) from other threads, sent at the next poll: stop, estop
 
     def now_us(self) -> int:
         return int((time.monotonic() - self.t0) * 1e6)
@@ -68,6 +69,9 @@ class Link:
         """Exchange bytes once (after sleeping ``wait`` s); new messages are appended to ``inbox``."""
         if wait:
             time.sleep(wait)
+        while self.urgent:  # list.pop is atomic: other threads may append while this runs
+            name, fields = self.urgent.pop(0)
+            self.send(name, **fields)
         now = time.monotonic()
         if self.heartbeat and self.proto.identity is not None and now - self._last_beat > HEARTBEAT_S:
             self._nonce = (self._nonce + 1) & 0xFFFF

@@ -25,6 +25,8 @@ def register(sub) -> None:
     p.add_argument("--connect", action="append", help="zenoh endpoint to connect to")
     p.add_argument("--zenoh-config", help="a zenoh JSON5 configuration file (TLS, users, ACL), used as given")
     p.add_argument("--state-hz", type=float, default=50.0, help="telemetry state rate (default %(default)s)")
+    p.add_argument("--journal", default=None, help="SQLite journal of measured points (default: <id>-journal.db)")
+    p.add_argument("--no-configure", action="store_true", help="leave the controller's configuration as it is")
     add_common(p)
     p.set_defaults(run=run_daemon, render=None)
 
@@ -48,7 +50,9 @@ def run_daemon(args) -> None:
     m = Machine.load(args.machine)
     cfg = zenoh_config(listen=args.listen or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
                        connect=args.connect, config_file=args.zenoh_config)
-    daemon = Daemon(args.board, m, args.id or m.name, cfg, state_hz=args.state_hz)
+    mid = machine_key(args.id or m.name)
+    daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db")
+    daemon.configure = not args.no_configure
     stop = _stop_on_signals()
     print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix, "board": args.board}), flush=True)
     daemon.run(stop)

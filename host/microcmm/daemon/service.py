@@ -6,8 +6,11 @@ Keys, under ``microcmm/<machine-id>/``:
 - ``telemetry/state``: state samples, rate-limited, congestion control DROP (a slow
   monitor never stalls the serial path);
 - ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
-- ``cmd/<verb>`` (queryables): status, stop, clear_fault, home, jog — each replies on its
-  own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``.
+- ``cmd/<verb>`` (queryables): status, stop, clear_fault, home, jog, move, probe — each
+  replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``; move and
+  probe reply ``{"accepted": n}`` at once and report on ``events/action``;
+- ``points`` (every probed point, after it is in the journal) and ``points/history``
+  (queryable: the journal's recent points, for late joiners).
 Serial I/O happens only on the link thread; zenoh callbacks put requests on a queue and
 read snapshots. Payloads are JSON, schema ``microcmm/1`` (in ``info``).
 """
@@ -20,12 +23,16 @@ import re
 import threading
 import time
 
+import numpy as np
 import zenoh
 
 import cmmwire
 
 from .. import __version__
+from ..errors import MicroCMMError
+from ..journal import Journal, Point
 from ..link import Link, LinkError
+from ..sequencer import MotionError, Sequencer
 
 SCHEMA = "microcmm/1"
 RECONNECT_S = 0.5
@@ -56,7 +63,8 @@ def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
 class Daemon:
     """``Daemon(url, machine, machine_id, cfg).run(stop_event)``."""
 
-    def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0):
+    def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0,
+                 journal=None):
         self.url, self.machine = url, machine
         self.id = machine_key(machine_id)
         self.prefix = f"microcmm/{self.id}"
@@ -66,6 +74,10 @@ class Daemon:
         self.snapshot = {"link": "down", "state": None, "fault": None, "needs_homing": True, "identity": None}
         self.lock = threading.Lock()
         self.stop = threading.Event()
+        self.journal_path = journal
+        self.configure = True
+        self.actions = 0
+        self.link = None
 
     # ------------------------------------------------------------- zenoh side
     def run(self, stop: threading.Event | None = None) -> None:
@@ -77,7 +89,9 @@ class Daemon:
             self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state",
                                                        congestion_control=zenoh.CongestionControl.DROP)
             queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info)]
-            for verb in ("status", "stop", "clear_fault", "home", "jog"):
+            self.journal = Journal(self.journal_path) if self.journal_path else None
+            queryables.append(session.declare_queryable(f"{self.prefix}/points/history", self._on_history))
+            for verb in ("status", "stop", "clear_fault", "home", "jog", "move", "probe"):
                 queryables.append(session.declare_queryable(f"{self.prefix}/cmd/{verb}",
                                                             lambda q, v=verb: self._on_command(q, v)))
             worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
@@ -88,9 +102,20 @@ class Daemon:
                 q.undeclare()
             if self.token is not None:
                 self.token.undeclare()
+            if self.journal is not None:
+                self.journal.close()
 
     def _publish_event(self, kind: str, payload: dict) -> None:
         self.session.put(f"{self.prefix}/events/{kind}", json.dumps(payload))
+
+    def _on_history(self, query) -> None:
+        pts = self.journal.points()[-100:] if self.journal else []
+        query.reply(f"{self.prefix}/points/history", json.dumps([self._point_json(p) for p in pts]))
+
+    @staticmethod
+    def _point_json(p: Point) -> dict:
+        return {"id": p.id, "time_s": p.time_s, "point_mm": list(p.P), "cov_mm2": list(p.cov),
+                "estimator": p.estimator, "feature": p.feature, "trigger_tick": p.trigger_tick}
 
     def _on_info(self, query) -> None:
         with self.lock:
@@ -111,6 +136,15 @@ class Daemon:
             with self.lock:
                 query.reply(key, json.dumps({"ok": dict(self.snapshot)}))
             return
+        if verb == "stop" and self.link is not None:  # reaches the controller even during a move
+            self.link.urgent.append(("stop", {"flags": 0}))
+            query.reply(key, json.dumps({"ok": "sent"}))
+            return
+        if verb in ("move", "probe"):  # long actions: accepted now, reported as events
+            self.actions += 1
+            self.requests.put((verb, dict(args, action=self.actions), {}, threading.Event()))
+            query.reply(key, json.dumps({"accepted": self.actions}))
+            return
         done = threading.Event()
         box = {}
         self.requests.put((verb, args, box, done))
@@ -124,19 +158,48 @@ class Daemon:
         while not stop.is_set():
             try:
                 with Link(self.url, timeout=2.0) as link:
+                    self.link = link
                     self._link_up(link)
                     self._serve(link, stop)
             except LinkError as exc:
+                self.link = None
                 self._link_down(str(exc))
                 stop.wait(RECONNECT_S)
         self._link_down("daemon stopping")
 
+    def _action(self, link: Link, verb: str, args: dict) -> None:
+        """A move or a probe on the link thread; progress and result as events/action."""
+        n = args.pop("action")
+        self._publish_event("action", {"action": n, "verb": verb, "state": "started"})
+        seq = Sequencer(link, self.machine)
+        try:
+            if verb == "move":
+                r = seq.move_to(args["target_mm"], tol=float(args.get("tol_mm", 0.005)))
+                result = {"reached_mm": r.P.tolist(), "sigma_mm": np.sqrt(np.diag(r.cov)).tolist(),
+                          "error_mm": r.error_mm}
+            else:
+                r = seq.probe(args["point_mm"], args["direction"], float(args.get("prepos_mm", 3.0)),
+                              float(args.get("overtravel_mm", 2.0)))
+                result = {"hit": r.hit}
+                if r.hit:
+                    p = Point(tuple(r.point), tuple(r.cov.ravel()), seq.estimator, self.machine.sha256,
+                              r.trigger_tick, tuple(r.raw["steps"]), tuple(r.raw["samples"]),
+                              feature=str(args.get("feature", "")))
+                    if self.journal is not None:
+                        self.journal.record(p)  # in the journal before anyone is told
+                    result.update(self._point_json(p))
+                    self.session.put(f"{self.prefix}/points", json.dumps(result))
+            self._publish_event("action", {"action": n, "verb": verb, "state": "done", "result": result})
+        except (MotionError, MicroCMMError, KeyError, TypeError, ValueError) as exc:
+            self._publish_event("action", {"action": n, "verb": verb, "state": "failed", "error": str(exc)})
+
     def _link_up(self, link: Link) -> None:
         ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}
+        if self.configure:
+            Sequencer(link, self.machine).configure()  # limits, speeds, dead-man from the machine file
         with self.lock:
             # a controller that just (re)started knows nothing of its position: never guess
-            homed = False
-            self.snapshot.update(link="up", identity=ident, needs_homing=not homed)
+            self.snapshot.update(link="up", identity=ident, needs_homing=True)
         if self.token is None:
             self.token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
         self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": True})
@@ -179,6 +242,9 @@ class Daemon:
                 verb, args, box, done = self.requests.get_nowait()
             except queue.Empty:
                 return
+            if verb in ("move", "probe"):
+                self._action(link, verb, args)
+                continue
             try:
                 code = link.command(verb, **self._fields(verb, args))
                 box.update({"ok": cmmwire.ERRORS[code]} if code == 0 else {"error": cmmwire.ERRORS.get(code, code)})

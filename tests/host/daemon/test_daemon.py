@@ -19,11 +19,19 @@ from microcmm.daemon.service import machine_key
 
 
 @pytest.fixture(scope="module")
-def rig():
+def tmp_journal(tmp_path_factory):
+    return tmp_path_factory.mktemp("journal") / "lab-1.db"
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_journal):
     port = free_port()
-    with VirtualBoard(sim_config(Machine.load())) as board:
+    sphere = {"kind": "sphere", "centre": [14.4187, -217.7315, -30.0], "radius": 10.0}
+    cfg = sim_config(Machine.load(), workpieces=[sphere], laser_noise=0.005, time_scale=5.0)
+    with VirtualBoard(cfg) as board:
         d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab 1",
-                              "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
+                              "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(tmp_journal)],
+                             stdout=subprocess.PIPE, text=True)
         try:
             assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
             with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
@@ -83,6 +91,34 @@ def test_state_telemetry_reaches_a_subscriber_and_the_monitor(rig):
     lines = [json.loads(x) for x in m.stdout.splitlines()]
     assert lines[0]["kind"] == "appeared" and lines[0]["machine"] == "lab-1"
     assert any(x["kind"] == "state" for x in lines)
+
+
+def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journal):
+    _, _, s, _ = rig
+    events, points = [], []
+    subs = [s.declare_subscriber("microcmm/lab-1/events/action", lambda smp: events.append(json.loads(
+        smp.payload.to_string()))),
+            s.declare_subscriber("microcmm/lab-1/points", lambda smp: points.append(json.loads(
+                smp.payload.to_string())))]
+    n1 = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0], "tol_mm": 0.05})["accepted"]
+    n2 = ask(s, "microcmm/lab-1/cmd/probe", {"point_mm": [14.4187, -217.7315, -20.0], "direction": [0, 0, -1],
+                                             "prepos_mm": 4.0, "feature": "sphere"})["accepted"]
+    assert ask(s, "microcmm/lab-1/cmd/status")["ok"]["link"] == "up"  # status answers during the move
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not any(e["action"] == n2 and e["state"] != "started" for e in events):
+        time.sleep(0.2)
+    for sub in subs:
+        sub.undeclare()
+    done = {e["action"]: e for e in events if e["state"] != "started"}
+    assert done[n1]["state"] == "done" and done[n1]["result"]["error_mm"] < 0.05
+    assert done[n2]["state"] == "done" and done[n2]["result"]["hit"]
+    assert points and abs(points[0]["point_mm"][2] + 20.0) < 0.05
+    history = ask(s, "microcmm/lab-1/points/history")
+    assert history[-1]["id"] == points[0]["id"]  # the published point is the journaled one
+    from microcmm.journal import Journal
+
+    with Journal(tmp_journal) as j:
+        assert [p.id for p in j.points()] == [points[0]["id"]]
 
 
 def test_board_reboot_drops_and_restores_the_link(rig):

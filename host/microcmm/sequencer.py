@@ -53,8 +53,9 @@ def laser_mm(codes, range_mm: float):
 
 class Sequencer:
     def __init__(self, link, machine, estimator: str = estimate.DEFAULT_ESTIMATOR, budget: str = "prototype",
-                 speed_mm_s: float = 3.0, probe_speed_mm_s: float = 0.5):
+                 speed_mm_s: float = 3.0, probe_speed_mm_s: float = 0.5, zero_mm: float | None = None):
         self.link, self.m = link, machine
+        self.zero = machine.motor.home if zero_mm is None else zero_mm  # motor height at step count 0
         self.estimator, self.budget = estimator, budget
         self.speed, self.probe_speed = speed_mm_s, probe_speed_mm_s
         self.micro = machine.motor.microstep
@@ -62,11 +63,12 @@ class Sequencer:
 
     # ------------------------------------------------------------ readings
     def motor_mm(self, steps):
-        """Motor readings (mm) from step counts of a homed controller."""
-        return self.m.motor.home + np.asarray(steps) * self.micro
+        """Motor readings (mm) from step counts (zero at the home sensor once homed)."""
+        return self.zero + np.asarray(steps) * self.micro
 
     def steps_for(self, z):
-        return np.round((np.asarray(z) - self.m.motor.home) / self.micro).astype(int)
+        """Step counts for motor heights ``z`` (mm)."""
+        return np.round((np.asarray(z) - self.zero) / self.micro).astype(int)
 
     def configure(self, deadman_ms: int = 500, state_period_ms: int = 10):
         m = self.m
@@ -114,7 +116,8 @@ class Sequencer:
             raise MotionError(f"segment refused: {cmmwire.ERRORS[code]}")
         return self.seg_id, duration
 
-    def _run_steps(self, target_steps, speed_mm_s):
+    def run_to_steps(self, target_steps, speed_mm_s):
+        """One segment to absolute step counts; raises MotionError unless it completes."""
         pos = np.array(self.link.fresh("state").steps)
         sid, duration = self._segment(np.asarray(target_steps) - pos, speed_mm_s)
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
@@ -140,7 +143,7 @@ class Sequencer:
         self.m.inverse(P)  # ReachError before anything moves
         here, _ = self.where()
         for z in self.path(here, P, path_tol):
-            self._run_steps(self.steps_for(z), self.speed)
+            self.run_to_steps(self.steps_for(z), self.speed)
         for k in range(max_corrections + 1):
             got, cov = self.where()
             err = P - got
@@ -148,7 +151,7 @@ class Sequencer:
                 return Reached(got, cov, float(np.linalg.norm(err)), k)
             J_inv = self.m.inverse_jacobian(self.motor_mm(self.link.fresh("state").steps))
             dz = J_inv @ err
-            self._run_steps(np.array(self.link.fresh("state").steps) + np.round(dz / self.micro).astype(int),
+            self.run_to_steps(np.array(self.link.fresh("state").steps) + np.round(dz / self.micro).astype(int),
                             self.speed)
 
     def probe(self, nominal, direction, prepos_mm: float = 3.0, overtravel_mm: float = 2.0) -> Probed:

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.firmware.conftest import MM
+from microcmm.sequencer import Sequencer
 
 POWER_UP = 150.0  # the carriages start near the neutral pose; the host assumes exactly 150 mm above home
-
-
-def laser_mm(codes, range_mm):
-    return (np.asarray(codes) * 1.02 / 16368 - 0.01) * range_mm
 
 
 def tour(P):
@@ -25,32 +21,17 @@ def tour(P):
 
 
 class Rig:
-    def __init__(self, link, board, machine, rng):
-        self.link, self.board, self.m, self.rng = link, board, machine, rng
-        self.seg = 1000
+    """Open-loop moves by the nominal IPKM (no correction: the point is to see the machine's errors)."""
 
-    def motor_reading(self, steps):
-        return self.m.motor.home + POWER_UP + np.asarray(steps) * self.m.motor.microstep
+    def __init__(self, link, board, machine, rng):
+        self.board, self.m, self.rng = board, machine, rng
+        self.seq = Sequencer(link, machine, speed_mm_s=3.8, zero_mm=machine.motor.home + POWER_UP)
 
     def move_to(self, P):
         z, _ = self.m.inverse(P)
-        target = np.round((z - self.m.motor.home - POWER_UP) / self.m.motor.microstep).astype(int)
-        pos = np.array(self.link.fresh("state").steps)
-        steps = (target - pos).tolist()
-        dist = max(abs(s) for s in steps) / MM
-        duration = int(max(dist / 3.8, 0.2) * 1e6) + 400_000
-        self.seg += 1
-        assert self.link.command("segment", segment_id=self.seg, start_tick=0, duration_us=duration,
-                                 accel_us=200_000, decel_us=200_000, steps=steps, flags=0) == 0
-        self.link.wait_for("move_done", where=lambda msg: msg.segment_id == self.seg, timeout=duration / 1e6 + 5)
+        self.seq.run_to_steps(self.seq.steps_for(z), self.seq.speed)
 
     def observe(self, frames=40):
-        self.link.fresh("laser_batch")
-        codes = []
-        while len(codes) < frames:
-            b = self.link.wait_for("laser_batch")
-            codes += [b.samples[k:k + 3] for k in range(0, len(b.samples), 3)]
-        r = laser_mm(np.array(codes[:frames]), self.m.laser.range).mean(axis=0)
-        steps = self.link.fresh("state").steps
-        truth = self.board.truth()
-        return self.motor_reading(steps), r, np.array(truth["tip"]) + self.rng.normal(0, 1e-3, 3)
+        """Motor and laser readings (mm) and the reference tip: the plant's truth plus 1 µm noise."""
+        z, r = self.seq.read(frames)
+        return z, r, np.array(self.board.truth()["tip"]) + self.rng.normal(0, 1e-3, 3)

@@ -8,6 +8,7 @@ Synchronous and single-threaded; the daemon runs it on its own thread.
 from __future__ import annotations
 
 import os
+import socket
 import time
 
 import serial
@@ -46,6 +47,9 @@ class Link:
             self.port = serial.serial_for_url(self.url, timeout=0)
         except (serial.SerialException, ValueError, OSError) as exc:
             raise LinkError(f"{self.url}: cannot open: {exc}") from exc
+        sock = getattr(self.port, "_socket", None)  # socket:// (pyserial leaves Nagle on): no 40 ms stalls
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.proto = cmmwire.HostLink(session=int.from_bytes(os.urandom(2), "little"))
         deadline, last = time.monotonic() + self.timeout, -1.0
         while self.proto.identity is None:
@@ -105,7 +109,7 @@ class Link:
         while seq not in self.results:
             if time.monotonic() > deadline:
                 raise LinkError(f"{self.url}: no acknowledgement of {name}")
-            self.poll(0.002)
+            self.poll(0.0005)
         return self.results.pop(seq)
 
     def wait_for(self, name: str, timeout: float | None = None, where=None):

@@ -164,6 +164,7 @@ class VirtualBoard:
             r, _, _ = select.select(fds, [], [], 0.05)
             if self.server in r:
                 new, _ = self.server.accept()
+                new.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # acks must not wait behind Nagle
                 if client:
                     client.close()
                 client = new

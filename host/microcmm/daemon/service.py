@@ -69,6 +69,7 @@ class Daemon:
         self.id = machine_key(machine_id)
         self.prefix = f"microcmm/{self.id}"
         self.cfg = cfg
+        self.state_hz = state_hz
         self.state_period = 1.0 / state_hz if state_hz > 0 else None
         self.requests: queue.Queue = queue.Queue()
         self.snapshot = {"link": "down", "state": None, "fault": None, "needs_homing": True, "identity": None}
@@ -165,6 +166,10 @@ class Daemon:
                 self.link = None
                 self._link_down(str(exc))
                 stop.wait(RECONNECT_S)
+            except Exception as exc:  # noqa: BLE001 - the link thread must outlive any one bug: report, reconnect
+                self.link = None
+                self._link_down(f"internal error: {type(exc).__name__}: {exc}")
+                stop.wait(RECONNECT_S)
         self._link_down("daemon stopping")
 
     def _action(self, link: Link, verb: str, args: dict) -> None:
@@ -195,8 +200,12 @@ class Daemon:
 
     def _link_up(self, link: Link) -> None:
         ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}
-        if self.configure:
-            Sequencer(link, self.machine).configure()  # limits, speeds, dead-man from the machine file
+        if self.configure:  # limits, speeds, dead-man from the machine file; state a little above our rate
+            period_ms = max(1, int(1000 / (1.25 * self.state_hz))) if self.state_hz > 0 else 0
+            try:
+                Sequencer(link, self.machine).configure(state_period_ms=period_ms)
+            except MotionError as exc:  # e.g. a controller whose travel does not match the file: say so, go on
+                self._publish_event("fault", {"code": 0, "text": f"configuration from the machine file refused: {exc}"})
         with self.lock:
             # a controller that just (re)started knows nothing of its position: never guess
             self.snapshot.update(link="up", identity=ident, needs_homing=True)
@@ -215,7 +224,7 @@ class Daemon:
             self._publish_event("link", {"link": "down", "why": why})
 
     def _serve(self, link: Link, stop: threading.Event) -> None:
-        last_pub = 0.0
+        next_pub = 0.0
         while not stop.is_set():
             link.poll(0.001)
             for msg in link.drain():
@@ -226,8 +235,8 @@ class Daemon:
                         self.snapshot["state"] = state
                         self.snapshot["needs_homing"] = not homed
                     now = time.monotonic()
-                    if self.state_period and now - last_pub >= self.state_period:
-                        last_pub = now
+                    if self.state_period and now >= next_pub:  # on average state_hz, without beating
+                        next_pub = max(next_pub + self.state_period, now - self.state_period)
                         self.pub_state.put(json.dumps(state))
                 elif msg.name in ("fault", "move_done", "probe_event"):
                     if msg.name == "fault":

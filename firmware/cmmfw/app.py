@@ -34,6 +34,7 @@ from . import BUILD
 from .motion import Limits, MotionQueue, Segment
 
 LOOP_US = 1000
+GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
 EVENT_RING = 16
 PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
 FAULT_DEADMAN, FAULT_ESTOP, FAULT_LIMIT, FAULT_PROBE, FAULT_HOME = 1, 2, 3, 4, 8
@@ -59,7 +60,7 @@ class Controller:
         self.triggered = None
         self.jog = None
         self.last_rx = board.ticks_us()
-        self.last_state = 0
+        self.last_state = 0  # board tick at which the next state is due
         self.last_stats = 0
         self.event_seq = 0
         self.events = []
@@ -216,8 +217,8 @@ class Controller:
         if trig is not None:
             self.on_trigger(now, trig)
         self.collect_lasers(now)
-        if self.state_period_us and now - self.last_state >= self.state_period_us:
-            self.last_state = now
+        if self.state_period_us and now >= self.last_state:  # a schedule, not a gap: jitter loses no sample
+            self.last_state = max(self.last_state + self.state_period_us, now - self.state_period_us // 2)
             self.send_state(now)
         if now - self.last_stats >= 1000000:
             self.last_stats = now
@@ -383,9 +384,11 @@ class Controller:
         s["loop_sum"] = s["loop_n"] = s["loop_max"] = 0
 
     def run(self):
-        """The loop: one tick every LOOP_US of board time, GC in the slack so it never lands mid-tick."""
+        """The loop: one tick every LOOP_US of board time; GC only in a tick's slack, never mid-tick."""
         board = self.board
         gc.disable()
+        gc.collect()
+        self.gc_base = gc.mem_alloc()  # what is live: collect again once GC_BYTES more were allocated
         next_tick = board.ticks_us()
         while self.running:
             now = board.ticks_us()
@@ -397,10 +400,13 @@ class Controller:
             s["loop_n"] += 1
             if took > s["loop_max"]:
                 s["loop_max"] = took
-            g0 = time.ticks_us()
-            gc.collect()
-            g = time.ticks_diff(time.ticks_us(), g0)
-            if g > s["gc_max"]:
-                s["gc_max"] = g
             next_tick += LOOP_US
+            # collect in this tick's slack when a good part of it is left: never inside a tick's work
+            if time.ticks_diff(time.ticks_us(), t0) < LOOP_US // 3 and gc.mem_alloc() > self.gc_base + GC_BYTES:
+                g0 = time.ticks_us()
+                gc.collect()
+                self.gc_base = gc.mem_alloc()
+                g = time.ticks_diff(time.ticks_us(), g0)
+                if g > s["gc_max"]:
+                    s["gc_max"] = g
             board.sleep_until(next_tick)

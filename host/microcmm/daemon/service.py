@@ -224,9 +224,9 @@ class Daemon:
             self._publish_event("link", {"link": "down", "why": why})
 
     def _serve(self, link: Link, stop: threading.Event) -> None:
-        next_pub = 0.0
+        tokens, last = 1.0, time.monotonic()  # a token bucket: state_hz on average, bursts of serial reads pass
         while not stop.is_set():
-            link.poll(0.001)
+            link.poll(0.0003)  # 0.3 ms: keeps up with a 1 kHz state stream at a few % of a core
             for msg in link.drain():
                 if msg.name == "state":
                     homed = msg.flags & (7 * cmmwire.table.STATE_HOMED_A) == 7 * cmmwire.table.STATE_HOMED_A
@@ -235,8 +235,9 @@ class Daemon:
                         self.snapshot["state"] = state
                         self.snapshot["needs_homing"] = not homed
                     now = time.monotonic()
-                    if self.state_period and now >= next_pub:  # on average state_hz, without beating
-                        next_pub = max(next_pub + self.state_period, now - self.state_period)
+                    tokens, last = min(tokens + (now - last) * self.state_hz, 8.0), now
+                    if self.state_period and tokens >= 1.0:
+                        tokens -= 1.0
                         self.pub_state.put(json.dumps(state))
                 elif msg.name in ("fault", "move_done", "probe_event"):
                     if msg.name == "fault":

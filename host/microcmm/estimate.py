@@ -36,11 +36,9 @@ def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget:
     z, l, r = geometry_from_readings(machine, motor_mm, laser_mm)
     sv = SourceVector(machine.budgets[budget])
     f = ESTIMATORS[estimator]
-    pose = Pose(np.full(z.shape, np.nan), z, l, r)
-    P = f(machine, pose, zeros(z.shape[:-1]), sv)
+    pose = Pose(np.full(z.shape, np.nan), z, l, r)  # the estimators read z, l, r only
     if not with_covariance:
-        return P, None
-    pose = Pose(P, z, l, r)
-    cov = analytical(f, machine, pose, sv).cov
-    cal = calibration_covariance(machine, pose)
-    return P, cov if cal is None else cov + cal
+        return f(machine, pose, zeros(z.shape[:-1]), sv), None
+    am = analytical(f, machine, pose, sv)  # evaluates the estimator itself: its P is the tip
+    cal = calibration_covariance(machine, Pose(am.P, z, l, r))
+    return am.P, am.cov if cal is None else am.cov + cal

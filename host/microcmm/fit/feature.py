@@ -98,6 +98,13 @@ def as_points(points, minimum: int, kind: str) -> np.ndarray:
     return P
 
 
+def principal_axes(P):
+    """Centroid ``(3,)`` and principal directions (rows, largest spread first) of points ``(n, 3)``."""
+    c = P.mean(axis=0)
+    _, _, vt = np.linalg.svd(P - c, full_matrices=False)
+    return c, vt
+
+
 def perpendicular_frame(d):
     """Two unit vectors completing the unit vector ``d (3,)`` to a right-handed frame."""
     a = np.eye(3)[np.argmin(np.abs(d))]

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .feature import Fit, as_points, parameter_covariance, perpendicular_frame
+from .feature import Fit, as_points, parameter_covariance, perpendicular_frame, principal_axes
 
 
 def fit_line(points, cov=None) -> Fit:
     """Line through ``(n ≥ 3, 3)`` points: params ``point`` (the centroid), unit ``direction``."""
     P = as_points(points, 3, "line")
-    c = P.mean(axis=0)
-    _, _, vt = np.linalg.svd(P - c, full_matrices=False)
-    d = vt[0]
+    c, axes = principal_axes(P)
+    d = axes[0]
     e1, e2 = perpendicular_frame(d)
     t = (P - c) @ d
     r1, r2 = (P - c) @ e1, (P - c) @ e2

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .feature import Fit, as_points, normal_variance, parameter_covariance, perpendicular_frame
+from .feature import Fit, as_points, normal_variance, parameter_covariance, perpendicular_frame, principal_axes
 
 
 def fit_plane(points, cov=None) -> Fit:
     """Plane through ``(n ≥ 4, 3)`` points: params ``point`` (the centroid), unit ``normal``."""
     P = as_points(points, 4, "plane")
-    c = P.mean(axis=0)
-    _, _, vt = np.linalg.svd(P - c, full_matrices=False)
-    n = vt[2]
+    c, axes = principal_axes(P)
+    n = axes[2]
     e1, e2 = perpendicular_frame(n)
     res = (P - c) @ n
     # minimal parameters: offset along n, tilts of n towards e1 and e2

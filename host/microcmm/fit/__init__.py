@@ -6,9 +6,16 @@ the covariance of a minimal parameter set. An algebraic fit only seeds the geome
 alone it is biased on partial features.
 """
 
+from .circle import fit_circle
+from .cylinder import fit_cylinder
 from .feature import Fit, UnderConstrained
 from .line import fit_line
 from .plane import fit_plane
+from .point import fit_point
 from .sphere import fit_sphere
 
-__all__ = ["Fit", "UnderConstrained", "fit_line", "fit_plane", "fit_sphere"]
+FITS = {"point": fit_point, "line": fit_line, "plane": fit_plane, "circle": fit_circle, "sphere": fit_sphere,
+        "cylinder": fit_cylinder}
+
+__all__ = ["FITS", "Fit", "UnderConstrained", "fit_circle", "fit_cylinder", "fit_line", "fit_plane", "fit_point",
+           "fit_sphere"]

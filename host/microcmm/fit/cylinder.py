@@ -1,0 +1,80 @@
+"""Cylinder: geometric fit of the distance to the axis by Gauss–Newton (Shakarji 1998).
+
+Minimal parameters per step: shifts of the axis point along the frame (e1, e2) perpendicular
+to the axis, tilts of the axis towards e1 and e2, and the radius. The seed tries each
+principal direction of the points as the axis (a long cylinder's is its largest, a short
+one's its smallest) and keeps the best converged fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .feature import (
+    Fit,
+    UnderConstrained,
+    as_points,
+    normal_variance,
+    parameter_covariance,
+    perpendicular_frame,
+    principal_axes,
+)
+from .sphere import algebraic_sphere
+
+MAX_ITER = 200
+
+
+def _axis_residuals(Q, x0, d):
+    """Distances to the axis through ``x0`` along ``d``, their unit directions, the Jacobian ``(n, 5)``."""
+    e1, e2 = perpendicular_frame(d)
+    v = Q - x0
+    t = v @ d
+    w = v - t[:, None] * d
+    rho = np.sqrt(np.sum(w * w, axis=1))
+    u = w / rho[:, None]
+    a1, a2 = u @ e1, u @ e2
+    J = np.column_stack((-a1, -a2, -t * a1, -t * a2, -np.ones(len(Q))))
+    return rho, u, J, (e1, e2)
+
+
+def _converge(Q, d, tol):
+    """Gauss–Newton from the axis direction ``d``; the axis point is kept at the centroid's foot."""
+    e1, e2 = perpendicular_frame(d)
+    c2, R = algebraic_sphere(np.stack((Q @ e1, Q @ e2), axis=1))
+    x0 = c2[0] * e1 + c2[1] * e2
+    for _ in range(MAX_ITER):
+        rho, _, J, (e1, e2) = _axis_residuals(Q, x0, d)
+        step, *_ = np.linalg.lstsq(J, -(rho - R), rcond=None)
+        x0 = x0 + step[0] * e1 + step[1] * e2
+        d = d + step[2] * e1 + step[3] * e2
+        d /= np.linalg.norm(d)
+        x0 = x0 - (x0 @ d) * d  # the foot of the centroid (the origin of Q) on the axis
+        R += step[4]
+        if np.max(np.abs(step)) <= tol * max(abs(R), 1.0):
+            return x0, d, R
+    return None
+
+
+def fit_cylinder(points, cov=None, tol: float = 1e-13) -> Fit:
+    """Cylinder through ``(n ≥ 6, 3)`` points: params ``point`` (the centroid's foot on the axis),
+    unit ``direction``, ``radius``, ``diameter`` (mm); residuals radial (mm)."""
+    P = as_points(points, 6, "cylinder")
+    shift, axes = principal_axes(P)
+    Q = P - shift
+    best = None
+    for d0 in axes:
+        got = _converge(Q, d0.copy(), tol)
+        if got is None:
+            continue
+        rho, *_ = _axis_residuals(Q, got[0], got[1])
+        ss = float(np.sum((rho - got[2]) ** 2))
+        if best is None or ss < best[0]:
+            best = (ss, got)
+    if best is None:
+        raise UnderConstrained("the cylinder fit did not converge: the points do not determine a cylinder")
+    x0, d, R = best[1]
+    rho, u, J, frame = _axis_residuals(Q, x0, d)
+    res = rho - R
+    C, cond = parameter_covariance(J, res, normal_variance(cov, u))
+    return Fit("cylinder", {"point": x0 + shift, "direction": d, "radius": R, "diameter": 2 * R}, res, C,
+               ("shift_e1", "shift_e2", "tilt_e1", "tilt_e2", "radius"), cond, len(P) - 5, {"frame": frame})

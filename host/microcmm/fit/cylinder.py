@@ -22,6 +22,7 @@ from .feature import (
 from .sphere import algebraic_sphere
 
 MAX_ITER = 200
+SEED_ITER = 6
 
 
 def _axis_residuals(Q, x0, d):
@@ -37,22 +38,33 @@ def _axis_residuals(Q, x0, d):
     return rho, u, J, (e1, e2)
 
 
-def _converge(Q, d, tol):
-    """Gauss–Newton from the axis direction ``d``; the axis point is kept at the centroid's foot."""
+def _seed(Q, d):
+    """Axis point, direction, radius from the direction ``d``: the algebraic circle across it."""
     e1, e2 = perpendicular_frame(d)
     c2, R = algebraic_sphere(np.stack((Q @ e1, Q @ e2), axis=1))
-    x0 = c2[0] * e1 + c2[1] * e2
-    for _ in range(MAX_ITER):
+    return c2[0] * e1 + c2[1] * e2, d, R
+
+
+def _iterate(Q, x0, d, R, tol, max_iter):
+    """Gauss–Newton steps; the axis point is kept at the centroid's (the origin's) foot on the axis.
+
+    Returns ``(x0, d, R, converged)``.
+    """
+    for _ in range(max_iter):
         rho, _, J, (e1, e2) = _axis_residuals(Q, x0, d)
         step, *_ = np.linalg.lstsq(J, -(rho - R), rcond=None)
         x0 = x0 + step[0] * e1 + step[1] * e2
         d = d + step[2] * e1 + step[3] * e2
         d /= np.linalg.norm(d)
-        x0 = x0 - (x0 @ d) * d  # the foot of the centroid (the origin of Q) on the axis
+        x0 = x0 - (x0 @ d) * d
         R += step[4]
         if np.max(np.abs(step)) <= tol * max(abs(R), 1.0):
-            return x0, d, R
-    return None
+            return x0, d, R, True
+    return x0, d, R, False
+
+
+def _sum_sq(Q, x0, d, R):
+    return float(np.sum((_axis_residuals(Q, x0, d)[0] - R) ** 2))
 
 
 def fit_cylinder(points, cov=None, tol: float = 1e-13) -> Fit:
@@ -61,18 +73,13 @@ def fit_cylinder(points, cov=None, tol: float = 1e-13) -> Fit:
     P = as_points(points, 6, "cylinder")
     shift, axes = principal_axes(P)
     Q = P - shift
-    best = None
-    for d0 in axes:
-        got = _converge(Q, d0.copy(), tol)
-        if got is None:
-            continue
-        rho, *_ = _axis_residuals(Q, got[0], got[1])
-        ss = float(np.sum((rho - got[2]) ** 2))
-        if best is None or ss < best[0]:
-            best = (ss, got)
-    if best is None:
+    # a few steps from each principal direction, then the best one to convergence
+    trials = [_iterate(Q, *_seed(Q, d0.copy()), tol, SEED_ITER) for d0 in axes]
+    x0, d, R, done = min(trials, key=lambda t: _sum_sq(Q, *t[:3]))
+    if not done:
+        x0, d, R, done = _iterate(Q, x0, d, R, tol, MAX_ITER)
+    if not done:
         raise UnderConstrained("the cylinder fit did not converge: the points do not determine a cylinder")
-    x0, d, R = best[1]
     rho, u, J, frame = _axis_residuals(Q, x0, d)
     res = rho - R
     C, cond = parameter_covariance(J, res, normal_variance(cov, u))

@@ -386,7 +386,10 @@ class Controller:
     def run(self):
         """The loop: one tick every LOOP_US of board time; GC only in a tick's slack, never mid-tick."""
         board = self.board
-        gc.disable()
+        # automatic GC stays on, as the safety net only: with no threshold set it runs when an
+        # allocation finds the heap full (under load the slack may never come; disabled, a full
+        # heap raised MemoryError and killed the controller)
+        gc.threshold(-1)
         gc.collect()
         self.gc_base = gc.mem_alloc()  # what is live: collect again once GC_BYTES more were allocated
         next_tick = board.ticks_us()

@@ -13,7 +13,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: $(VENV)/.installed
-	$(BIN)/microcmm workspace --out out/workspace
+	$(BIN)/microcmm demo --out out/demo
 
 test: $(VENV)/.installed
 	$(BIN)/ruff check host tests tools protocol firmware

@@ -21,6 +21,10 @@ from cmmwire.table import DONE_COMPLETE, DONE_PROBE, SEGMENT_PROBE
 from . import estimate
 from .errors import MicroCMMError
 
+# the soft limit stays this far inside the top of the travel: the controller's hard travel is in
+# steps, and a motor's scale error moves its end in mm (the bottom is the home sensor itself)
+SOFT_MARGIN_MM = 0.5
+RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
 LAG_FRAMES = 4  # the ILD 13xx pipeline: a reading describes the length about four frames earlier
 
 
@@ -44,6 +48,17 @@ class Probed:
     cov: np.ndarray | None
     trigger_tick: int | None
     raw: dict | None
+
+
+def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_mm: float):
+    """Start and end ``(3,), (3,)`` (mm, ball centre) of a probing move onto the surface ``point``.
+
+    ``direction``: unit, into the surface. The ball touches the nominal surface with its centre
+    ``ball_radius`` before it; the slow move starts ``prepos_mm`` before that contact and goes
+    on ``overtravel_mm`` past it.
+    """
+    contact = np.asarray(point, dtype=float) - ball_radius * np.asarray(direction, dtype=float)
+    return contact - prepos_mm * direction, contact + overtravel_mm * direction
 
 
 def laser_mm(codes, range_mm: float):
@@ -77,7 +92,7 @@ class Sequencer:
             "configure", deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
             laser_period_us=int(round(1e6 / m.laser.rate)),
             travel_min=[int((m.motor.travel_min - m.motor.home) * spm)] * 3,
-            travel_max=[int((m.motor.travel_max - m.motor.home) * spm)] * 3,
+            travel_max=[int((m.motor.travel_max - SOFT_MARGIN_MM - m.motor.home) * spm)] * 3,
             speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(20.0 * spm)] * 3)
         if code:
             raise MotionError(f"configure refused: {cmmwire.ERRORS[code]}")
@@ -159,9 +174,7 @@ class Sequencer:
         d = np.asarray(direction, dtype=float)
         d /= np.linalg.norm(d)
         ball = self.m.probe.ball_diameter / 2
-        centre_at_contact = np.asarray(nominal, dtype=float) - ball * d
-        start = centre_at_contact - prepos_mm * d
-        end = centre_at_contact + overtravel_mm * d
+        start, end = approach(nominal, d, ball, prepos_mm, overtravel_mm)
         self.m.inverse(start)
         self.m.inverse(end)  # both ends reachable, or refused before moving
         self.move_to(start, tol=0.05)
@@ -173,13 +186,13 @@ class Sequencer:
         sid, duration = self._segment(self.steps_for(z_end) - pos, self.probe_speed, flags=SEGMENT_PROBE)
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
         if done.reason != DONE_PROBE:
-            self.move_to(start, tol=0.05)
+            self.move_to(start, tol=RETRACT_TOL)
             return Probed(False, None, None, None, None, None)
         ev = self.link.wait_for("probe_event", timeout=5)
         z_trig = self.motor_mm(ev.steps)
         r_trig = self.laser_at(ev, ev.trigger_tick)
         centre, cov = estimate.tip(self.m, z_trig, r_trig, self.estimator, self.budget)
-        self.move_to(start, tol=0.05)
+        self.move_to(start, tol=RETRACT_TOL)
         return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields)
 
     def laser_at(self, ev, tick: int):

@@ -11,9 +11,9 @@ import json
 import sys
 
 from ..errors import MicroCMMError
-from . import board, calibrate, daemon, errors, kinematics, proto, workspace
+from . import board, calibrate, daemon, errors, kinematics, measure, proto, workspace
 
-GROUPS = (kinematics, workspace, errors, calibrate, board, daemon, proto)
+GROUPS = (kinematics, workspace, errors, calibrate, board, daemon, measure, proto)
 
 
 def main(argv=None) -> int:

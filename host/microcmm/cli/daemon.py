@@ -27,6 +27,10 @@ def register(sub) -> None:
     p.add_argument("--state-hz", type=float, default=50.0, help="telemetry state rate (default %(default)s)")
     p.add_argument("--journal", default=None, help="SQLite journal of measured points (default: <id>-journal.db)")
     p.add_argument("--no-configure", action="store_true", help="leave the controller's configuration as it is")
+    p.add_argument("--speed", type=float, default=3.0, help="travel speed, mm/s (default %(default)s)")
+    p.add_argument("--probe-speed", type=float, default=1.0, help="probing speed, mm/s (default %(default)s)")
+    p.add_argument("--deadman-ms", type=int, default=500,
+                   help="the controller stops when the host is silent this long (default %(default)s)")
     add_common(p)
     p.set_defaults(run=run_daemon, render=None)
 
@@ -51,7 +55,8 @@ def run_daemon(args) -> None:
     cfg = zenoh_config(listen=args.listen or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
                        connect=args.connect, config_file=args.zenoh_config)
     mid = machine_key(args.id or m.name)
-    daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db")
+    daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db",
+                    speed_mm_s=args.speed, probe_speed_mm_s=args.probe_speed, deadman_ms=args.deadman_ms)
     daemon.configure = not args.no_configure
     stop = _stop_on_signals()
     print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix, "board": args.board}), flush=True)

@@ -6,7 +6,7 @@ Keys, under ``microcmm/<machine-id>/``:
 - ``telemetry/state``: state samples, rate-limited, congestion control DROP (a slow
   monitor never stalls the serial path);
 - ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
-- ``cmd/<verb>`` (queryables): status, stop, clear_fault, home, jog, move, probe — each
+- ``cmd/<verb>`` (queryables): status, where, stop, clear_fault, home, jog, move, probe — each
   replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``; move and
   probe reply ``{"accepted": n}`` at once and report on ``events/action``;
 - ``points`` (every probed point, after it is in the journal) and ``points/history``
@@ -64,8 +64,10 @@ class Daemon:
     """``Daemon(url, machine, machine_id, cfg).run(stop_event)``."""
 
     def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0,
-                 journal=None):
+                 journal=None, speed_mm_s: float = 3.0, probe_speed_mm_s: float = 1.0, deadman_ms: int = 500):
         self.url, self.machine = url, machine
+        self.speeds = {"speed_mm_s": speed_mm_s, "probe_speed_mm_s": probe_speed_mm_s}
+        self.deadman_ms = deadman_ms
         self.id = machine_key(machine_id)
         self.prefix = f"microcmm/{self.id}"
         self.cfg = cfg
@@ -92,7 +94,7 @@ class Daemon:
             queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info)]
             self.journal = Journal(self.journal_path) if self.journal_path else None
             queryables.append(session.declare_queryable(f"{self.prefix}/points/history", self._on_history))
-            for verb in ("status", "stop", "clear_fault", "home", "jog", "move", "probe"):
+            for verb in ("status", "where", "stop", "clear_fault", "home", "jog", "move", "probe"):
                 queryables.append(session.declare_queryable(f"{self.prefix}/cmd/{verb}",
                                                             lambda q, v=verb: self._on_command(q, v)))
             worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
@@ -176,7 +178,7 @@ class Daemon:
         """A move or a probe on the link thread; progress and result as events/action."""
         n = args.pop("action")
         self._publish_event("action", {"action": n, "verb": verb, "state": "started"})
-        seq = Sequencer(link, self.machine)
+        seq = self._sequencer(link)
         try:
             if verb == "move":
                 r = seq.move_to(args["target_mm"], tol=float(args.get("tol_mm", 0.005)))
@@ -189,7 +191,7 @@ class Daemon:
                 if r.hit:
                     p = Point(tuple(r.point), tuple(r.cov.ravel()), seq.estimator, self.machine.sha256,
                               r.trigger_tick, tuple(r.raw["steps"]), tuple(r.raw["samples"]),
-                              feature=str(args.get("feature", "")))
+                              program=str(args.get("program", "")), feature=str(args.get("feature", "")))
                     if self.journal is not None:
                         self.journal.record(p)  # in the journal before anyone is told
                     result.update(self._point_json(p))
@@ -198,12 +200,15 @@ class Daemon:
         except (MotionError, MicroCMMError, KeyError, TypeError, ValueError) as exc:
             self._publish_event("action", {"action": n, "verb": verb, "state": "failed", "error": str(exc)})
 
+    def _sequencer(self, link: Link) -> Sequencer:
+        return Sequencer(link, self.machine, **self.speeds)
+
     def _link_up(self, link: Link) -> None:
         ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}
         if self.configure:  # limits, speeds, dead-man from the machine file; state a little above our rate
             period_ms = max(1, int(1000 / (1.25 * self.state_hz))) if self.state_hz > 0 else 0
             try:
-                Sequencer(link, self.machine).configure(state_period_ms=period_ms)
+                self._sequencer(link).configure(deadman_ms=self.deadman_ms, state_period_ms=period_ms)
             except MotionError as exc:  # e.g. a controller whose travel does not match the file: say so, go on
                 self._publish_event("fault", {"code": 0, "text": f"configuration from the machine file refused: {exc}"})
         with self.lock:
@@ -256,12 +261,17 @@ class Daemon:
                 self._action(link, verb, args)
                 continue
             try:
+                if verb == "where":  # the tip as the machine measures it now (mm, mm²)
+                    P, cov = self._sequencer(link).where()
+                    box.update({"ok": {"tip_mm": P.tolist(), "cov_mm2": cov.tolist()}})
+                    done.set()
+                    continue
                 code = link.command(verb, **self._fields(verb, args))
                 box.update({"ok": cmmwire.ERRORS[code]} if code == 0 else {"error": cmmwire.ERRORS.get(code, code)})
                 if verb == "clear_fault" and code == 0:
                     with self.lock:
                         self.snapshot["fault"] = None
-            except (LinkError, TypeError, ValueError, KeyError) as exc:
+            except (MicroCMMError, TypeError, ValueError, KeyError) as exc:
                 box.update({"error": str(exc)})
             done.set()
 

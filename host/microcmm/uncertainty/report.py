@@ -179,7 +179,7 @@ def contributions(machine, budget="prototype", est="trilateration", P=None, grid
 
 
 # ------------------------------------------------------------------------- plots
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -188,7 +188,7 @@ def _plt():
     return plt
 
 
-def _save(fig, out: Path) -> str:
+def save_figure(fig, out: Path) -> str:
     """Lay out, write (PNG) and close a figure; returns its path."""
     import matplotlib.pyplot as plt
 
@@ -200,7 +200,7 @@ def _save(fig, out: Path) -> str:
 
 def plot_histograms(mc, out: Path, title: str) -> str:
     """MC histograms of x, y, z deviations with the normal of the same σ (thesis Fig. 54–56)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(1, 3, figsize=(12, 3.8))
     for k, ax in enumerate(axs):
         d = mc.samples[:, k] * UM
@@ -212,12 +212,12 @@ def plot_histograms(mc, out: Path, title: str) -> str:
         ax.set_ylabel("density / µm⁻¹")
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_agreement(result: dict, out: Path) -> str:
     """AM against MC volumetric 3σ at each point (thesis Fig. 57 / 58)."""
-    plt = _plt()
+    plt = pyplot()
     rows = result["points"]
     k = np.arange(1, len(rows) + 1)
     fig, ax = plt.subplots(figsize=(10, 4))
@@ -228,12 +228,12 @@ def plot_agreement(result: dict, out: Path) -> str:
     ax.set_yscale("log" if result["estimator"].startswith("reference") else "linear")
     ax.set_title(f"AM and MC, {result['estimator']}, {result['budget']} budget")
     ax.legend()
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_contributions(result: dict, out: Path) -> str:
     """Each source's share of the volumetric variance, at the point and over the envelope (Fig. 59)."""
-    plt = _plt()
+    plt = pyplot()
     labels = list(result["at_point"])
     y = np.arange(len(labels))
     fig, ax = plt.subplots(figsize=(8, 7))
@@ -244,13 +244,13 @@ def plot_contributions(result: dict, out: Path) -> str:
     ax.set_xlabel("share of the volumetric variance / %")
     ax.set_title(f"Error sources, {result['estimator']}, {result['budget']} budget")
     ax.legend()
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def error_map(machine, out_dir, budget="prototype", estimators=("trilateration", "reference_a"), n: int = 41,
               slices=(-40.0, 0.0, 40.0)) -> dict:
     """AM volumetric 3σ over xy slices of the envelope at heights (mm from its centre), one PNG per estimator."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.colors import LogNorm
 
     out_dir = Path(out_dir)

@@ -1,0 +1,289 @@
+"""Measurement programs: a TOML file listing features with their nominal geometry and where to
+probe them, and characteristics derived from several features.
+
+Checked whole before anything moves: an unknown feature kind, a missing or malformed field,
+or an approach point the machine cannot reach is refused with the file, the line and the
+field. The format is in ``host/docs/measuring.md``.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MicroCMMError, ReachError
+from ..machinefile import Table
+from ..sequencer import approach
+from . import strategy
+
+KINDS = ("point", "line", "plane", "circle", "sphere", "cylinder")
+DERIVED = ("distance",)
+STRATEGIES = {"sphere": ("iso10360-5", "hemisphere"), "plane": ("grid",), "line": ("row",), "circle": ("ring",),
+              "cylinder": ("rings",), "point": ("single",)}
+
+
+class ProgramError(MicroCMMError, ValueError):
+    """A measurement program is malformed or asks for something the machine cannot do."""
+
+    def __init__(self, source: str, line: int | None, field: str, reason: str):
+        self.source, self.line, self.field, self.reason = source, line, field, reason
+        where = f"{source}:{line}" if line else source
+        super().__init__(f"{where}: field '{field}': {reason}")
+
+
+@dataclass
+class Settings:
+    prepos_mm: float = 2.0  # start of the slow approach, before the nominal contact (mm)
+    overtravel_mm: float = 1.5  # how far past the nominal contact the probe searches (mm)
+    safe_z_mm: float | None = None  # clearance height for moves between features (mm, tip z)
+    repeats: int = 1
+
+
+@dataclass
+class Feature:
+    """One feature: nominal geometry (mm, unit vectors) and its probing targets."""
+
+    name: str
+    kind: str
+    nominal: dict
+    points: np.ndarray  # (n, 3) nominal surface points, mm
+    normals: np.ndarray  # (n, 3) outward unit normals: the probe approaches along -normal
+    line: int
+
+
+@dataclass
+class Derived:
+    """A characteristic of several features, e.g. a gauge block's length (a plane-plane distance)."""
+
+    name: str
+    kind: str
+    features: tuple
+    nominal: float | None
+    line: int
+
+
+@dataclass
+class Program:
+    name: str
+    source: str
+    settings: Settings
+    features: list[Feature]
+    derived: list[Derived] = field(default_factory=list)
+
+    @property
+    def n_points(self) -> int:
+        return self.settings.repeats * sum(len(f.points) for f in self.features)
+
+
+class _Lines:
+    """Line numbers of array-of-tables entries and their keys in the program's text."""
+
+    def __init__(self, text: str):
+        self.lines = text.split("\n")
+
+    def entry(self, array: str, index: int) -> int:
+        seen = -1
+        for k, ln in enumerate(self.lines):
+            if re.match(rf"\s*\[\[\s*{array}\s*\]\]", ln):
+                seen += 1
+                if seen == index:
+                    return k + 1
+        return 0
+
+    def key(self, array: str, index: int, key: str) -> int:
+        start = self.entry(array, index)
+        for k in range(start, len(self.lines)):
+            ln = self.lines[k]
+            if re.match(r"\s*\[", ln):
+                break
+            if re.match(rf"\s*{re.escape(key)}\s*=", ln):
+                return k + 1
+        return start
+
+
+class _Entry(Table):
+    """A Table whose refusals name the program's line."""
+
+    def __init__(self, data, where, source, lines: _Lines, array: str, index: int):
+        super().__init__(data, where, source)
+        self.lines, self.array, self.index = lines, array, index
+
+    def fail(self, key: str, reason: str):
+        line = self.lines.key(self.array, self.index, key.split("[")[0]) if self.array else None
+        raise ProgramError(self.source, line, f"{self.where}.{key}" if self.where else key, reason)
+
+    def vector(self, key: str, unit: bool = False) -> np.ndarray:
+        v = np.array(self._list(key, self.raw(key), 3, 1.0, False, None, None))
+        if unit:
+            if np.linalg.norm(v) == 0:
+                self.fail(key, "must not be the zero vector")
+            v = v / np.linalg.norm(v)
+        return v
+
+    def integer(self, key: str, lo: int = 1) -> int:
+        v = self.raw(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            self.fail(key, f"must be an integer ≥ {lo}, got {v!r}")
+        return v
+
+    def flag(self, key: str, default: bool) -> bool:
+        if key not in self.data:
+            return default
+        v = self.raw(key)
+        if not isinstance(v, bool):
+            self.fail(key, f"must be true or false, got {v!r}")
+        return v
+
+
+def load(path, machine) -> Program:
+    """Read and check a program against ``machine``; raises ProgramError naming the line."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except OSError as exc:
+        raise ProgramError(source, None, "-", f"cannot read: {exc.strerror}") from exc
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        line = getattr(exc, "lineno", None)
+        raise ProgramError(source, line, "-", f"not valid TOML: {exc}") from exc
+    lines = _Lines(text)
+    root = _Entry(data, "", source, lines, "", 0)
+    name = root.text("name", default=Path(path).stem)
+    settings = _settings(root, lines)
+    if "feature" not in data or not isinstance(data["feature"], list) or not data["feature"]:
+        root.fail("feature", "a program needs at least one [[feature]]")
+    features = [_feature(_Entry(d, f"feature[{k}]", source, lines, "feature", k)) for k, d in
+                enumerate(root.raw("feature"))]
+    names = [f.name for f in features]
+    for k, f in enumerate(features):
+        if names.index(f.name) != k:
+            raise ProgramError(source, f.line, f"feature[{k}].name", f"'{f.name}' is used twice")
+    derived = [_derived(_Entry(d, f"derived[{k}]", source, lines, "derived", k), names)
+               for k, d in enumerate(data.get("derived", []))]
+    root.used.add("derived")
+    root.finish()
+    program = Program(name, source, settings, features, derived)
+    check_reach(program, machine)
+    return program
+
+
+def _settings(root: _Entry, lines: _Lines) -> Settings:
+    if "settings" not in root.data:
+        return Settings()
+    t = root.table("settings")
+    s = Settings()
+    if "prepos_mm" in t.data:
+        s.prepos_mm = t.number("prepos_mm", positive=True)
+    if "overtravel_mm" in t.data:
+        s.overtravel_mm = t.number("overtravel_mm", positive=True)
+    if "safe_z_mm" in t.data:
+        s.safe_z_mm = t.number("safe_z_mm")
+    if "repeats" in t.data:
+        v = t.raw("repeats")
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            t.fail("repeats", f"must be an integer ≥ 1, got {v!r}")
+        s.repeats = v
+    t.finish()
+    return s
+
+
+def _feature(t: _Entry) -> Feature:
+    name = t.text("name")
+    kind = t.text("kind")
+    if kind not in KINDS:
+        t.fail("kind", f"unknown feature kind '{kind}' (one of {', '.join(KINDS)})")
+    nominal = _nominal(t, kind)
+    if "points_mm" in t.data:
+        P = t.raw("points_mm")
+        if not isinstance(P, list) or not P:
+            t.fail("points_mm", "must be a list of [x, y, z] points")
+        P = np.array([t._list(f"points_mm[{i}]", p, 3, 1.0, False, None, None) for i, p in enumerate(P)])
+        N = strategy.surface_normals(kind, nominal, P)
+    else:
+        P, N = _strategy(t, kind, nominal)
+    t.finish()
+    return Feature(name, kind, nominal, P, N, t.lines.entry("feature", t.index))
+
+
+def _nominal(t: _Entry, kind: str) -> dict:
+    if kind in ("point", "plane"):
+        return {"point": t.vector("point_mm"), "normal": t.vector("normal", unit=True)}
+    if kind == "line":
+        return {"point": t.vector("point_mm"), "direction": t.vector("direction", unit=True),
+                "normal": t.vector("normal", unit=True)}
+    if kind == "sphere":
+        return {"centre": t.vector("centre_mm"), "diameter": t.number("diameter_mm", positive=True)}
+    return {"centre": t.vector("centre_mm"), "axis": t.vector("axis", unit=True),
+            "diameter": t.number("diameter_mm", positive=True), "inside": t.flag("inside", False)}
+
+
+def _strategy(t: _Entry, kind: str, nom: dict):
+    how = t.text("strategy", default=STRATEGIES[kind][0])
+    if how not in STRATEGIES[kind]:
+        t.fail("strategy", f"unknown strategy '{how}' for a {kind} (one of {', '.join(STRATEGIES[kind])})")
+    if how == "iso10360-5":
+        return strategy.sphere_iso10360_5(nom["centre"], nom["diameter"] / 2)
+    if how == "hemisphere":
+        elev = t.number("min_elevation_deg", lo=-90, hi=90) if "min_elevation_deg" in t.data else 0.0
+        return strategy.sphere_hemisphere(nom["centre"], nom["diameter"] / 2, t.integer("points", 5), elev)
+    if how == "grid":
+        size = t._list("size_mm", t.raw("size_mm"), 2, 1.0, False, 0, None)
+        counts = t.raw("points")
+        if not (isinstance(counts, list) and len(counts) == 2 and all(isinstance(c, int) and c > 0 for c in counts)):
+            t.fail("points", f"must be [n1, n2], two positive integers, got {counts!r}")
+        return strategy.plane_grid(nom["point"], nom["normal"], size, counts)
+    if how == "row":
+        return strategy.line_row(nom["point"], nom["direction"], nom["normal"], t.number("length_mm", positive=True),
+                                 t.integer("points", 2))
+    if how == "ring":
+        return strategy.circle_ring(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
+                                    nom["inside"])
+    if how == "rings":
+        levels = t.raw("levels_mm")
+        if not isinstance(levels, list) or len(levels) < 2:
+            t.fail("levels_mm", "must list at least two levels along the axis (mm)")
+        levels = [t.check_number(f"levels_mm[{i}]", v) for i, v in enumerate(levels)]
+        return strategy.cylinder_rings(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
+                                       levels, nom["inside"])
+    return nom["point"][None, :], nom["normal"][None, :]
+
+
+def _derived(t: _Entry, names: list[str]) -> Derived:
+    name = t.text("name")
+    kind = t.text("kind")
+    if kind not in DERIVED:
+        t.fail("kind", f"unknown derived characteristic '{kind}' (one of {', '.join(DERIVED)})")
+    between = t.raw("between")
+    if not (isinstance(between, list) and len(between) == 2 and all(isinstance(b, str) for b in between)):
+        t.fail("between", f"must name two features, got {between!r}")
+    for b in between:
+        if b not in names:
+            t.fail("between", f"no feature called '{b}'")
+    nominal = t.number("nominal_mm") if "nominal_mm" in t.data else None
+    t.finish()
+    return Derived(name, kind, tuple(between), nominal, t.lines.entry("derived", t.index))
+
+
+def check_reach(program: Program, machine) -> None:
+    """Every approach's start and end, and the clearance moves above each start, within the
+    machine's limits, or a ProgramError naming the point. Sets the default safe height: above
+    every start and every sphere by the pre-position distance."""
+    s, ball = program.settings, machine.probe.ball_diameter / 2
+    ends = [(f, k, approach(p, -n, ball, s.prepos_mm, s.overtravel_mm))
+            for f in program.features for k, (p, n) in enumerate(zip(f.points, f.normals, strict=True))]
+    if s.safe_z_mm is None:
+        tops = [f.nominal["centre"][2] + f.nominal["diameter"] / 2 + ball for f in program.features
+                if f.kind == "sphere"]
+        s.safe_z_mm = max([e[2][0][2] for e in ends] + tops) + s.prepos_mm
+    for f, k, (start, end) in ends:
+        above = np.array([start[0], start[1], max(start[2], s.safe_z_mm)])
+        for P, what in ((start, "approach start"), (end, "approach end"), (above, "clearance move")):
+            try:
+                machine.inverse(P)
+            except ReachError as exc:
+                raise ProgramError(program.source, f.line, f"feature '{f.name}' point {k + 1}",
+                                   f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is out of reach: {exc}") from None

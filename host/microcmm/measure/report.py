@@ -1,0 +1,155 @@
+"""Reports of a measurement: a Markdown and an HTML page with the results table and figures
+(PNG: the points coloured by residual; each feature's deviations with U; the error budget at
+the measured positions), and CSV files of the points and of the results."""
+
+from __future__ import annotations
+
+import csv
+import html
+from pathlib import Path
+
+import numpy as np
+
+from ..estimate import DEFAULT_ESTIMATOR
+from ..uncertainty import analytical
+from ..uncertainty.estimators import ESTIMATORS, pose_at
+from ..uncertainty.report import pyplot, save_figure, sources
+
+UM = 1e3
+COLUMNS = ("feature", "characteristic", "nominal_mm", "measured_mm", "deviation_mm", "U95_mm", "note")
+
+
+def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
+    """Result rows (``Row.as_dict()``) as text cells; ``truth`` (``"feature/characteristic"`` -> true
+    value, mm) adds the error against it and whether U covers it."""
+    out = []
+    for r in rows:
+        cells = [r["feature"], r["characteristic"], _num(r["nominal"]), _num(r["measured"]),
+                 _num(r["deviation"], sign=True), _num(r["U95"])]
+        if truth is not None:
+            t = truth.get(f"{r['feature']}/{r['characteristic']}")
+            err = None if t is None or r["measured"] is None else r["measured"] - t
+            ok = "" if err is None or r["U95"] is None else ("yes" if abs(err) <= r["U95"] else "NO")
+            cells += [_num(t), _num(err, sign=True), ok]
+        out.append(cells + [r["note"]])
+    return out
+
+
+def headers(truth: bool) -> list[str]:
+    """Column titles of ``rows_table`` (values in mm)."""
+    h = ["feature", "characteristic", "nominal", "measured", "deviation", "U (k=2)"]
+    return h + (["true", "error", "|error| ≤ U"] if truth else []) + ["note"]
+
+
+def _num(v, sign=False) -> str:
+    if v is None:
+        return "—"
+    return f"{v:+.4f}" if sign else f"{v:.4f}"
+
+
+def budget_at_points(machine, points, budget: str = "prototype", estimator: str = DEFAULT_ESTIMATOR) -> dict:
+    """The error model at the measured tips ``(n, 3)``: each source kind's mean share of the
+    volumetric variance, and the volumetric σ (µm) per point (thesis Fig. 59, at the part)."""
+    am = analytical(ESTIMATORS[estimator], machine, pose_at(machine, np.asarray(points)), sources(machine, budget))
+    shares = {k: float(np.mean(v)) for k, v in am.grouped_shares().items()}
+    sigma = np.sqrt(np.trace(am.cov, axis1=-2, axis2=-1)) * UM
+    return {"budget": budget, "estimator": estimator, "shares": shares, "sigma_vol_um": sigma.tolist()}
+
+
+def plot_points(res, out: Path) -> str:
+    plt = pyplot()
+    fig = plt.figure(figsize=(8, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    P = [f.points for f in res.features if f.fit is not None]
+    r = [f.fit.residuals * UM for f in res.features if f.fit is not None]
+    if P:
+        P, r = np.concatenate(P), np.concatenate(r)
+        lim = max(float(np.max(np.abs(r))), 1e-3)
+        sc = ax.scatter(P[:, 0], P[:, 1], P[:, 2], c=r, cmap="coolwarm", vmin=-lim, vmax=lim, s=30)
+        ax.set_box_aspect(np.maximum(np.ptp(P, axis=0), 1.0))  # true proportions
+        fig.colorbar(sc, ax=ax, shrink=0.7, label="residual / µm")
+    ax.set_xlabel("x / mm")
+    ax.set_ylabel("y / mm")
+    ax.set_zlabel("z / mm")
+    ax.set_title(f"{res.program.name}: measured points")
+    return save_figure(fig, out)
+
+
+def plot_deviations(res, out: Path) -> str:
+    plt = pyplot()
+    rows = [r for r in res.rows if r.deviation is not None and r.U95 is not None]
+    fig, ax = plt.subplots(figsize=(9, 0.45 * len(rows) + 1.5))
+    y = np.arange(len(rows))
+    ax.errorbar([r.deviation * UM for r in rows], y, xerr=[r.U95 * UM for r in rows], fmt="o", capsize=4)
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_yticks(y, [f"{r.feature}: {r.characteristic}" for r in rows])
+    ax.invert_yaxis()
+    ax.set_xlabel("deviation from nominal / µm (bars: U, k = 2)")
+    ax.set_title("Deviations with their expanded uncertainty")
+    return save_figure(fig, out)
+
+
+def plot_budget(budget: dict, out: Path) -> str:
+    plt = pyplot()
+    names = list(budget["shares"])
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.barh(names, [100 * budget["shares"][k] for k in names])
+    ax.invert_yaxis()
+    ax.set_xlabel("mean share of the volumetric variance at the measured points / %")
+    s = budget["sigma_vol_um"]
+    ax.set_title(f"Error budget ({budget['budget']}, {budget['estimator']}): σ_vol {min(s):.0f}–{max(s):.0f} µm")
+    return save_figure(fig, out)
+
+
+def write_csv(res, out_dir: Path) -> tuple[str, str]:
+    pts = out_dir / "points.csv"
+    with open(pts, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["feature", "x_mm", "y_mm", "z_mm", "sigma_x_mm", "sigma_y_mm", "sigma_z_mm", "residual_mm"])
+        for fr in res.features:
+            resid = fr.fit.residuals if fr.fit is not None else [None] * len(fr.points)
+            for p, c, e in zip(fr.points, fr.covs, resid, strict=True):
+                w.writerow([fr.feature.name, *(f"{v:.6f}" for v in p), *(f"{v:.6f}" for v in np.sqrt(np.diag(c))),
+                            "" if e is None else f"{e:.6f}"])
+    table = out_dir / "results.csv"
+    with open(table, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        for r in res.rows:
+            w.writerow([r.feature, r.characteristic, r.nominal, r.measured, r.deviation, r.U95, r.note])
+    return str(pts), str(table)
+
+
+def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEFAULT_ESTIMATOR,
+          truth: dict | None = None) -> dict:
+    """Write report.md, report.html, the PNGs and the CSVs into ``out_dir``; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    hits = np.concatenate([f.points for f in res.features]) if res.features else np.zeros((0, 3))
+    bud = budget_at_points(machine, hits, budget, estimator) if len(hits) else None
+    figs = {"points": plot_points(res, out / "points.png"), "deviations": plot_deviations(res, out / "deviations.png")}
+    if bud:
+        figs["budget"] = plot_budget(bud, out / "budget.png")
+    pts_csv, res_csv = write_csv(res, out)
+    head, body = headers(truth is not None), rows_table([r.as_dict() for r in res.rows], truth)
+    summary = [f"{f.feature.name}: {len(f.points)} points" + (f", {f.missed} missed" if f.missed else "")
+               + (f", rms residual {f.fit.rms * UM:.1f} µm" if f.fit is not None else f" — {f.error}")
+               for f in res.features]
+    md = [f"# {res.program.name}", "", f"Machine `{machine.name}` (file sha256 `{machine.sha256[:12]}…`), "
+          f"estimator `{estimator}`, uncertainty from the `{budget}` error budget. All values in mm.", "",
+          *(f"- {s}" for s in summary), "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
+          *("| " + " | ".join(c) + " |" for c in body), "",
+          *(f"![{k}]({Path(p).name})" for k, p in figs.items()), "",
+          "Points: [points.csv](points.csv), results: [results.csv](results.csv)"]
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    cells = lambda tag, row: "".join(f"<{tag}>{html.escape(c)}</{tag}>" for c in row)  # noqa: E731
+    page = ["<!doctype html><meta charset='utf-8'>", f"<title>{html.escape(res.program.name)}</title>",
+            "<style>body{font-family:sans-serif;max-width:70em;margin:auto}td,th{padding:2px 8px;"
+            "border-bottom:1px solid #ddd;text-align:right}td:first-child,td:nth-child(2){text-align:left}</style>",
+            f"<h1>{html.escape(res.program.name)}</h1>", f"<p>{html.escape(md[2])}</p>",
+            "<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in summary) + "</ul>",
+            "<table><tr>" + cells("th", head) + "</tr>" + "".join("<tr>" + cells("td", c) + "</tr>" for c in body)
+            + "</table>", *(f"<p><img src='{Path(p).name}' alt='{k}'></p>" for k, p in figs.items())]
+    (out / "report.html").write_text("\n".join(page) + "\n")
+    return {"markdown": str(out / "report.md"), "html": str(out / "report.html"), "figures": figs,
+            "points_csv": pts_csv, "results_csv": res_csv, "budget": bud}

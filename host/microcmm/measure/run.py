@@ -1,0 +1,186 @@
+"""Running a program: travel between approaches clear of the nominal features, probe every
+point, fit every feature, derive the characteristics.
+
+The runner drives a *prober*: anything with ``where() -> (3,)``, ``move(P, tol)`` and
+``probe(point, direction, prepos_mm, overtravel_mm, feature) -> Measured``, whether the
+Sequencer on a local link (:class:`LocalProber`) or a daemon over zenoh
+(:class:`microcmm.measure.remote.DaemonProber`). The prober journals each point before it
+returns it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..fit import FITS, UnderConstrained
+from ..journal import Point
+from ..sequencer import approach
+from . import results
+
+TRAVEL_TOL = 0.5  # mm: clearance moves need no laser correction
+CLEAR_MARGIN = 1.0  # mm between the ball and a nominal feature on a travel move: the machine errs by tenths
+
+
+@dataclass
+class Measured:
+    hit: bool
+    point: np.ndarray | None  # (3,) mm, surface point (ball radius compensated)
+    cov: np.ndarray | None  # (3, 3) mm²
+    journal_id: int | None = None
+
+
+@dataclass
+class FeatureResult:
+    feature: object
+    points: np.ndarray  # (n, 3) mm, the hits
+    covs: np.ndarray  # (n, 3, 3) mm²
+    missed: int
+    fit: object | None
+    error: str | None = None
+
+
+@dataclass
+class Results:
+    program: object
+    features: list[FeatureResult]
+    rows: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"program": self.program.name, "rows": [r.as_dict() for r in self.rows],
+                "features": [{"name": f.feature.name, "kind": f.feature.kind, "points": len(f.points),
+                              "missed": f.missed, "error": f.error,
+                              "rms_mm": None if f.fit is None else f.fit.rms} for f in self.features]}
+
+
+class LocalProber:
+    """The Sequencer on a controller link; points journaled when ``journal`` is given."""
+
+    def __init__(self, sequencer, journal=None, program: str = ""):
+        self.seq, self.journal, self.program = sequencer, journal, program
+
+    def where(self):
+        return self.seq.where()[0]
+
+    def move(self, P, tol):
+        self.seq.move_to(P, tol=tol)
+
+    def probe(self, point, direction, prepos_mm, overtravel_mm, feature=""):
+        r = self.seq.probe(point, direction, prepos_mm, overtravel_mm)
+        if not r.hit:
+            return Measured(False, None, None)
+        jid = None
+        if self.journal is not None:
+            jid = self.journal.record(Point(tuple(r.point), tuple(r.cov.ravel()), self.seq.estimator,
+                                            self.seq.m.sha256, r.trigger_tick, tuple(r.raw["steps"]),
+                                            tuple(r.raw["samples"]), program=self.program, feature=feature))
+        return Measured(True, r.point, r.cov, jid)
+
+
+def clearance(feature, P, ball_r: float) -> np.ndarray:
+    """Nominal clearance (mm) of ball centres ``P (..., 3)`` from a feature's solid; +inf where unknown."""
+    nom = feature.nominal
+    if feature.kind == "sphere":
+        return np.linalg.norm(P - nom["centre"], axis=-1) - nom["diameter"] / 2 - ball_r
+    if feature.kind in ("circle", "cylinder") and not nom["inside"]:  # a boss: keep off its axis
+        v = P - nom["centre"]
+        radial = v - (v @ nom["axis"])[..., None] * nom["axis"]
+        return np.linalg.norm(radial, axis=-1) - nom["diameter"] / 2 - ball_r
+    return np.full(np.shape(P)[:-1], np.inf)
+
+
+def path_is_clear(a, b, features, ball_r: float) -> bool:
+    """Whether the straight move ``a → b`` keeps the ball clear of every nominal feature."""
+    P = a + np.linspace(0, 1, 65)[:, None] * (b - a)
+    return all(np.min(clearance(f, P, ball_r)) >= CLEAR_MARGIN for f in features)
+
+
+def around(a, b, feature, features, ball_r, depth: int = 3):
+    """Waypoints ``[(3,), ...]`` from ``a`` to ``b`` round a sphere or a boss, clear of every
+    feature, or None: each split pushes the chord's middle out to the ends' distance from the
+    centre (plus the margin)."""
+    if path_is_clear(a, b, features, ball_r):
+        return [b]
+    if depth == 0 or feature.kind not in ("sphere", "circle", "cylinder"):
+        return None
+    c = feature.nominal["centre"]
+    mid = 0.5 * (a + b) - c
+    if feature.kind != "sphere":  # out from the axis, not from the centre
+        axis = feature.nominal["axis"]
+        c = c + (mid @ axis) * axis
+        mid = 0.5 * (a + b) - c
+    r = max(np.linalg.norm(a - c), np.linalg.norm(b - c)) + CLEAR_MARGIN
+    if np.linalg.norm(mid) == 0:
+        return None
+    via = c + r * mid / np.linalg.norm(mid)
+    first, second = around(a, via, feature, features, ball_r, depth - 1), around(via, b, feature, features,
+                                                                                 ball_r, depth - 1)
+    return None if first is None or second is None else first + second
+
+
+def travel(prober, here, target, program, feature, ball_r):
+    """Go to ``target``. Within a feature (``feature`` not None) straight or round it where that keeps
+    clear of every nominal feature; otherwise, and always between features, up to the safe height,
+    across, and down."""
+    route = around(here, target, feature, program.features, ball_r) if feature is not None else None
+    if route is None:
+        up, over = here.copy(), target.copy()
+        up[2] = over[2] = max(program.settings.safe_z_mm, here[2], target[2])
+        route = [up, over]
+    for P in route[:-1] if route[-1] is target else route:
+        prober.move(P, TRAVEL_TOL)  # the probe's own move to its start is the last leg
+
+
+def probe_feature(prober, program, feature, here, ball_r, on_point=None):
+    """Probe every point of ``feature`` (``repeats`` times); returns (FeatureResult, where the tip is)."""
+    s = program.settings
+    pts, covs, missed = [], [], 0
+    for _ in range(s.repeats):
+        for p, n in zip(feature.points, feature.normals, strict=True):
+            start, _ = approach(p, -n, ball_r, s.prepos_mm, s.overtravel_mm)
+            travel(prober, here, start, program, feature if len(pts) + missed else None, ball_r)
+            m = prober.probe(p, -n, s.prepos_mm, s.overtravel_mm, feature.name)
+            here = start
+            if m.hit:
+                pts.append(m.point)
+                covs.append(m.cov)
+            else:
+                missed += 1
+            if on_point:
+                on_point(feature, m)
+    P, C = np.array(pts).reshape(-1, 3), np.array(covs).reshape(-1, 3, 3)
+    try:
+        fit = FITS[feature.kind](P, C)
+        return FeatureResult(feature, P, C, missed, fit), here
+    except UnderConstrained as exc:
+        return FeatureResult(feature, P, C, missed, None, str(exc)), here
+
+
+def measure(program, prober, ball_r: float, on_point=None) -> Results:
+    """Run ``program`` on ``prober``; ``on_point(feature, Measured)`` after each approach (progress)."""
+    here = np.asarray(prober.where(), dtype=float)
+    out = []
+    for f in program.features:
+        r, here = probe_feature(prober, program, f, here, ball_r, on_point)
+        out.append(r)
+    return evaluate(program, out)
+
+
+def evaluate(program, features: list[FeatureResult]) -> Results:
+    """Characteristic rows of fitted features and the derived characteristics."""
+    res = Results(program, features)
+    by_name = {f.feature.name: f for f in features}
+    for f in features:
+        if f.fit is None:
+            res.rows.append(results.Row(f.feature.name, f.feature.kind, None, None, None,
+                                        f"not determined: {f.error}"))
+        else:
+            res.rows.extend(results.feature_rows(f.feature, f.fit))
+    for d in program.derived:
+        a, b = (by_name[n].fit for n in d.features)
+        if a is None or b is None:
+            res.rows.append(results.Row(d.name, d.kind, d.nominal, None, None, "a feature was not determined"))
+        else:
+            res.rows.append(results.distance(d, a, b))
+    return res

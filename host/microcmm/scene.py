@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .calibration.parameters import NAMES, apply
+from .board.virtual import sim_config
+from .calibration.parameters import NAMES, apply, vector
 from .calibration.simulate import true_theta
 
 SPHERE_CENTRE = [-10.0, -217.7315, -30.0]  # mm: off the column above the home pose, which the tip rises through
@@ -24,15 +25,36 @@ TRUTH = {"reference sphere/diameter": SPHERE_DIAMETER, "reference sphere/form": 
          "gauge block length/distance": BLOCK_HI[0] - BLOCK_LO[0]}
 
 
-def true_machine(machine, seed: int = 5):
-    """``(true machine, power-up heights (3,) mm)``: the plant's geometry, and where its carriages
-    stand above the home sensors at power-up (2 mm and the home-sensor errors).
+# ISO 10360-2 style lengths: three gauge blocks, in x and in y, at three places (microcmm/programs/iso10360.toml)
+GAUGE_BLOCKS = {"block 10 x": ([25.0, -222.2315, -40.0], [35.0, -213.2315, -31.0]),
+                "block 20 y": ([5.0, -247.7315, -40.0], [14.0, -227.7315, -31.0]),
+                "block 5 x": ([20.0, -199.5, -40.0], [25.0, -190.5, -31.0])}
+ISO_WORKPIECES = [WORKPIECES[0]] + [{"kind": "block", "lo": lo, "hi": hi} for lo, hi in GAUGE_BLOCKS.values()]
+
+# how far a machine built to the design values is from its file, against the prototype: the
+# ratio of the two budgets' volumetric sigma at the envelope centre (thesis Table 8)
+DESIGN_SCALE = 0.101 / 238.588
+
+
+def true_machine(machine, seed: int = 5, scale: float = 1.0):
+    """``(true machine, power-up heights (3,) mm)``: the plant's geometry, ``scale`` times the
+    calibration's perturbation away from ``machine``, and where its carriages stand above the
+    home sensors at power-up (2 mm and the home-sensor errors).
 
     The plant's lasers have no scale or offset error, so those parameters stay nominal.
     """
-    theta = true_theta(machine, seed=seed)
+    nominal = vector(machine)
+    theta = nominal + scale * (true_theta(machine, seed=seed) - nominal)
     for k in range(3):
         theta[NAMES.index(f"laser_scale {'abc'[k]}")] = 1.0
         theta[NAMES.index(f"laser_offset {'abc'[k]}")] = 0.0
     offset = np.array([theta[NAMES.index(f"motor_offset {k}")] for k in "abc"])
     return apply(machine, theta), 2.0 + offset
+
+
+def virtual_config(machine, budget: str = "prototype", workpieces=WORKPIECES, time_scale: float = 5.0) -> dict:
+    """The virtual board's configuration for a machine built to the ``budget``'s error sizes."""
+    scale = {"prototype": 1.0, "design": DESIGN_SCALE}[budget]
+    true, power_up = true_machine(machine, scale=scale)
+    return sim_config(true, workpieces=list(workpieces), laser_noise=max(0.002 * scale, 1e-6),
+                      time_scale=time_scale, power_up=power_up.tolist())

@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import zenoh
 
 from ..daemon import Daemon, zenoh_config
@@ -75,6 +76,11 @@ def run_monitor(args) -> None:
         nonlocal lines
         if args.json:
             print(json.dumps({"kind": kind, "machine": machine, "data": payload}), flush=True)
+        elif kind == "point":
+            sig = np.sqrt(np.diag(np.reshape(payload["cov_mm2"], (3, 3)))) * 1e3
+            at = ", ".join(f"{v:.4f}" for v in payload["point_mm"])
+            print(f"{machine}: point {payload['id']} {payload['feature']!r} at ({at}) mm, "
+                  f"σ ({', '.join(f'{v:.0f}' for v in sig)}) µm", flush=True)
         elif kind == "state":
             print(f"{machine}: tick {payload['tick']} steps {payload['steps']} flags 0x{payload['flags']:04x} "
                   f"queue {payload['queue']}", flush=True)
@@ -88,6 +94,7 @@ def run_monitor(args) -> None:
         handlers = [
             ("state", s.declare_subscriber(f"microcmm/{who}/telemetry/state", zenoh.handlers.RingChannel(256))),
             ("event", s.declare_subscriber(f"microcmm/{who}/events/*", zenoh.handlers.RingChannel(256))),
+            ("point", s.declare_subscriber(f"microcmm/{who}/points", zenoh.handlers.RingChannel(256))),
             ("alive", s.liveliness().declare_subscriber(f"microcmm/{who}/alive", history=True,
                                                        handler=zenoh.handlers.RingChannel(64))),
         ]
@@ -102,7 +109,7 @@ def run_monitor(args) -> None:
                         show("appeared" if sample.kind == zenoh.SampleKind.PUT else "vanished", parts[1], {})
                     else:
                         data = json.loads(sample.payload.to_string())
-                        show(parts[-1] if kind == "event" else "state", parts[1], data)
+                        show(parts[-1] if kind == "event" else kind, parts[1], data)
                     sample = sub.try_recv()
             if idle:
                 time.sleep(0.01)

@@ -15,18 +15,19 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from .. import scene
-from ..board import VirtualBoard, sim_config
+from ..board import VirtualBoard
 from ..board.flash import flash
 from ..daemon import Daemon, zenoh_config
 from ..journal import Journal
 from ..link import Link
 from ..machine import Machine
-from ..measure import LocalProber, load, measure, report
+from ..measure import LocalProber, ProgramError, acceptance, load, measure, report
 from ..measure.remote import DaemonProber
 from ..sequencer import Sequencer
 from .output import console
 
 DEMO_PROGRAM = Path(__file__).resolve().parents[1] / "programs" / "demo.toml"
+ISO_PROGRAM = DEMO_PROGRAM.with_name("iso10360.toml")
 DEMO_TIME_SCALE = 5.0  # the virtual board's clock runs 5x real time: the demo takes about a minute
 
 
@@ -46,6 +47,20 @@ def register(sub) -> None:
     add_common(p)
     p.set_defaults(run=run_measure, render=render_results)
 
+    p = sub.add_parser("accept", help="acceptance tests: ISO 10360-5 probing error, ISO 10360-2 length errors "
+                                      "against the program's MPE statement")
+    p.add_argument("program", nargs="?", default=str(ISO_PROGRAM), help="program with an [acceptance] section "
+                   "(default: the virtual board's, %(default)s)")
+    how = p.add_mutually_exclusive_group(required=True)
+    how.add_argument("--board", help="pyserial URL of the controller, driven directly")
+    how.add_argument("--sim", action="store_true", help="on a virtual board carrying the program's artefacts, "
+                     "a machine built to the --budget's error sizes")
+    p.add_argument("--budget", default="prototype", choices=("prototype", "design"),
+                   help="error budget of the uncertainty (and, with --sim, of the virtual machine)")
+    p.add_argument("--time-scale", type=float, default=DEMO_TIME_SCALE, help="virtual board time per real time")
+    add_common(p)
+    p.set_defaults(run=run_accept, render=render_accept)
+
     p = sub.add_parser("demo", help="the main job: a virtual board with a sphere and a gauge block, flashed, "
                                     "its daemon on zenoh, the demo program measured and reported")
     p.add_argument("--out", default="out/demo", help="report folder (default %(default)s)")
@@ -56,11 +71,11 @@ def register(sub) -> None:
     p.set_defaults(run=run_demo, render=render_results)
 
 
-def _progress(program, quiet: bool):
+def _progress(program, quiet: bool, total: int | None = None):
     """A progress bar on stderr and the runner's per-point callback that advances it."""
     bar = Progress(TextColumn("{task.description:<24}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                    console=Console(stderr=True), disable=quiet)
-    task = bar.add_task("measuring", total=program.n_points)
+    task = bar.add_task("measuring", total=total or program.n_points)
     return bar, lambda feature, m: bar.update(task, advance=1, description=feature.name + ("" if m.hit else " MISS"))
 
 
@@ -89,14 +104,62 @@ def run_measure(args) -> dict:
     return out
 
 
+def run_accept(args) -> dict:
+    m = Machine.load(args.machine)
+    program = load(args.program, m)
+    if program.acceptance is None:
+        raise ProgramError(program.source, None, "acceptance", "an acceptance test needs an [acceptance] section")
+    n = sum(len(f.points) for f in program.features if f.kind == "sphere") + program.acceptance.length_repeats * sum(
+        len(f.points) for d in program.derived for f in program.features if f.name in d.features)
+    bar, on_point = _progress(program, args.json, total=n)
+    with contextlib.ExitStack() as stack:
+        url = args.board
+        if args.sim:
+            url = stack.enter_context(VirtualBoard(scene.virtual_config(m, args.budget, scene.ISO_WORKPIECES,
+                                                                        args.time_scale))).url
+        link = stack.enter_context(Link(url))
+        seq = Sequencer(link, m, budget=args.budget)
+        seq.configure(deadman_ms=int(1000 * args.time_scale) if args.sim else 500)
+        if args.sim:
+            seq.home()
+        with bar:
+            out = acceptance.run(program, LocalProber(seq), m.probe.ball_diameter / 2, on_point)
+    out.update(budget=args.budget, board="virtual" if args.sim else args.board)
+    return out
+
+
+def render_accept(r: dict) -> None:
+    c = console()
+    verdict = lambda ok: "[green]pass[/]" if ok else "[red]FAIL[/]"  # noqa: E731
+    c.print(f"[bold]{r['program']}[/] ({r['board']} board, {r['budget']} budget)")
+    for p in r["probing"]:
+        form = "—" if p["P_FTU_mm"] is None else f"{1e3 * p['P_FTU_mm']:.1f} µm"
+        c.print(f"  probing error P_FTU ({p['feature']}, {p['points']} points): {form}, "
+                f"MPE {1e3 * p['MPE_mm']:.1f} µm: {verdict(p['pass'])}")
+    t = Table(title="length measuring errors (µm)")
+    for h in ("length", "repeat", "measured / mm", "error", "U (k=2)", "MPE", "verdict"):
+        t.add_column(h, justify="left" if h == "length" else "right")
+    for x in r["lengths"]:
+        if x["error_mm"] is None:
+            t.add_row(x["length"], str(x["repeat"]), "—", "—", "—", "—", verdict(False))
+            continue
+        t.add_row(x["length"], str(x["repeat"]), f"{x['measured_mm']:.4f}", f"{1e3 * x['error_mm']:+.1f}",
+                  f"{1e3 * x['U95_mm']:.1f}", f"±{1e3 * x['MPE_mm']:.1f}", verdict(x["pass"]))
+    c.print(t)
+    p = r["points"]
+    c.print(f"  {p['n']} points against the nominal surfaces: mean |error| {1e3 * p['mean_abs_error_mm']:.1f} µm "
+            f"(thesis, 30 points against a master CMM: < {1e3 * p['thesis_mean_error_mm']:.0f} µm), rms "
+            f"{1e3 * p['rms_error_mm']:.1f} µm, max {1e3 * p['max_abs_error_mm']:.1f} µm; the error model's mean σ "
+            f"{1e3 * p['mean_predicted_sigma_mm']:.1f} µm, {100 * p['within_2_sigma']:.0f} % within 2σ")
+    c.print(f"  verdict: {verdict(r['pass'])}")
+
+
 def run_demo(args) -> dict:
     say = (lambda *a: None) if args.json else console().print
     t0 = time.monotonic()
     m = Machine.load(args.machine)
     program = load(DEMO_PROGRAM, m)
-    true, offsets = scene.true_machine(m)
-    cfg = sim_config(true, workpieces=scene.WORKPIECES, laser_noise=0.002, time_scale=args.time_scale,
-                     power_up=offsets.tolist())
+    cfg = scene.virtual_config(m, "prototype", scene.WORKPIECES, args.time_scale)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     journal = out / "journal.db"

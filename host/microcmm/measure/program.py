@@ -44,6 +44,19 @@ class Settings:
 
 
 @dataclass
+class Acceptance:
+    """An MPE statement: probing error P_FTU,MPE (mm); length error E_L,MPE = A + L / K (mm)."""
+
+    length_repeats: int = 3
+    mpe_probing_mm: float = 0.05
+    mpe_length_a_mm: float = 0.1
+    mpe_length_k: float = 200.0
+
+    def mpe_length(self, length_mm: float) -> float:
+        return self.mpe_length_a_mm + length_mm / self.mpe_length_k
+
+
+@dataclass
 class Feature:
     """One feature: nominal geometry (mm, unit vectors) and its probing targets."""
 
@@ -73,6 +86,7 @@ class Program:
     settings: Settings
     features: list[Feature]
     derived: list[Derived] = field(default_factory=list)
+    acceptance: Acceptance | None = None
 
     @property
     def n_points(self) -> int:
@@ -148,7 +162,8 @@ def load(path, machine) -> Program:
     except OSError as exc:
         raise ProgramError(source, None, "-", f"cannot read: {exc.strerror}") from exc
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        line = getattr(exc, "lineno", None)
+        found = re.search(r"at line (\d+)", str(exc))  # tomllib says where only in its message
+        line = int(found.group(1)) if found else None
         raise ProgramError(source, line, "-", f"not valid TOML: {exc}") from exc
     lines = _Lines(text)
     root = _Entry(data, "", source, lines, "", 0)
@@ -165,8 +180,9 @@ def load(path, machine) -> Program:
     derived = [_derived(_Entry(d, f"derived[{k}]", source, lines, "derived", k), names)
                for k, d in enumerate(data.get("derived", []))]
     root.used.add("derived")
+    acceptance = _acceptance(root.table("acceptance")) if "acceptance" in data else None
     root.finish()
-    program = Program(name, source, settings, features, derived)
+    program = Program(name, source, settings, features, derived, acceptance)
     check_reach(program, machine)
     return program
 
@@ -189,6 +205,20 @@ def _settings(root: _Entry, lines: _Lines) -> Settings:
         s.repeats = v
     t.finish()
     return s
+
+
+def _acceptance(t) -> Acceptance:
+    a = Acceptance()
+    if "length_repeats" in t.data:
+        v = t.raw("length_repeats")
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            t.fail("length_repeats", f"must be an integer ≥ 1, got {v!r}")
+        a.length_repeats = v
+    for key in ("mpe_probing_mm", "mpe_length_a_mm", "mpe_length_k"):
+        if key in t.data:
+            setattr(a, key, t.number(key, positive=True))
+    t.finish()
+    return a
 
 
 def _feature(t: _Entry) -> Feature:

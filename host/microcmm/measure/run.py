@@ -111,8 +111,11 @@ def around(a, b, feature, features, ball_r, depth: int = 3):
         c = c + (mid @ axis) * axis
         mid = 0.5 * (a + b) - c
     r = max(np.linalg.norm(a - c), np.linalg.norm(b - c)) + CLEAR_MARGIN
-    if np.linalg.norm(mid) == 0:
-        return None
+    if np.linalg.norm(mid) < 1e-9 * r:  # a and b opposite: over the top
+        chord = (b - a) / np.linalg.norm(b - a)
+        mid = np.array([0.0, 0.0, 1.0]) - chord[2] * chord
+        if np.linalg.norm(mid) < 1e-9:
+            return None
     via = c + r * mid / np.linalg.norm(mid)
     first, second = around(a, via, feature, features, ball_r, depth - 1), around(via, b, feature, features,
                                                                                  ball_r, depth - 1)

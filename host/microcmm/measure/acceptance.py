@@ -1,0 +1,73 @@
+"""Acceptance tests as a user runs them on a machine: ISO 10360-5 probing error (the form of a
+25-point least-squares sphere) and ISO 10360-2 style length measuring errors (each calibrated
+length measured ``length_repeats`` times, every error against E_L,MPE = A + L / K); and every
+probed point's error against the nominal surface beside the error model's prediction for it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .results import distance
+from .run import probe_feature
+from .strategy import surface_normals
+
+THESIS_MEAN_ERROR_MM = 0.5  # thesis Table C-2: mean error of 30 points against a master CMM
+
+
+def surface_error(feature, points) -> np.ndarray:
+    """Signed distances ``(n,)`` (mm) of measured points ``(n, 3)`` from the feature's nominal surface."""
+    nom, P = feature.nominal, np.asarray(points).reshape(-1, 3)
+    if feature.kind == "sphere":
+        return np.linalg.norm(P - nom["centre"], axis=1) - nom["diameter"] / 2
+    if feature.kind in ("circle", "cylinder"):
+        v = P - nom["centre"]
+        rho = np.linalg.norm(v - (v @ nom["axis"])[:, None] * nom["axis"], axis=1) - nom["diameter"] / 2
+        return -rho if nom["inside"] else rho
+    return (P - nom["point"]) @ nom["normal"]
+
+
+def _normal_sigma(feature, result) -> np.ndarray:
+    """The error model's σ (mm) of each point along its nominal surface normal."""
+    n = surface_normals(feature.kind, feature.nominal, result.points)
+    return np.sqrt(np.einsum("ni,nij,nj->n", n, result.covs, n))
+
+
+def run(program, prober, ball_r: float, on_point=None) -> dict:
+    """Probe the program's spheres once and its lengths ``length_repeats`` times; the verdicts."""
+    acc = program.acceptance
+    here = np.asarray(prober.where(), dtype=float)
+    errors, sigmas, probing, lengths = [], [], [], []
+
+    def probe(feature):
+        nonlocal here
+        r, here = probe_feature(prober, program, feature, here, ball_r, on_point)
+        errors.append(surface_error(feature, r.points))
+        sigmas.append(_normal_sigma(feature, r))
+        return r
+
+    by_name = {f.name: f for f in program.features}
+    for f in program.features:
+        if f.kind == "sphere":
+            r = probe(f)
+            form = None if r.fit is None else r.fit.form
+            probing.append({"feature": f.name, "points": len(r.points), "P_FTU_mm": form,
+                            "MPE_mm": acc.mpe_probing_mm, "pass": form is not None and form <= acc.mpe_probing_mm})
+    for d in program.derived:
+        for rep in range(acc.length_repeats):
+            a, b = (probe(by_name[n]) for n in d.features)
+            if a.fit is None or b.fit is None:
+                lengths.append({"length": d.name, "repeat": rep + 1, "error_mm": None, "pass": False})
+                continue
+            row = distance(d, a.fit, b.fit)
+            err = row.measured - d.nominal
+            mpe = acc.mpe_length(d.nominal)
+            lengths.append({"length": d.name, "L_mm": d.nominal, "repeat": rep + 1, "measured_mm": row.measured,
+                            "error_mm": err, "U95_mm": row.U95, "MPE_mm": mpe, "pass": abs(err) <= mpe})
+    e, s = np.concatenate(errors), np.concatenate(sigmas)
+    points = {"n": len(e), "mean_abs_error_mm": float(np.mean(np.abs(e))),
+              "rms_error_mm": float(np.sqrt(np.mean(e * e))), "max_abs_error_mm": float(np.max(np.abs(e))),
+              "mean_predicted_sigma_mm": float(np.mean(s)), "within_2_sigma": float(np.mean(np.abs(e) <= 2 * s)),
+              "thesis_mean_error_mm": THESIS_MEAN_ERROR_MM}
+    return {"program": program.name, "probing": probing, "lengths": lengths, "points": points,
+            "mpe": {"probing_mm": acc.mpe_probing_mm, "length_a_mm": acc.mpe_length_a_mm, "length_k": acc.mpe_length_k},
+            "pass": all(p["pass"] for p in probing) and all(x["pass"] for x in lengths)}

@@ -1,0 +1,106 @@
+"""Measurement programs: refused before any motion, with the line named; strategies' geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from microcmm import Machine
+from microcmm.cli.measure import DEMO_PROGRAM
+from microcmm.measure import ProgramError, load, strategy
+from microcmm.measure.run import around, path_is_clear
+
+GOOD = DEMO_PROGRAM.read_text()
+
+
+@pytest.fixture(scope="module")
+def machine():
+    return Machine.load()
+
+
+def write(tmp_path, text):
+    p = tmp_path / "prog.toml"
+    p.write_text(text)
+    return p
+
+
+def line_of(text, needle, nth=0):
+    return [k + 1 for k, ln in enumerate(text.split("\n")) if needle in ln][nth]
+
+
+def test_the_demo_program_loads(machine):
+    p = load(DEMO_PROGRAM, machine)
+    assert [f.kind for f in p.features] == ["sphere", "plane", "plane"]
+    assert p.n_points == 25 + 4 + 4
+    assert p.derived[0].features == ("block face A", "block face B")
+
+
+@pytest.mark.parametrize(("old", "new", "field", "why", "needle"), [
+    ('kind = "plane"', 'kind = "planar"', "feature[1].kind", "unknown feature kind 'planar'", 'kind = "planar"'),
+    ('strategy = "grid"', 'strategy = "spiral"', "feature[1].strategy", "unknown strategy", 'strategy = "spiral"'),
+    ("diameter_mm = 20.0", "diameter_mm = -20.0", "feature[0].diameter_mm", "must be > 0", "diameter_mm"),
+    ("normal = [1, 0, 0]", "normal = [1, 0]", "feature[2].normal", "list of 3 numbers", "normal = [1, 0]"),
+    ("points = [2, 2]", "points = [2, 2.5]", "feature[1].points", "two positive integers", "points = [2, 2.5]"),
+    ('between = ["block face A", "block face B"]', 'between = ["block face A", "block face C"]', "derived[0].between",
+     "no feature called 'block face C'", "between = ["),
+])
+def test_a_malformed_program_names_the_line_and_the_field(tmp_path, machine, old, new, field, why, needle):
+    text = GOOD.replace(old, new, 1)
+    with pytest.raises(ProgramError) as exc:
+        load(write(tmp_path, text), machine)
+    assert exc.value.field == field and why in exc.value.reason
+    assert exc.value.line == line_of(text, needle)
+    assert f"prog.toml:{exc.value.line}:" in str(exc.value)
+
+
+def test_an_unknown_field_and_bad_toml_are_refused(tmp_path, machine):
+    text = GOOD.replace('strategy = "iso10360-5"', 'strategy = "iso10360-5"\nstratgy = "x"')
+    with pytest.raises(ProgramError, match="stratgy.*unknown field") as exc:
+        load(write(tmp_path, text), machine)
+    assert exc.value.line == line_of(text, "stratgy")
+    with pytest.raises(ProgramError, match="not valid TOML") as exc:
+        load(write(tmp_path, GOOD.replace("[[derived]]", "[[derived]")), machine)
+    assert exc.value.line is not None
+
+
+def test_an_unreachable_approach_is_refused_naming_the_feature(tmp_path, machine):
+    text = GOOD.replace("centre_mm = [-10.0, -217.7315, -30.0]", "centre_mm = [-10.0, -217.7315, 400.0]")
+    with pytest.raises(ProgramError, match="out of reach") as exc:
+        load(write(tmp_path, text), machine)
+    assert "reference sphere" in exc.value.field and exc.value.line == line_of(text, "[[feature]]")
+
+
+def test_iso10360_5_points_and_the_hemisphere():
+    c, R = np.array([1.0, 2.0, 3.0]), 10.0
+    P, n = strategy.sphere_iso10360_5(c, R)
+    assert P.shape == (25, 3)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0)
+    np.testing.assert_allclose(P, c + R * n)
+    polar = np.degrees(np.arccos(np.clip(n[:, 2], -1, 1)))
+    assert sorted(np.round(polar, 6).tolist()) == sorted([0.0] + [22.5] * 4 + [45.0] * 8 + [67.5] * 4 + [90.0] * 8)
+    P, n = strategy.sphere_hemisphere(c, R, 40, min_elevation_deg=20)
+    assert np.all(n[:, 2] >= np.sin(np.radians(20)) - 1e-12)
+
+
+def test_rings_grids_and_given_points():
+    P, n = strategy.cylinder_rings([0, 0, 0], [0, 0, 1], 5.0, 6, [-3.0, 0.0, 3.0], inside=True)
+    assert P.shape == (18, 3) and sorted(set(np.round(P[:, 2], 9))) == [-3.0, 0.0, 3.0]
+    np.testing.assert_allclose(np.einsum("ij,ij->i", n, P - [0, 0, 1] * P[:, 2:]), -5.0)  # a bore: inwards
+    P, n = strategy.plane_grid([0, 0, 5], [0, 0, 1], (4.0, 2.0), (3, 2))
+    assert P.shape == (6, 3) and np.allclose(P[:, 2], 5.0) and np.ptp(P[:, :2], axis=0).tolist() in ([4, 2], [2, 4])
+    nom = {"centre": np.zeros(3), "axis": np.array([0, 0, 1.0]), "inside": False}
+    np.testing.assert_allclose(strategy.surface_normals("cylinder", nom, [[3.0, 0, 7.0]]), [[1.0, 0, 0]])
+
+
+def test_travel_goes_round_a_sphere_not_through_it(machine):
+    from microcmm.measure.program import Feature
+
+    nominal = {"centre": np.zeros(3), "diameter": 20.0}
+    f = Feature("s", "sphere", nominal, np.zeros((1, 3)), np.zeros((1, 3)), 1)
+    a, b = np.array([13.5, 0, 0]), np.array([-13.5, 0, 0])
+    assert not path_is_clear(a, b, [f], 2.0)
+    route = around(a, b, f, [f], 2.0)
+    full = np.array([a, *route])
+    for p, q in zip(full[:-1], full[1:], strict=True):
+        assert path_is_clear(p, q, [f], 2.0)
+    assert route[-1] is b

@@ -23,6 +23,9 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_kinematics.py
 	$(BIN)/python tools/bench_protocol.py
 	$(BIN)/python tools/bench_errors.py
+	$(BIN)/python tools/bench_fits.py
+	$(BIN)/python tools/bench_firmware.py
+	$(BIN)/python tools/bench_daemon.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

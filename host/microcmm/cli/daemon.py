@@ -26,6 +26,7 @@ def register(sub) -> None:
     p.add_argument("--connect", action="append", help="zenoh endpoint to connect to")
     p.add_argument("--zenoh-config", help="a zenoh JSON5 configuration file (TLS, users, ACL), used as given")
     p.add_argument("--state-hz", type=float, default=50.0, help="telemetry state rate (default %(default)s)")
+    p.add_argument("--raw-lasers", action="store_true", help="also publish the raw laser batches (telemetry/laser)")
     p.add_argument("--journal", default=None, help="SQLite journal of measured points (default: <id>-journal.db)")
     p.add_argument("--no-configure", action="store_true", help="leave the controller's configuration as it is")
     p.add_argument("--speed", type=float, default=3.0, help="travel speed, mm/s (default %(default)s)")
@@ -57,7 +58,8 @@ def run_daemon(args) -> None:
                        connect=args.connect, config_file=args.zenoh_config)
     mid = machine_key(args.id or m.name)
     daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db",
-                    speed_mm_s=args.speed, probe_speed_mm_s=args.probe_speed, deadman_ms=args.deadman_ms)
+                    speed_mm_s=args.speed, probe_speed_mm_s=args.probe_speed, deadman_ms=args.deadman_ms,
+                    raw_lasers=args.raw_lasers)
     daemon.configure = not args.no_configure
     stop = _stop_on_signals()
     print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix, "board": args.board}), flush=True)

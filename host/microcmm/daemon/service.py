@@ -4,7 +4,8 @@ Keys, under ``microcmm/<machine-id>/``:
 - ``alive``: a liveliness token, held while the controller link is up;
 - ``info`` (queryable): versions, machine file hash, board identity, payload schema;
 - ``telemetry/state``: state samples, rate-limited, congestion control DROP (a slow
-  monitor never stalls the serial path);
+  monitor never stalls the serial path); ``telemetry/laser``: the raw laser batches, when
+  enabled (``raw_lasers``), DROP too;
 - ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
 - ``cmd/<verb>`` (queryables): status, where, stop, clear_fault, home, jog, move, probe — each
   replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``; move and
@@ -64,10 +65,12 @@ class Daemon:
     """``Daemon(url, machine, machine_id, cfg).run(stop_event)``."""
 
     def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0,
-                 journal=None, speed_mm_s: float = 3.0, probe_speed_mm_s: float = 1.0, deadman_ms: int = 500):
+                 journal=None, speed_mm_s: float = 3.0, probe_speed_mm_s: float = 1.0, deadman_ms: int = 500,
+                 raw_lasers: bool = False):
         self.url, self.machine = url, machine
         self.speeds = {"speed_mm_s": speed_mm_s, "probe_speed_mm_s": probe_speed_mm_s}
         self.deadman_ms = deadman_ms
+        self.raw_lasers = raw_lasers
         self.id = machine_key(machine_id)
         self.prefix = f"microcmm/{self.id}"
         self.cfg = cfg
@@ -90,6 +93,8 @@ class Daemon:
             self.session = session
             self.token = None
             self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state",
+                                                       congestion_control=zenoh.CongestionControl.DROP)
+            self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser",
                                                        congestion_control=zenoh.CongestionControl.DROP)
             queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info)]
             self.journal = Journal(self.journal_path) if self.journal_path else None
@@ -244,6 +249,8 @@ class Daemon:
                     if self.state_period and tokens >= 1.0:
                         tokens -= 1.0
                         self.pub_state.put(json.dumps(state))
+                elif msg.name == "laser_batch" and self.raw_lasers:  # raw 14-bit codes, frames of (a, b, c)
+                    self.pub_laser.put(json.dumps(msg.fields))
                 elif msg.name in ("fault", "move_done", "probe_event"):
                     if msg.name == "fault":
                         with self.lock:

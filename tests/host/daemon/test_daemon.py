@@ -30,7 +30,7 @@ def rig(tmp_journal):
     cfg = sim_config(Machine.load(), workpieces=[sphere], laser_noise=0.005, time_scale=5.0)
     with VirtualBoard(cfg) as board:
         d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab 1",
-                              "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(tmp_journal)],
+                              "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(tmp_journal), "--raw-lasers"],
                              stdout=subprocess.PIPE, text=True)
         try:
             assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
@@ -81,11 +81,15 @@ def test_status_info_and_commands(rig):
 
 def test_state_telemetry_reaches_a_subscriber_and_the_monitor(rig):
     _, _, s, port = rig
-    got = []
+    got, lasers = [], []
     sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(smp.payload.to_string()))
+    raw = s.declare_subscriber("microcmm/lab-1/telemetry/laser", lambda smp: lasers.append(smp.payload.to_string()))
     time.sleep(1.0)
     sub.undeclare()
+    raw.undeclare()
     assert len(got) >= 10 and "steps" in json.loads(got[-1])
+    batch = json.loads(lasers[-1])  # at 5x board time, 750 Hz in batches of 25: ~150 a second
+    assert len(lasers) >= 50 and len(batch["samples"]) == 3 * 25 and "first_tick" in batch
     m = subprocess.run([sys.executable, "-m", "microcmm", "monitor", "--connect", f"tcp/127.0.0.1:{port}", "--count",
                         "4", "--json"], capture_output=True, text=True, timeout=30)
     lines = [json.loads(x) for x in m.stdout.splitlines()]

@@ -1,0 +1,49 @@
+"""Acceptance tests on the virtual board, as a user runs them on a real machine: the shipped
+ISO 10360 program with the prototype's error sizes passes its MPE statement, and every probed
+point's error is covered by the error model's prediction."""
+
+from __future__ import annotations
+
+import json
+
+from microcmm.cli import main
+
+
+def run_accept(capsys, *args):
+    assert main(["accept", "--sim", "--json", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_iso10360_on_a_prototype_sized_virtual_machine(capsys):
+    r = run_accept(capsys)
+    (p,) = r["probing"]
+    assert p["points"] == 25 and 0 < p["P_FTU_mm"] <= p["MPE_mm"]
+    assert len(r["lengths"]) == 9 and {x["repeat"] for x in r["lengths"]} == {1, 2, 3}
+    for x in r["lengths"]:
+        assert abs(x["error_mm"]) <= x["MPE_mm"] and abs(x["error_mm"]) <= x["U95_mm"], x
+    pts = r["points"]
+    assert pts["n"] == 25 + 9 * 2
+    assert pts["mean_abs_error_mm"] < pts["thesis_mean_error_mm"]  # the thesis's validation, Table C-2
+    assert pts["within_2_sigma"] >= 0.9  # the error model covers the machine's real errors
+    assert r["pass"]
+
+
+def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
+    """A machine built to the design values, accepted against a tighter MPE (a shorter program:
+    12 points on the sphere, one length twice). The virtual board keeps the prototype's 14-bit
+    lasers and 1 µm pre-travel, so its errors stay at micrometres, far above the design budget's
+    tenths of a micrometre (the closing note of issue 8 has the figures)."""
+    from microcmm.cli.measure import ISO_PROGRAM
+
+    text = ISO_PROGRAM.read_text().replace('strategy = "iso10360-5"', 'strategy = "hemisphere"\npoints = 12')
+    text = text.replace("length_repeats = 3", "length_repeats = 2").replace("mpe_probing_mm = 0.05",
+                                                                         "mpe_probing_mm = 0.02")
+    text = text.replace("mpe_length_a_mm = 0.1", "mpe_length_a_mm = 0.015").replace("mpe_length_k = 200.0",
+                                                                                    "mpe_length_k = 1000.0")
+    cut = text.index('[[derived]]\nname = "length 20 mm, y"')
+    prog = tmp_path / "iso-short.toml"
+    prog.write_text(text[:cut])
+    r = run_accept(capsys, str(prog), "--budget", "design")
+    assert r["probing"][0]["points"] == 12 and r["probing"][0]["P_FTU_mm"] < 0.02
+    assert len(r["lengths"]) == 2 and r["pass"]
+    assert r["points"]["mean_abs_error_mm"] < 0.01  # the prototype's is tens of micrometres

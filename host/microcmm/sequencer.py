@@ -37,7 +37,8 @@ class Reached:
     P: np.ndarray  # mm, as the machine measures it
     cov: np.ndarray  # mm²
     error_mm: float  # distance to the target
-    corrections: int
+    corrections: int  # laser-corrected rounds after the first move
+    strategy: str = "coordinated"
 
 
 @dataclass
@@ -66,9 +67,27 @@ def laser_mm(codes, range_mm: float):
     return (np.asarray(codes, dtype=float) * 1.02 / 16368 - 0.01) * range_mm
 
 
+STRATEGIES = ("coordinated", "sequential")
+
+
+def _single_motor_poses(z, dz, parts: int) -> np.ndarray:
+    """Motor heights ``(3 · parts, 3)`` (mm) moving a, then b, then c by ``dz / parts``, ``parts`` times."""
+    out, q = [], np.array(z, dtype=float)
+    for _ in range(parts):
+        for axis in range(3):
+            q = q.copy()
+            q[axis] += dz[axis] / parts
+            out.append(q)
+    return np.array(out)
+
+
 class Sequencer:
     def __init__(self, link, machine, estimator: str = estimate.DEFAULT_ESTIMATOR, budget: str = "prototype",
-                 speed_mm_s: float = 3.0, probe_speed_mm_s: float = 0.5, zero_mm: float | None = None):
+                 speed_mm_s: float = 3.0, probe_speed_mm_s: float = 0.5, zero_mm: float | None = None,
+                 strategy: str = "coordinated"):
+        if strategy not in STRATEGIES:
+            raise ValueError(f"unknown move strategy {strategy!r} (one of {', '.join(STRATEGIES)})")
+        self.strategy = strategy
         self.link, self.m = link, machine
         self.zero = machine.motor.home if zero_mm is None else zero_mm  # motor height at step count 0
         self.estimator, self.budget = estimator, budget
@@ -153,6 +172,40 @@ class Sequencer:
             n *= 2
 
     def move_to(self, P, tol: float = 0.005, path_tol: float = 0.05, max_corrections: int = 4) -> Reached:
+        """Move the tip to ``P`` (mm) by this sequencer's strategy; a target out of reach raises
+        ReachError before anything moves."""
+        if self.strategy == "sequential":
+            return self.move_sequential(P, tol, max_rounds=max_corrections + 2)
+        return self.move_coordinated(P, tol, path_tol, max_corrections)
+
+    def move_sequential(self, P, tol: float = 0.005, max_rounds: int = 6) -> Reached:
+        """The thesis's method (5.3.1): one motor at a time to the heights that put the tip at ``P``
+        by the laser-measured pose, re-measured and repeated until within ``tol`` (mm).
+
+        Each round's single-motor steps are cut into as many equal parts as keep every
+        intermediate pose within the machine's limits (checked before the round moves).
+        """
+        P = np.asarray(P, dtype=float)
+        self.m.inverse(P)
+        for k in range(max_rounds):
+            got, cov = self.where()
+            err = P - got
+            if np.linalg.norm(err) <= tol or k == max_rounds - 1:
+                return Reached(got, cov, float(np.linalg.norm(err)), max(k - 1, 0), "sequential")
+            steps = np.array(self.link.fresh("state").steps)
+            z = self.motor_mm(steps)
+            # first round from the IPKM, then laser-corrected increments (the measured error through J⁻¹)
+            dz = self.m.inverse(P, z0=z)[0] - z if k == 0 else self.m.inverse_jacobian(z) @ err
+            for parts in (1, 2, 4, 8, 16):
+                poses = _single_motor_poses(z, dz, parts)
+                if self.m.forward(poses, check=False).reach.ok.all():
+                    break
+            else:
+                raise MotionError("no single-motor route keeps the machine within its limits; use coordinated")
+            for q in poses:
+                self.run_to_steps(self.steps_for(q), self.speed)
+
+    def move_coordinated(self, P, tol: float = 0.005, path_tol: float = 0.05, max_corrections: int = 4) -> Reached:
         """Coordinated move to the tip ``P`` (mm), then closed-loop correction from the lasers."""
         P = np.asarray(P, dtype=float)
         self.m.inverse(P)  # ReachError before anything moves

@@ -63,3 +63,21 @@ def test_probing_a_sphere_gives_its_centre_and_radius(seq):
 def test_a_missed_surface_is_a_result(seq):
     res = seq.probe(CENTRE + [30.0, 0, 0], [-1.0, 0, 0], prepos_mm=2.0, overtravel_mm=1.0)  # nothing there
     assert not res.hit and res.point is None
+
+
+def test_sequential_moves_one_motor_at_a_time_to_tolerance(seq):
+    from microcmm.sequencer import _single_motor_poses
+
+    poses = _single_motor_poses(np.array([300.0, 310, 320]), np.array([3.0, -6, 9]), 2)
+    assert np.all(np.count_nonzero(np.diff(np.vstack(([300.0, 310, 320], poses)), axis=0), axis=1) == 1)
+    np.testing.assert_allclose(poses[-1], [303.0, 304, 329])
+    seq.move_to(CENTRE + [30.0, 0, 25.0], tol=0.05)
+    seq.strategy = "sequential"
+    try:
+        target = CENTRE + [22.0, 6.0, 22.0]
+        got = seq.move_to(target, tol=0.005)
+    finally:
+        seq.strategy = "coordinated"
+    truth = np.array(seq.board.truth()["tip"])
+    assert got.strategy == "sequential" and (got.error_mm <= 0.005 or got.corrections >= 4)
+    assert np.linalg.norm(truth - target) < 0.03

@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--connect", action="append", help="zenoh endpoint to connect to")
     p.add_argument("--zenoh-config", help="a zenoh JSON5 configuration file (TLS, users, ACL), used as given")
     p.add_argument("--state-hz", type=float, default=50.0, help="telemetry state rate (default %(default)s)")
+    p.add_argument("--strategy", choices=("coordinated", "sequential"), default="coordinated",
+                   help="how moves go: all motors along the Cartesian path, or one at a time (thesis 5.3.1)")
     p.add_argument("--raw-lasers", action="store_true", help="also publish the raw laser batches (telemetry/laser)")
     p.add_argument("--journal", default=None, help="SQLite journal of measured points (default: <id>-journal.db)")
     p.add_argument("--no-configure", action="store_true", help="leave the controller's configuration as it is")
@@ -59,7 +61,7 @@ def run_daemon(args) -> None:
     mid = machine_key(args.id or m.name)
     daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db",
                     speed_mm_s=args.speed, probe_speed_mm_s=args.probe_speed, deadman_ms=args.deadman_ms,
-                    raw_lasers=args.raw_lasers)
+                    raw_lasers=args.raw_lasers, strategy=args.strategy)
     daemon.configure = not args.no_configure
     stop = _stop_on_signals()
     print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix, "board": args.board}), flush=True)

@@ -66,11 +66,12 @@ class Daemon:
 
     def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0,
                  journal=None, speed_mm_s: float = 3.0, probe_speed_mm_s: float = 1.0, deadman_ms: int = 500,
-                 raw_lasers: bool = False):
+                 raw_lasers: bool = False, strategy: str = "coordinated"):
         self.url, self.machine = url, machine
         self.speeds = {"speed_mm_s": speed_mm_s, "probe_speed_mm_s": probe_speed_mm_s}
         self.deadman_ms = deadman_ms
         self.raw_lasers = raw_lasers
+        self.strategy = strategy
         self.id = machine_key(machine_id)
         self.prefix = f"microcmm/{self.id}"
         self.cfg = cfg
@@ -183,12 +184,12 @@ class Daemon:
         """A move or a probe on the link thread; progress and result as events/action."""
         n = args.pop("action")
         self._publish_event("action", {"action": n, "verb": verb, "state": "started"})
-        seq = self._sequencer(link)
         try:
+            seq = self._sequencer(link, args.pop("strategy", None))
             if verb == "move":
                 r = seq.move_to(args["target_mm"], tol=float(args.get("tol_mm", 0.005)))
                 result = {"reached_mm": r.P.tolist(), "sigma_mm": np.sqrt(np.diag(r.cov)).tolist(),
-                          "error_mm": r.error_mm}
+                          "error_mm": r.error_mm, "strategy": r.strategy, "corrections": r.corrections}
             else:
                 r = seq.probe(args["point_mm"], args["direction"], float(args.get("prepos_mm", 3.0)),
                               float(args.get("overtravel_mm", 2.0)))
@@ -205,8 +206,8 @@ class Daemon:
         except (MotionError, MicroCMMError, KeyError, TypeError, ValueError) as exc:
             self._publish_event("action", {"action": n, "verb": verb, "state": "failed", "error": str(exc)})
 
-    def _sequencer(self, link: Link) -> Sequencer:
-        return Sequencer(link, self.machine, **self.speeds)
+    def _sequencer(self, link: Link, strategy: str | None = None) -> Sequencer:
+        return Sequencer(link, self.machine, strategy=strategy or self.strategy, **self.speeds)
 
     def _link_up(self, link: Link) -> None:
         ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}

@@ -47,7 +47,8 @@ class Controller:
                                     "step_fm": board.step_fm, "window": 8, "max_payload": 240, "config_crc": 0,
                                     "board": board.name, "build": BUILD})
         self.motion = MotionQueue()
-        self.limits = Limits(board.travel_min, board.travel_max, board.speed_max, board.accel_max)
+        self.soft = Limits(board.travel_min, board.travel_max, board.speed_max, board.accel_max)
+        self.limits = self.soft
         self.configured = False
         self.deadman_us = 250000
         self.state_period_us = 20000
@@ -127,16 +128,29 @@ class Controller:
             return 0
         return 1
 
+    def effective_limits(self):
+        """The travel that binds: the host's soft travel within the board's hard travel, which is
+        where the step counts stand now (it moves when homing sets the zero)."""
+        b, s = self.board, self.soft
+        lo = [max(s.travel_min[i], b.travel_min[i]) for i in range(3)]
+        hi = [min(s.travel_max[i], b.travel_max[i]) for i in range(3)]
+        self.limits = Limits(lo, hi, s.speed_max, s.accel_max)
+
     def configure(self, msg):
         for axis in range(3):
             lo, hi = msg.travel_min[axis], msg.travel_max[axis]
-            if not (self.board.travel_min[axis] <= lo < hi <= self.board.travel_max[axis]):
+            # once homed the soft travel must lie within the hard one; before homing the host's
+            # limits are in the frame homing will set, and only their overlap with the hard travel
+            # binds (effective_limits)
+            homed = self.homed >> axis & 1
+            if not lo < hi or (homed and not self.board.travel_min[axis] <= lo < hi <= self.board.travel_max[axis]):
                 return 5
             if msg.speed_max[axis] <= 0 or msg.speed_max[axis] > self.board.speed_max[axis] or msg.accel_max[axis] <= 0:
                 return 3
         if not (0 < msg.laser_batch <= 70) or msg.deadman_ms == 0:
             return 3
-        self.limits = Limits(msg.travel_min, msg.travel_max, msg.speed_max, msg.accel_max)
+        self.soft = Limits(msg.travel_min, msg.travel_max, msg.speed_max, msg.accel_max)
+        self.effective_limits()
         self.deadman_us = msg.deadman_ms * 1000
         self.state_period_us = msg.state_period_ms * 1000
         self.laser_batch = msg.laser_batch
@@ -292,6 +306,7 @@ class Controller:
                 board.zero(axis)
                 self.homed |= 1 << axis
         self.homing = None
+        self.effective_limits()  # the hard travel moved with the zero
         self.event("move_done", {"segment_id": 0, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
                                  "reason": DONE_COMPLETE})
 

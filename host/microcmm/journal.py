@@ -40,6 +40,14 @@ class Point:
     time_s: float | None = None
 
 
+def trigger_extra(probed) -> dict:
+    """The journal's ``extra`` for a probed point: the trigger's host time by the clock model (s)."""
+    if probed.trigger_time is None:
+        return {}
+    t, u = probed.trigger_time
+    return {"trigger_host_time_s": t, "trigger_host_time_u_s": u}
+
+
 class Journal:
     """``with Journal(path) as j: j.record(point)``; one writer, any number of readers."""
 

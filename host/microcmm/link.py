@@ -15,10 +15,12 @@ import serial
 
 import cmmwire
 
+from .clock import ClockModel
 from .errors import MicroCMMError
 
 HEARTBEAT_S = 0.05
 IDENTIFY_S = 0.1
+CLOCK_S = 0.25  # a clock query this often: the model follows a drifting controller clock
 
 
 class LinkError(MicroCMMError, ConnectionError):
@@ -37,6 +39,9 @@ class Link:
         self.t0 = time.monotonic()
         self._last_beat = 0.0
         self._nonce = 0
+        self.clock = ClockModel()
+        self._queries: dict[int, float] = {}  # token -> host send time (s)
+        self._last_query = 0.0
         self.urgent: list = []  # (name, fields) from other threads, sent at the next poll: stop, estop
 
     def now_us(self) -> int:
@@ -81,6 +86,12 @@ class Link:
             self._nonce = (self._nonce + 1) & 0xFFFF
             self.proto.datagram("heartbeat", nonce=self._nonce)
             self._last_beat = now
+        if self.proto.identity is not None and now - self._last_query > CLOCK_S:
+            token = self.now_us() & 0xFFFFFFFF
+            self._queries = {k: v for k, v in self._queries.items() if now - v < 5.0}  # lost ones expire
+            self._queries[token] = now
+            self.proto.datagram("clock_query", token=token)
+            self._last_query = now
         try:
             out = self.proto.data_to_send(self.now_us())
             if out:
@@ -91,7 +102,11 @@ class Link:
         msgs = self.proto.receive_data(data, self.now_us()) if data else []
         if self.proto.stats["resyncs"]:
             raise LinkError(f"{self.url}: the controller restarted (its frame counter went back)")
-        self.inbox.extend(m for m in msgs if m.name != "heartbeat_reply")
+        received = time.monotonic()
+        for m in msgs:
+            if m.name == "clock" and m.token in self._queries:
+                self.clock.add(self._queries.pop(m.token), received, m.tick)
+        self.inbox.extend(m for m in msgs if m.name not in ("heartbeat_reply", "clock"))
         for seq, code in self.proto.results():
             self.results[seq] = code
         if self.proto.sender.failed:

@@ -49,6 +49,7 @@ class Probed:
     cov: np.ndarray | None
     trigger_tick: int | None
     raw: dict | None
+    trigger_time: tuple | None = None  # host time (s, time.monotonic) of the trigger and its uncertainty (s)
 
 
 def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_mm: float):
@@ -246,7 +247,8 @@ class Sequencer:
         r_trig = self.laser_at(ev, ev.trigger_tick)
         centre, cov = estimate.tip(self.m, z_trig, r_trig, self.estimator, self.budget)
         self.move_to(start, tol=RETRACT_TOL)
-        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields)
+        when = self.link.clock.host_time(ev.trigger_tick) if self.link.clock.ready else None
+        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when)
 
     def laser_at(self, ev, tick: int):
         """Laser readings (mm) at ``tick``, interpolated between the frames around the trigger.

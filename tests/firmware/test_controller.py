@@ -144,3 +144,22 @@ def test_homing_finds_the_sensor(fast_link, fast_board):
     truth = fast_board.truth()
     # the slow second approach puts the zero within a few µm of the sensor's edge (home height)
     assert all(abs(p[2] - 150.0) < 0.01 for p in truth["pivots"])
+
+
+def test_the_clock_model_follows_the_controller(fast_board):
+    """The virtual board's clock runs 10x real time: the model sees the rate, and maps a state's tick
+    onto the moment the host received it, within a few milliseconds it states itself."""
+    import numpy as np
+
+    with Link(fast_board.url) as lk:
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            lk.poll(0.001)
+            lk.drain()
+        assert lk.clock.rate == pytest.approx(10e6, rel=0.02)
+        gaps = []
+        for _ in range(20):
+            st = lk.fresh("state")
+            t, u = lk.clock.host_time(st.tick)
+            gaps.append(time.monotonic() - t)
+        assert 0 <= np.median(gaps) < 0.01 and u < 0.005

@@ -55,11 +55,11 @@ class SimBoard:
             self.truth = s
 
     def _travel(self, end):
-        """Travel limit in steps from the home sensor, like a real board's constants: the frame the
-        host configures in (before homing the counts start wherever the carriages stood)."""
+        """Hard travel limit in steps from where the step count is zero now (moves with homing)."""
         p, out = self.plant, []
         for axis in range(3):
-            out.append(int((self.travel_mm[end] - p.home) / (p.microstep * p.motor_scale[axis])))
+            zero_at = p.home + p.power_up[axis]
+            out.append(int((self.travel_mm[end] - zero_at) / (p.microstep * p.motor_scale[axis])))
         return out
 
     @property

@@ -31,7 +31,7 @@ import cmmwire
 
 from .. import __version__
 from ..errors import MicroCMMError
-from ..journal import Journal, Point
+from ..journal import Journal, Point, trigger_extra
 from ..link import Link, LinkError
 from ..sequencer import MotionError, Sequencer
 
@@ -197,7 +197,8 @@ class Daemon:
                 if r.hit:
                     p = Point(tuple(r.point), tuple(r.cov.ravel()), seq.estimator, self.machine.sha256,
                               r.trigger_tick, tuple(r.raw["steps"]), tuple(r.raw["samples"]),
-                              program=str(args.get("program", "")), feature=str(args.get("feature", "")))
+                              program=str(args.get("program", "")), feature=str(args.get("feature", "")),
+                              extra=trigger_extra(r))
                     if self.journal is not None:
                         self.journal.record(p)  # in the journal before anyone is told
                     result.update(self._point_json(p))

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..fit import FITS, UnderConstrained
-from ..journal import Point
+from ..journal import Point, trigger_extra
 from ..sequencer import approach
 from . import results
 
@@ -74,7 +74,8 @@ class LocalProber:
         if self.journal is not None:
             jid = self.journal.record(Point(tuple(r.point), tuple(r.cov.ravel()), self.seq.estimator,
                                             self.seq.m.sha256, r.trigger_tick, tuple(r.raw["steps"]),
-                                            tuple(r.raw["samples"]), program=self.program, feature=feature))
+                                            tuple(r.raw["samples"]), program=self.program, feature=feature,
+                                            extra=trigger_extra(r)))
         return Measured(True, r.point, r.cov, jid)
 
 

@@ -122,7 +122,9 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
     from microcmm.journal import Journal
 
     with Journal(tmp_journal) as j:
-        assert [p.id for p in j.points()] == [points[0]["id"]]
+        (p,) = j.points()
+        assert p.id == points[0]["id"]
+        assert p.extra["trigger_host_time_u_s"] < 0.01  # the clock model dates the trigger
 
 
 def test_board_reboot_drops_and_restores_the_link(rig):

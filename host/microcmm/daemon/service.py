@@ -29,14 +29,18 @@ import zenoh
 
 import cmmwire
 
-from .. import __version__
+from .. import __version__, estimate
 from ..errors import MicroCMMError
+from ..estimate import geometry_from_readings
 from ..journal import Journal, Point, trigger_extra
 from ..link import Link, LinkError
 from ..sequencer import MotionError, Sequencer
 
 SCHEMA = "microcmm/1"
 RECONNECT_S = 0.5
+# after a reconnection the position is trusted again only if the legs the lasers measure agree
+# with the motors' step counts through the kinematics this closely (mm)
+POSITION_CHECK_MM = 0.05
 
 
 def machine_key(name: str) -> str:
@@ -78,7 +82,9 @@ class Daemon:
         self.state_hz = state_hz
         self.state_period = 1.0 / state_hz if state_hz > 0 else None
         self.requests: queue.Queue = queue.Queue()
-        self.snapshot = {"link": "down", "state": None, "fault": None, "needs_homing": True, "identity": None}
+        self.snapshot = {"link": "down", "state": None, "fault": None, "needs_homing": True, "identity": None,
+                         "position": "unknown"}
+        self.position_lost = True  # until homed, or re-established from the lasers after a reconnection
         self.lock = threading.Lock()
         self.stop = threading.Event()
         self.journal_path = journal
@@ -184,6 +190,12 @@ class Daemon:
         """A move or a probe on the link thread; progress and result as events/action."""
         n = args.pop("action")
         self._publish_event("action", {"action": n, "verb": verb, "state": "started"})
+        with self.lock:
+            unknown = self.snapshot["needs_homing"]
+        if unknown:  # a move or a point from a position nobody knows would be a guess
+            self._publish_event("action", {"action": n, "verb": verb, "state": "failed",
+                                           "error": "the machine needs homing: its position is not known"})
+            return
         try:
             seq = self._sequencer(link, args.pop("strategy", None))
             if verb == "move":
@@ -218,12 +230,30 @@ class Daemon:
                 self._sequencer(link).configure(deadman_ms=self.deadman_ms, state_period_ms=period_ms)
             except MotionError as exc:  # e.g. a controller whose travel does not match the file: say so, go on
                 self._publish_event("fault", {"code": 0, "text": f"configuration from the machine file refused: {exc}"})
+        position, detail = self._restore_position(link)
+        self.position_lost = position != "re-established"
         with self.lock:
-            # a controller that just (re)started knows nothing of its position: never guess
-            self.snapshot.update(link="up", identity=ident, needs_homing=True)
+            self.snapshot.update(link="up", identity=ident, needs_homing=self.position_lost, position=position)
         if self.token is None:
             self.token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
-        self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": True})
+        self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": self.position_lost,
+                                     "position": position, **detail})
+
+    def _restore_position(self, link: Link) -> tuple[str, dict]:
+        """What the position is worth after a (re)connection, never guessed: "needs homing" when the
+        controller is not homed (it restarted, or never was), "lost" when its lasers disagree with
+        its step counts, else "re-established" (with the tip from the lasers and the motors)."""
+        st = link.fresh("state")
+        if st.flags & (7 * cmmwire.table.STATE_HOMED_A) != 7 * cmmwire.table.STATE_HOMED_A:
+            return "needs homing", {}
+        seq = self._sequencer(link)
+        z, r = seq.read()
+        zz, l, _ = geometry_from_readings(self.machine, z, r)
+        gap = float(np.max(np.abs(l - self.machine.forward(zz, check=False)[1])))
+        if not gap <= POSITION_CHECK_MM:
+            return "lost", {"leg_gap_mm": gap}
+        P, _ = estimate.tip(self.machine, z, r, seq.estimator, seq.budget, with_covariance=False)
+        return "re-established", {"leg_gap_mm": gap, "tip_mm": P.tolist()}
 
     def _link_down(self, why: str) -> None:
         with self.lock:
@@ -245,7 +275,7 @@ class Daemon:
                     state = dict(msg.fields, homed=homed)
                     with self.lock:
                         self.snapshot["state"] = state
-                        self.snapshot["needs_homing"] = not homed
+                        self.snapshot["needs_homing"] = not homed or self.position_lost
                     now = time.monotonic()
                     tokens, last = min(tokens + (now - last) * self.state_hz, 8.0), now
                     if self.state_period and tokens >= 1.0:
@@ -277,6 +307,10 @@ class Daemon:
                     continue
                 code = link.command(verb, **self._fields(verb, args))
                 box.update({"ok": cmmwire.ERRORS[code]} if code == 0 else {"error": cmmwire.ERRORS.get(code, code)})
+                if verb == "home" and code == 0:  # homing sets the zero again: the flags say when it is done
+                    self.position_lost = False
+                    with self.lock:
+                        self.snapshot["position"] = "homed"
                 if verb == "clear_fault" and code == 0:
                     with self.lock:
                         self.snapshot["fault"] = None

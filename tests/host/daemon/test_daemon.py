@@ -52,6 +52,18 @@ def wait_alive(s, alive: bool, timeout=15.0):
     raise AssertionError(f"machine never became {'alive' if alive else 'absent'}")
 
 
+def home(s, timeout=60.0):
+    """Home through the daemon and wait until it says the position is known."""
+    assert ask(s, "microcmm/lab-1/cmd/home", {}) == {"ok": "ok"}
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        st = ask(s, "microcmm/lab-1/cmd/status")["ok"]
+        if not st["needs_homing"] and st["state"]["queue"] == 0:
+            return st
+        time.sleep(0.1)
+    raise AssertionError("homing did not finish")
+
+
 def ask(s, key, payload=None):
     replies = list(s.get(key, payload=None if payload is None else json.dumps(payload), timeout=3))
     assert len(replies) == 1, key
@@ -104,6 +116,8 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
         smp.payload.to_string()))),
             s.declare_subscriber("microcmm/lab-1/points", lambda smp: points.append(json.loads(
                 smp.payload.to_string())))]
+    n0 = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0]})["accepted"]
+    home(s)
     n1 = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0], "tol_mm": 0.05})["accepted"]
     n2 = ask(s, "microcmm/lab-1/cmd/probe", {"point_mm": [14.4187, -217.7315, -20.0], "direction": [0, 0, -1],
                                              "prepos_mm": 4.0, "feature": "sphere"})["accepted"]
@@ -114,6 +128,7 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
     for sub in subs:
         sub.undeclare()
     done = {e["action"]: e for e in events if e["state"] != "started"}
+    assert done[n0]["state"] == "failed" and "needs homing" in done[n0]["error"]  # never from a guessed position
     assert done[n1]["state"] == "done" and done[n1]["result"]["error_mm"] < 0.05
     assert done[n2]["state"] == "done" and done[n2]["result"]["hit"]
     assert points and abs(points[0]["point_mm"][2] + 20.0) < 0.05

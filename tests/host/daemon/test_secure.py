@@ -1,0 +1,83 @@
+"""The documented secure configuration (host/docs/zenoh-secure.json5) on loopback: peers must log
+in; anyone logged in watches and asks for status; only an operator commands."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from microcmm import Machine
+from microcmm.board import VirtualBoard, sim_config
+from microcmm.board.virtual import free_port
+
+DOC = Path(__file__).resolve().parents[3] / "host" / "docs" / "zenoh-secure.json5"
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("secure")
+    port = free_port()
+    (tmp / "users.txt").write_text("watcher:watch-pw\noperator:op-pw\n")
+    cfg = DOC.read_text().replace("/etc/microcmm/zenoh-users.txt", str(tmp / "users.txt"))
+    (tmp / "zenoh.json5").write_text(cfg.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}"))
+    with VirtualBoard(sim_config(Machine.load(), time_scale=5.0)) as board:
+        d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab-1",
+                              "--zenoh-config", str(tmp / "zenoh.json5"), "--journal", str(tmp / "j.db")],
+                             stdout=subprocess.PIPE, text=True)
+        try:
+            json.loads(d.stdout.readline())
+            yield port
+        finally:
+            d.terminate()
+            d.wait(timeout=5)
+
+
+def session(port, user=None, password=None):
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    if user:
+        c.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": password}))
+    return zenoh.open(c)
+
+
+def observe(port, user=None, password=None):
+    """What a peer logged in as ``user`` gets: state samples in 1 s, a status reply, a stop reply, liveliness."""
+    with session(port, user, password) as s:
+        got = []
+        deadline = time.monotonic() + 10
+        while not list(s.liveliness().get("microcmm/*/alive", timeout=0.5)) and time.monotonic() < deadline:
+            if user is None or password.startswith("wrong"):
+                break
+            time.sleep(0.2)
+        sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(1))
+        time.sleep(1.0)
+        sub.undeclare()
+        status = [r.ok is not None for r in s.get("microcmm/lab-1/cmd/status", timeout=2)]
+        stop = [json.loads(r.ok.payload.to_string()) for r in s.get("microcmm/lab-1/cmd/stop", payload="{}",
+                                                                      timeout=2) if r.ok is not None]
+        alive = [str(r.ok.key_expr) for r in s.liveliness().get("microcmm/*/alive", timeout=1)]
+    return len(got), status, stop, alive
+
+
+def test_a_watcher_watches_but_cannot_command(daemon):
+    n, status, stop, alive = observe(daemon, "watcher", "watch-pw")
+    assert n >= 10 and status == [True] and alive == ["microcmm/lab-1/alive"]
+    assert stop == []  # the query is denied: no reply
+
+
+def test_an_operator_commands(daemon):
+    n, status, stop, _ = observe(daemon, "operator", "op-pw")
+    assert n >= 10 and status == [True] and stop == [{"ok": "sent"}]
+
+
+@pytest.mark.parametrize(("user", "password"), [(None, None), ("watcher", "wrong-pw")])
+def test_without_valid_credentials_nothing_is_seen(daemon, user, password):
+    assert observe(daemon, user, password) == (0, [], [], [])

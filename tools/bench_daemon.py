@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Daemon figures on loopback against the virtual board (real time): command round trip
 (zenoh query -> daemon -> controller -> acknowledgement -> reply), state telemetry rate end to
-end at 750 Hz, and probed points per minute (coordinated strategy).
+end at 750 Hz, and probed points per minute on the 25-point sphere program, coordinated and
+sequential strategies in one run.
 
-    .venv/bin/python tools/bench_daemon.py [--probes 5] [--json]
+    .venv/bin/python tools/bench_daemon.py [--time-scale 1] [--json]
 """
 
 from __future__ import annotations
@@ -15,16 +16,18 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 
 import numpy as np
 import zenoh
 
-from microcmm import Machine
-from microcmm.board import VirtualBoard, sim_config
+from microcmm import Machine, scene
+from microcmm.board import VirtualBoard
 from microcmm.board.virtual import free_port
+from microcmm.cli.measure import DEMO_PROGRAM
 from microcmm.daemon import zenoh_config
-
-CENTRE = [14.4187, -217.7315, -30.0]
+from microcmm.measure import load, measure
+from microcmm.measure.remote import DaemonProber
 
 
 def ask(s, key, payload=None):
@@ -34,17 +37,20 @@ def ask(s, key, payload=None):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--probes", type=int, default=5)
+    ap.add_argument("--time-scale", type=float, default=1.0, help="virtual board time per real time (1: real time)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     port = free_port()
-    cfg = sim_config(Machine.load(), workpieces=[{"kind": "sphere", "centre": CENTRE, "radius": 10.0}],
-                     laser_noise=0.005)
+    m = Machine.load()
+    cfg = scene.virtual_config(m, "prototype", scene.WORKPIECES, args.time_scale)
+    demo = load(DEMO_PROGRAM, m)
+    sphere = replace(demo, features=demo.features[:1], derived=[])
     out = {}
     with VirtualBoard(cfg) as board, tempfile.TemporaryDirectory() as tmp:
         d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "bench",
                               "--listen", f"tcp/127.0.0.1:{port}", "--state-hz", "750", "--journal",
-                              f"{tmp}/j.db"], stdout=subprocess.PIPE, text=True)
+                              f"{tmp}/j.db", "--deadman-ms", str(int(1000 * args.time_scale))],
+                             stdout=subprocess.PIPE, text=True)
         d.stdout.readline()
         try:
             with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
@@ -67,27 +73,17 @@ def main() -> None:
                 time.sleep(5.0)
                 sub.undeclare()
                 out["state_hz_end_to_end"] = (len(got) - 1) / (got[-1] - got[0])
-                done = []
-                ev = s.declare_subscriber("microcmm/bench/events/action",
-                                          lambda smp: done.append(json.loads(smp.payload.to_string())))
-                # the coordinated strategy: approach the sphere's top and four points at 45°, retracting between
-                normals = [np.array([0, 0, 1.0])] + [np.array([np.cos(a) / 2 ** 0.5, np.sin(a) / 2 ** 0.5, 2 ** -0.5])
-                                                     for a in np.linspace(0, 2 * np.pi, args.probes)[:-1]]
-                ask(s, "microcmm/bench/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0], "tol_mm": 0.05})
-                t0 = None
-                for n in normals:
-                    reply = ask(s, "microcmm/bench/cmd/probe", {"point_mm": (np.array(CENTRE) + 10 * n).tolist(),
-                                                               "direction": (-n).tolist(), "prepos_mm": 4.0})
-                    t0 = t0 or time.monotonic()
-                last = reply["accepted"]
-                while not any(e["action"] == last and e["state"] != "started" for e in done):
-                    time.sleep(0.1)
-                started = [e for e in done if e["verb"] == "probe" and e["state"] == "started"]
-                finished = [e for e in done if e["verb"] == "probe" and e["state"] == "done"]
-                ev.undeclare()
-                span = time.monotonic() - t0
-                out["probed_points_per_minute_coordinated"] = 60 * len(finished) / span
-                out["probes"] = {"started": len(started), "done": len(finished)}
+                prober = DaemonProber(s, "bench", program="bench", timeout_s=300)
+                prober.home()
+                for strategy in ("coordinated", "sequential"):  # the 25-point ISO 10360-5 sphere, each way
+                    prober.strategy = {"strategy": strategy}
+                    t0 = time.monotonic()
+                    res = measure(sphere, prober, m.probe.ball_diameter / 2)
+                    span = time.monotonic() - t0
+                    n = len(res.features[0].points)
+                    out[f"points_per_minute_{strategy}"] = 60 * n / span
+                    out[f"sphere_form_um_{strategy}"] = 1e3 * res.features[0].fit.form
+                prober.close()
         finally:
             d.send_signal(signal.SIGTERM)
             d.wait(10)
@@ -98,8 +94,10 @@ def main() -> None:
     print(f"command round trip (zenoh -> controller -> reply): p50 {c['p50']:.2f} ms, p99 {c['p99']:.2f} ms; "
           f"status (from the daemon's snapshot): p50 {st['p50']:.2f} ms, p99 {st['p99']:.2f} ms")
     print(f"state telemetry end to end: {out['state_hz_end_to_end']:.0f} Hz (750 asked)")
-    print(f"probed points per minute, coordinated strategy: {out['probed_points_per_minute_coordinated']:.1f} "
-          f"({out['probes']['done']} points, real time)")
+    clock = "real time" if args.time_scale == 1 else f"board clock {args.time_scale:g}x real time"
+    for k in ("coordinated", "sequential"):
+        print(f"25-point sphere program, {k} strategy: {out[f'points_per_minute_{k}']:.1f} points per minute "
+              f"({clock}), form {out[f'sphere_form_um_{k}']:.1f} µm")
 
 
 if __name__ == "__main__":

@@ -335,8 +335,10 @@ class Controller:
             self.batch.extend(raw)
             if len(self.batch) >= 3 * self.laser_batch:
                 self.send_batch()
-        if self.post_trigger is not None and self.recent and self.recent[-1][0] >= self.post_trigger:
-            self.send_probe_event()
+            # here, frame by frame: a late tick brings many frames, and the ones around the trigger
+            # must go out before they leave the ring
+            if self.post_trigger is not None and index >= self.post_trigger:
+                self.send_probe_event()
 
     def send_batch(self):
         index, tick = self.batch_first

@@ -258,6 +258,8 @@ class Sequencer:
         """
         period = 1e6 / self.m.laser.rate
         codes = np.array(ev.samples, dtype=float).reshape(-1, 3)
+        if len(codes) < 2:
+            raise MotionError(f"the probe event carries {len(codes)} laser frames: the point cannot be dated")
         t = ev.frame_tick + (np.arange(len(codes)) - LAG_FRAMES) * period
         tt = ((tick - ev.frame_tick + 2**31) % 2**32 - 2**31) + ev.frame_tick  # unwrap the u32 tick
         r = laser_mm(codes, self.m.laser.range)

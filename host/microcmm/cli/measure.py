@@ -186,8 +186,10 @@ def run_demo(args) -> dict:
                 prober.home()
                 say(f"[bold]5[/] measuring [italic]{program.name}[/]: {program.n_points} points")
                 bar, on_point = _progress(program, args.json)
+                t_measure = time.monotonic()
                 with bar:
                     res = measure(program, prober, m.probe.ball_diameter / 2, on_point)
+                t_measure = time.monotonic() - t_measure
                 prober.close()
         finally:
             stop.set()
@@ -196,6 +198,9 @@ def run_demo(args) -> dict:
     result["report"] = report.write(res, m, out, truth=scene.TRUTH)
     result["truth"] = scene.TRUTH
     result["wall_s"] = time.monotonic() - t0
+    result["measure_s"] = t_measure
+    result["points_per_minute"] = 60 * program.n_points / t_measure
+    result["time_scale"] = args.time_scale
     result["journal"] = str(journal)
     return result
 
@@ -228,6 +233,7 @@ def render_results(r: dict) -> None:
     if "report" in r:
         c.print(f"report: {r['report']['markdown']} and {r['report']['html']} (figures, CSV beside)")
     if "wall_s" in r:
-        c.print(f"journal: {r['journal']}; demo wall time {r['wall_s']:.0f} s")
+        c.print(f"journal: {r['journal']}; demo wall time {r['wall_s']:.0f} s, of it measuring {r['measure_s']:.0f} s "
+                f"({r['points_per_minute']:.0f} points per minute, the board's clock at {r['time_scale']:g}x)")
     sys.stdout.flush()
 

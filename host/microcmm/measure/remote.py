@@ -24,8 +24,10 @@ class RemoteError(MicroCMMError, RuntimeError):
 class DaemonProber:
     """``DaemonProber(session, "lab-1", program="demo")``: the runner's prober on a zenoh session."""
 
-    def __init__(self, session: zenoh.Session, machine_id: str, program: str = "", timeout_s: float = 120.0):
+    def __init__(self, session: zenoh.Session, machine_id: str, program: str = "", timeout_s: float = 120.0,
+                 strategy: str | None = None):
         self.s, self.prefix, self.program, self.timeout = session, f"microcmm/{machine_id}", program, timeout_s
+        self.strategy = {"strategy": strategy} if strategy else {}  # the daemon's own when None
         self.events: queue.Queue = queue.Queue()
         self.sub = session.declare_subscriber(f"{self.prefix}/events/action",
                                               lambda smp: self.events.put(json.loads(smp.payload.to_string())))
@@ -61,12 +63,12 @@ class DaemonProber:
         return np.array(self.ask("where")["ok"]["tip_mm"])
 
     def move(self, P, tol):
-        self._action("move", {"target_mm": [float(v) for v in P], "tol_mm": float(tol)})
+        self._action("move", {"target_mm": [float(v) for v in P], "tol_mm": float(tol), **self.strategy})
 
     def probe(self, point, direction, prepos_mm, overtravel_mm, feature=""):
         r = self._action("probe", {"point_mm": [float(v) for v in point], "direction": [float(v) for v in direction],
                                    "prepos_mm": prepos_mm, "overtravel_mm": overtravel_mm, "feature": feature,
-                                   "program": self.program})
+                                   "program": self.program, **self.strategy})
         if not r["hit"]:
             return Measured(False, None, None)
         return Measured(True, np.array(r["point_mm"]), np.array(r["cov_mm2"]).reshape(3, 3), r["id"])

@@ -157,6 +157,38 @@ def test_board_reboot_drops_and_restores_the_link(rig):
     wait_alive(s, True)
 
 
+SLOW_MONITOR = """
+import sys, time, zenoh
+from microcmm.daemon import zenoh_config
+s = zenoh.open(zenoh_config(connect=[sys.argv[1]]))
+sub = s.declare_subscriber("microcmm/lab-1/telemetry/**", lambda smp: time.sleep(0.5))  # never keeps up
+print("subscribed", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_stuck_monitor_never_stalls_the_daemon(rig):
+    _, _, s, port = rig
+    slow = subprocess.Popen([sys.executable, "-c", SLOW_MONITOR, f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        assert slow.stdout.readline().strip() == "subscribed"
+        time.sleep(3.0)  # long enough to fill every buffer towards it
+        got = []
+        sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(time.monotonic()))
+        time.sleep(2.0)
+        sub.undeclare()
+        lat = []
+        for _ in range(20):
+            t = time.perf_counter()
+            assert ask(s, "microcmm/lab-1/cmd/clear_fault", {}) == {"ok": "ok"}  # through to the controller
+            lat.append(time.perf_counter() - t)
+    finally:
+        slow.kill()
+    assert len(got) >= 80  # 50 Hz asked: the stream to a healthy subscriber goes on
+    assert sorted(lat)[10] < 0.05
+
+
 def test_sigterm_stops_within_a_second(rig):
     _, d, s, _ = rig
     t = time.monotonic()

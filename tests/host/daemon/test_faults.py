@@ -122,8 +122,9 @@ def test_sigkill_mid_program_loses_no_acknowledged_point(rig):
 
     def program():
         try:
-            for p, d in sphere_targets(6):
+            for p, d in sphere_targets(6)[:2]:
                 acknowledged.append(prober.probe(p, d, 2.0, 1.5, "sphere"))
+            prober.move(CENTRE + [0, 0, 40.0], 0.5)  # a long move up: the daemon dies in it
         except RemoteError as exc:
             errors.append(exc)
 

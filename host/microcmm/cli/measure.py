@@ -18,6 +18,7 @@ from .. import scene
 from ..board import VirtualBoard
 from ..board.flash import flash
 from ..daemon import Daemon, zenoh_config
+from ..errors import MicroCMMError
 from ..journal import Journal
 from ..link import Link
 from ..machine import Machine
@@ -36,7 +37,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("measure", help="run a measurement program: probe, journal, fit, results table, report")
     p.add_argument("program", help="program file (TOML); see host/docs/measuring.md")
-    how = p.add_mutually_exclusive_group(required=True)
+    how = p.add_mutually_exclusive_group()
     how.add_argument("--board", help="pyserial URL of the controller, driven directly")
     how.add_argument("--daemon", metavar="MACHINE_ID", help="drive the machine through its running daemon (zenoh)")
     p.add_argument("--connect", action="append", help="zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)")
@@ -85,6 +86,8 @@ def run_measure(args) -> dict:
     if args.check:
         return {"program": program.name, "points": program.n_points, "features": [f.name for f in program.features],
                 "valid": True}
+    if not (args.board or args.daemon):
+        raise MicroCMMError("measure: say where the machine is: --board URL or --daemon MACHINE_ID")
     bar, on_point = _progress(program, args.json)
     with contextlib.ExitStack() as stack:
         if args.board:

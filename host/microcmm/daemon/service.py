@@ -5,7 +5,8 @@ Keys, under ``microcmm/<machine-id>/``:
 - ``info`` (queryable): versions, machine file hash, board identity, payload schema;
 - ``telemetry/state``: state samples, rate-limited, congestion control DROP (a slow
   monitor never stalls the serial path); ``telemetry/laser``: the raw laser batches, when
-  enabled (``raw_lasers``), DROP too;
+  enabled (``raw_lasers``), DROP too; ``telemetry/stats``: the controller's stats message
+  (loop timing, link counters) beside the host link's counters (frames rejected, lost, resent);
 - ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
 - ``cmd/<verb>`` (queryables): status, where, stop, clear_fault, home, jog, move, probe — each
   replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``; move and
@@ -100,6 +101,8 @@ class Daemon:
             self.session = session
             self.token = None
             self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state",
+                                                       congestion_control=zenoh.CongestionControl.DROP)
+            self.pub_stats = session.declare_publisher(f"{self.prefix}/telemetry/stats",
                                                        congestion_control=zenoh.CongestionControl.DROP)
             self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser",
                                                        congestion_control=zenoh.CongestionControl.DROP)
@@ -281,6 +284,8 @@ class Daemon:
                     if self.state_period and tokens >= 1.0:
                         tokens -= 1.0
                         self.pub_state.put(json.dumps(state))
+                elif msg.name == "stats":  # the controller's loop and link figures with the host's link counters
+                    self.pub_stats.put(json.dumps({"controller": msg.fields, "host": link.proto.all_stats()}))
                 elif msg.name == "laser_batch" and self.raw_lasers:  # raw 14-bit codes, frames of (a, b, c)
                     self.pub_laser.put(json.dumps(msg.fields))
                 elif msg.name in ("fault", "move_done", "probe_event"):

@@ -96,9 +96,13 @@ def test_state_telemetry_reaches_a_subscriber_and_the_monitor(rig):
     got, lasers = [], []
     sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(smp.payload.to_string()))
     raw = s.declare_subscriber("microcmm/lab-1/telemetry/laser", lambda smp: lasers.append(smp.payload.to_string()))
-    time.sleep(1.0)
-    sub.undeclare()
-    raw.undeclare()
+    stats = []
+    st = s.declare_subscriber("microcmm/lab-1/telemetry/stats", lambda smp: stats.append(json.loads(
+        smp.payload.to_string())))
+    time.sleep(1.5)
+    for x in (sub, raw, st):
+        x.undeclare()
+    assert stats and "loop_max_us" in stats[-1]["controller"] and "bad_crc" in stats[-1]["host"]
     assert len(got) >= 10 and "steps" in json.loads(got[-1])
     batch = json.loads(lasers[-1])  # at 5x board time, 750 Hz in batches of 25: ~150 a second
     assert len(lasers) >= 50 and len(batch["samples"]) == 3 * 25 and "first_tick" in batch

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -104,3 +106,19 @@ def test_travel_goes_round_a_sphere_not_through_it(machine):
     for p, q in zip(full[:-1], full[1:], strict=True):
         assert path_is_clear(p, q, [f], 2.0)
     assert route[-1] is b
+
+
+def test_the_cli_checks_a_program_and_names_the_line(tmp_path, capsys):
+    from microcmm.cli import main
+
+    assert main(["measure", str(DEMO_PROGRAM), "--check", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"program": "demo: reference sphere and gauge block", "points": 33,
+                                                   "features": ["reference sphere", "block face A", "block face B"],
+                                                   "valid": True}
+    bad = write(tmp_path, GOOD.replace('kind = "sphere"', 'kind = "torus"'))
+    assert main(["measure", str(bad), "--check", "--json"]) == 2
+    err = json.loads(capsys.readouterr().out)
+    line = line_of(GOOD, 'kind = "sphere"')
+    assert err["type"] == "ProgramError" and f"prog.toml:{line}:" in err["error"]
+    assert main(["measure", str(DEMO_PROGRAM)]) == 2  # neither a board nor a daemon: said, nothing moves
+    assert "--board URL or --daemon" in capsys.readouterr().err

@@ -69,6 +69,16 @@ def laser_mm(codes, range_mm: float):
 
 
 STRATEGIES = ("coordinated", "sequential")
+# one motor at a time, the tip walks a staircase round the straight path: cut the move until its
+# corners stay this close (mm), inside the clearance a program keeps from the features
+SEQUENTIAL_PATH_TOL = 0.5
+
+
+def _off_line(P, a, b) -> float:
+    """Largest distance (mm) of the points ``P (n, 3)`` from the segment ``a → b``."""
+    d = b - a
+    t = np.clip((P - a) @ d / max(d @ d, 1e-18), 0.0, 1.0)
+    return float(np.max(np.linalg.norm(P - (a + t[:, None] * d), axis=1)))
 
 
 def _single_motor_poses(z, dz, parts: int) -> np.ndarray:
@@ -184,7 +194,8 @@ class Sequencer:
         by the laser-measured pose, re-measured and repeated until within ``tol`` (mm).
 
         Each round's single-motor steps are cut into as many equal parts as keep every
-        intermediate pose within the machine's limits (checked before the round moves).
+        intermediate pose within the machine's limits and the tip within SEQUENTIAL_PATH_TOL of
+        the straight path (checked before the round moves).
         """
         P = np.asarray(P, dtype=float)
         self.m.inverse(P)
@@ -197,12 +208,15 @@ class Sequencer:
             z = self.motor_mm(steps)
             # first round from the IPKM, then laser-corrected increments (the measured error through J⁻¹)
             dz = self.m.inverse(P, z0=z)[0] - z if k == 0 else self.m.inverse_jacobian(z) @ err
-            for parts in (1, 2, 4, 8, 16):
+            P0, P1 = self.m.forward(z, check=False)[0], self.m.forward(z + dz, check=False)[0]
+            for parts in (1, 2, 4, 8, 16, 32, 64):
                 poses = _single_motor_poses(z, dz, parts)
-                if self.m.forward(poses, check=False).reach.ok.all():
+                tips, _ = sol = self.m.forward(poses, check=False)
+                if sol.reach.ok.all() and _off_line(tips, P0, P1) <= SEQUENTIAL_PATH_TOL:
                     break
             else:
-                raise MotionError("no single-motor route keeps the machine within its limits; use coordinated")
+                raise MotionError("no single-motor route keeps the tip near its path and the machine within its "
+                                  "limits; use the coordinated strategy")
             for q in poses:
                 self.run_to_steps(self.steps_for(q), self.speed)
 

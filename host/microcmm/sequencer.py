@@ -24,6 +24,7 @@ from .errors import MicroCMMError
 # the soft limit stays this far inside the top of the travel: the controller's hard travel is in
 # steps, and a motor's scale error moves its end in mm (the bottom is the home sensor itself)
 SOFT_MARGIN_MM = 0.5
+DONE_REASONS = {1: "probe triggered", 2: "stopped", 3: "fault", 4: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
 LAG_FRAMES = 4  # the ILD 13xx pipeline: a reading describes the length about four frames earlier
 
@@ -167,7 +168,9 @@ class Sequencer:
         sid, duration = self._segment(np.asarray(target_steps) - pos, speed_mm_s)
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
         if done.reason != DONE_COMPLETE:
-            raise MotionError(f"move ended early (reason {done.reason})")
+            faults = [m.text for m in self.link.inbox if m.name == "fault"]
+            why = f": {faults[-1]}" if faults else ""
+            raise MotionError(f"move ended early ({DONE_REASONS.get(done.reason, done.reason)}){why}")
 
     def path(self, P0, P1, path_tol: float = 0.05):
         """Motor heights along the straight path P0 → P1, as few as keep the tip within path_tol (mm)."""
@@ -254,13 +257,13 @@ class Sequencer:
         sid, duration = self._segment(self.steps_for(z_end) - pos, self.probe_speed, flags=SEGMENT_PROBE)
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
         if done.reason != DONE_PROBE:
-            self.move_to(start, tol=RETRACT_TOL)
+            self.move_coordinated(start, tol=RETRACT_TOL)  # straight back off the surface, whatever the strategy
             return Probed(False, None, None, None, None, None)
         ev = self.link.wait_for("probe_event", timeout=5)
         z_trig = self.motor_mm(ev.steps)
         r_trig = self.laser_at(ev, ev.trigger_tick)
         centre, cov = estimate.tip(self.m, z_trig, r_trig, self.estimator, self.budget)
-        self.move_to(start, tol=RETRACT_TOL)
+        self.move_coordinated(start, tol=RETRACT_TOL)  # straight back off the surface, whatever the strategy
         when = self.link.clock.host_time(ev.trigger_tick) if self.link.clock.ready else None
         return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when)
 

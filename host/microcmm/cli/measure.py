@@ -14,6 +14,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from cmmwire.table import STATE_HOMED_A
+
 from .. import scene
 from ..board import VirtualBoard
 from ..board.flash import flash
@@ -24,7 +26,7 @@ from ..link import Link
 from ..machine import Machine
 from ..measure import LocalProber, ProgramError, acceptance, load, measure, report
 from ..measure.remote import DaemonProber
-from ..sequencer import Sequencer
+from ..sequencer import MotionError, Sequencer
 from .output import console
 
 DEMO_PROGRAM = Path(__file__).resolve().parents[1] / "programs" / "demo.toml"
@@ -45,6 +47,9 @@ def register(sub) -> None:
     p.add_argument("--out", help="write the report (Markdown, HTML, PNG, CSV) into this folder")
     p.add_argument("--budget", default="prototype", help="error budget of the reported uncertainty")
     p.add_argument("--check", action="store_true", help="only validate the program against the machine")
+    p.add_argument("--home", action="store_true", help="home the machine first if it needs it (with --board)")
+    p.add_argument("--deadman-ms", type=int, default=500, help="with --board: the controller stops when the host "
+                   "is silent this long, in the board's time (default %(default)s)")
     add_common(p)
     p.set_defaults(run=run_measure, render=render_results)
 
@@ -93,7 +98,12 @@ def run_measure(args) -> dict:
         if args.board:
             link = stack.enter_context(Link(args.board))
             seq = Sequencer(link, m)
-            seq.configure()
+            seq.configure(deadman_ms=args.deadman_ms)
+            homed = 7 * STATE_HOMED_A
+            if link.fresh("state").flags & homed != homed:
+                if not args.home:
+                    raise MotionError("the machine needs homing (its position is not known): run with --home")
+                seq.home()
             prober = LocalProber(seq, stack.enter_context(Journal(args.journal)), program.name)
         else:
             s = stack.enter_context(zenoh.open(zenoh_config(connect=args.connect or ["tcp/127.0.0.1:7447"])))

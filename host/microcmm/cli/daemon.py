@@ -94,6 +94,7 @@ def run_monitor(args) -> None:
         if args.count and lines >= args.count:
             stop.set()
 
+    last_point: dict[str, int] = {}  # machine -> id of the last point shown
     with zenoh.open(cfg) as s:
         handlers = [
             ("state", s.declare_subscriber(f"microcmm/{who}/telemetry/state", zenoh.handlers.RingChannel(256))),
@@ -113,6 +114,10 @@ def run_monitor(args) -> None:
                         show("appeared" if sample.kind == zenoh.SampleKind.PUT else "vanished", parts[1], {})
                     else:
                         data = json.loads(sample.payload.to_string())
+                        if kind == "point":
+                            for missed in _missed_points(s, parts[1], last_point.get(parts[1]), data["id"]):
+                                show("point", parts[1], missed)
+                            last_point[parts[1]] = data["id"]
                         show(parts[-1] if kind == "event" else kind, parts[1], data)
                     sample = sub.try_recv()
             if idle:
@@ -121,3 +126,14 @@ def run_monitor(args) -> None:
             sub.undeclare()
     sys.stdout.flush()
     return None
+
+
+def _missed_points(session, machine: str, last: int | None, now: int) -> list[dict]:
+    """Points between ``last`` and ``now`` this monitor did not receive live (it was too slow, the
+    daemon's DROP left them out): fetched from the daemon's journal through points/history."""
+    if last is None or now <= last + 1:
+        return []
+    replies = list(session.get(f"microcmm/{machine}/points/history", timeout=2))
+    if not replies or replies[0].ok is None:
+        return []
+    return [p for p in json.loads(replies[0].ok.payload.to_string()) if last < p["id"] < now]

@@ -61,7 +61,15 @@ class AMResult:
 
 
 def jacobian(estimator, machine, pose: Pose, sources: SourceVector):
-    """``∂P/∂e`` ``(..., 3, 24)`` at the poses, by complex step on ``estimator``."""
+    """``∂P/∂e`` ``(..., 3, 24)`` at the poses: the estimator's own closed form where it has one
+    (``estimator.jacobian``), else by complex step on ``estimator``."""
+    if hasattr(estimator, "jacobian"):
+        return estimator.jacobian(machine, pose, sources)
+    return complex_step_jacobian(estimator, machine, pose, sources)
+
+
+def complex_step_jacobian(estimator, machine, pose: Pose, sources: SourceVector):
+    """``∂P/∂e`` ``(..., 3, 24)`` by complex step: exact to rounding for a holomorphic estimator."""
 
     def part(P, z, l, r):
         n = P.shape[0]

@@ -66,6 +66,34 @@ def trilateration(machine, pose: Pose, e: dict, sources):
     return P
 
 
+def trilateration_jacobian(machine, pose: Pose, sources):
+    """``∂P/∂e`` ``(..., 3, 24)`` of :func:`trilateration` in closed form, by implicit differentiation.
+
+    The tip satisfies ``|P − p_k|² = l_k²``; differentiating, ``A dP = (a_k · dp_k + l_k dl_k)_k``
+    with the rows ``a_k = P − p_k``. A pivot error moves ``p_k`` along its axis; the laser
+    reading, the dead distance and (through the Abbe offset) the Abbe angle move ``l_k``; the
+    cosine error is second order (zero derivative at zero error); the angles between legs do not
+    enter. Equal to the complex-step Jacobian (tests), at a fraction of its cost.
+    """
+    p = pivot_positions(machine.origin, machine.slope, pose.z)  # (..., 3 legs, 3)
+    l = np.asarray(pose.l, dtype=float)
+    P, _ = trilaterate(p, l)
+    a = P[..., None, :] - p  # (..., leg, xyz)
+    B = np.zeros(P.shape[:-1] + (3, len(LABELS)))
+    legs = np.arange(3)
+    col = {name: LABELS.index(f"{name} a") for name in ("pivot_x", "pivot_y", "pivot_z", "laser_reading",
+                                                        "dead_distance", "abbe_angle")}
+    for axis, name in enumerate(("pivot_x", "pivot_y", "pivot_z")):
+        B[..., legs, col[name] + legs] = a[..., axis]
+    B[..., legs, col["laser_reading"] + legs] = l
+    B[..., legs, col["dead_distance"] + legs] = l
+    B[..., legs, col["abbe_angle"] + legs] = l * sources.abbe_offset
+    return np.linalg.solve(a, B)
+
+
+trilateration.jacobian = trilateration_jacobian
+
+
 def reference_motor(ref: int):
     """The thesis's method with motor ``ref`` (0, 1, 2) as the stationary, trusted one."""
 

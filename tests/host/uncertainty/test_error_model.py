@@ -10,7 +10,7 @@ import pytest
 
 from microcmm import ReachError
 from microcmm.uncertainty import ESTIMATORS, LABELS, SourceVector, adaptive, analytical, pose_at, report, simulate
-from microcmm.uncertainty.analytical import jacobian
+from microcmm.uncertainty.analytical import complex_step_jacobian, jacobian
 from microcmm.uncertainty.montecarlo import RESERVOIR, coverage_factor, numerical_tolerance
 from microcmm.uncertainty.sources import SIZE, split
 
@@ -29,6 +29,14 @@ def test_complex_step_jacobian_matches_central_differences(machine, proto, name)
     E = np.eye(SIZE) * h
     fd = ((f(machine, pose, split(E), proto) - f(machine, pose, split(-E), proto)) / (2 * h)).T
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-6 * np.abs(J).max())
+
+
+def test_closed_form_trilateration_jacobian_is_the_complex_step_one(machine, proto):
+    f = ESTIMATORS["trilateration"]
+    pose = pose_at(machine, report.envelope_points(machine, 300))
+    J = f.jacobian(machine, pose, proto)
+    np.testing.assert_allclose(J, complex_step_jacobian(f, machine, pose, proto), rtol=0, atol=1e-13)
+    assert jacobian(f, machine, pose, proto) is not None and J.shape == (300, 3, SIZE)
 
 
 def test_length_sources_enter_alike(machine, proto):

@@ -21,6 +21,7 @@ from ..board import VirtualBoard
 from ..board.flash import flash
 from ..daemon import Daemon, zenoh_config
 from ..errors import MicroCMMError
+from ..estimate import DEFAULT_ESTIMATOR
 from ..journal import Journal
 from ..link import Link
 from ..machine import Machine
@@ -97,7 +98,7 @@ def run_measure(args) -> dict:
     with contextlib.ExitStack() as stack:
         if args.board:
             link = stack.enter_context(Link(args.board))
-            seq = Sequencer(link, m)
+            seq = Sequencer(link, m, budget=args.budget)
             seq.configure(deadman_ms=args.deadman_ms)
             homed = 7 * STATE_HOMED_A
             if link.fresh("state").flags & homed != homed:
@@ -110,7 +111,8 @@ def run_measure(args) -> dict:
             prober = DaemonProber(s, args.daemon, program.name)
             stack.callback(prober.close)
         with bar:
-            res = measure(program, prober, m.probe.ball_diameter / 2, on_point)
+            res = measure(program, prober, m.probe.ball_diameter / 2, on_point,
+                          error_model=(m, DEFAULT_ESTIMATOR, args.budget))
     out = res.as_dict()
     if args.out:
         out["report"] = report.write(res, m, args.out, budget=args.budget)
@@ -201,7 +203,8 @@ def run_demo(args) -> dict:
                 bar, on_point = _progress(program, args.json)
                 t_measure = time.monotonic()
                 with bar:
-                    res = measure(program, prober, m.probe.ball_diameter / 2, on_point)
+                    res = measure(program, prober, m.probe.ball_diameter / 2, on_point,
+                                  error_model=(m, DEFAULT_ESTIMATOR, "prototype"))
                 t_measure = time.monotonic() - t_measure
                 prober.close()
         finally:

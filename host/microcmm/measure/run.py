@@ -161,30 +161,77 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
         return FeatureResult(feature, P, C, missed, None, str(exc)), here
 
 
-def measure(program, prober, ball_r: float, on_point=None) -> Results:
-    """Run ``program`` on ``prober``; ``on_point(feature, Measured)`` after each approach (progress)."""
+def measure(program, prober, ball_r: float, on_point=None, error_model=None) -> Results:
+    """Run ``program`` on ``prober``; ``on_point(feature, Measured)`` after each approach (progress).
+
+    ``error_model``: ``(machine, estimator, budget)`` the points were computed with; with it every
+    U also covers the budget's errors as shared by all points (see :func:`evaluate`).
+    """
     here = np.asarray(prober.where(), dtype=float)
     out = []
     for f in program.features:
         r, here = probe_feature(prober, program, f, here, ball_r, on_point)
         out.append(r)
-    return evaluate(program, out)
+    return evaluate(program, out, error_model)
 
 
-def evaluate(program, features: list[FeatureResult]) -> Results:
-    """Characteristic rows of fitted features and the derived characteristics."""
-    res = Results(program, features)
+def _rows(program, features: list[FeatureResult]) -> list:
+    rows = []
     by_name = {f.feature.name: f for f in features}
     for f in features:
         if f.fit is None:
-            res.rows.append(results.Row(f.feature.name, f.feature.kind, None, None, None,
-                                        f"not determined: {f.error}"))
+            rows.append(results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}"))
         else:
-            res.rows.extend(results.feature_rows(f.feature, f.fit))
+            rows.extend(results.feature_rows(f.feature, f.fit))
     for d in program.derived:
         a, b = (by_name[n].fit for n in d.features)
         if a is None or b is None:
-            res.rows.append(results.Row(d.name, d.kind, d.nominal, None, None, "a feature was not determined"))
+            rows.append(results.Row(d.name, d.kind, d.nominal, None, None, "a feature was not determined"))
         else:
-            res.rows.append(results.distance(d, a, b))
+            rows.append(results.distance(d, a, b))
+    return rows
+
+
+def _refit(features: list[FeatureResult], shifts) -> list[FeatureResult]:
+    """The features fitted again with every point moved by ``shifts`` (one (n_f, 3) array per feature)."""
+    return [FeatureResult(f.feature, f.points + d, f.covs, f.missed, FITS[f.feature.kind](f.points + d, f.covs))
+            if f.fit is not None else f for f, d in zip(features, shifts, strict=True)]
+
+
+def systematic_u95(program, features: list[FeatureResult], machine, estimator: str, budget: str) -> list:
+    """Each characteristic's U (k = 2) from the budget's errors taken as shared by every point of the
+    measurement: each source moves all points at once by its one-σ effect there (the AM's
+    Jacobian at each point), every feature is fitted again, and the characteristics' changes add
+    in quadrature (central differences; the fits are smooth)."""
+    from ..uncertainty import ESTIMATORS, analytical, pose_at
+    from ..uncertainty.report import sources
+
+    sv = sources(machine, budget)
+    J = [analytical(ESTIMATORS[estimator], machine, pose_at(machine, f.points), sv).J * sv.sigma
+         if len(f.points) else np.zeros((0, 3, len(sv.sigma))) for f in features]  # (n_f, 3, 24) mm per σ
+    base = _rows(program, features)
+    var = np.zeros(len(base))
+    for k in range(len(sv.sigma)):
+        up = _rows(program, _refit(features, [j[:, :, k] for j in J]))
+        down = _rows(program, _refit(features, [-j[:, :, k] for j in J]))
+        for i, (u, d) in enumerate(zip(up, down, strict=True)):
+            if u.measured is not None and d.measured is not None:
+                var[i] += (0.5 * (u.measured - d.measured)) ** 2
+    return [results.K95 * float(np.sqrt(v)) for v in var]
+
+
+def evaluate(program, features: list[FeatureResult], error_model=None) -> Results:
+    """Characteristic rows of fitted features and the derived characteristics.
+
+    U is propagated from the points' covariances as independent; with ``error_model``
+    ``(machine, estimator, budget)`` it is the larger of that and :func:`systematic_u95`: shared
+    errors cancel in a length but do not average out in a location, so neither alone is safe.
+    """
+    rows = _rows(program, features)
+    if error_model is not None:
+        for row, u_sys in zip(rows, systematic_u95(program, features, *error_model), strict=True):
+            if row.U95 is not None:
+                row.U95 = max(row.U95, u_sys)
+    res = Results(program, features)
+    res.rows = rows
     return res

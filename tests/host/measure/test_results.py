@@ -54,3 +54,33 @@ def test_evaluate_reports_every_characteristic_and_an_undetermined_feature():
     assert by[("B", "plane")].measured is None and "not determined" in by[("B", "plane")].note
     assert by[("L", "distance")].measured is None  # never a number from an undetermined feature
     assert res.as_dict()["features"][2]["missed"] == 7
+
+
+def test_shared_errors_widen_a_location_not_a_length(machine):
+    """With the error model, U covers the budget's errors as shared by all points: a sphere's centre
+    gets about a point's own uncertainty (it does not average out over 25 points), while a length,
+    where they cancel, keeps the (larger) independent U."""
+    from microcmm.estimate import tip
+    from microcmm.fit import fit_point, fit_sphere
+
+    c = machine.envelope_centre - [0, 0, 15.0]
+    P, n = sphere_iso10360_5(c, 10.0)
+    sphere = Feature("ball", "sphere", {"centre": c, "diameter": 20.0}, P, n, 3)
+    ends = [c + [15.0, 0, 0], c + [25.0, 0, 0]]
+    fa, fb = (Feature(name, "point", {"point": e, "normal": np.array([s, 0, 0.0])}, e[None], np.array([[s, 0, 0.0]]),
+                      5) for name, e, s in (("A", ends[0], -1.0), ("B", ends[1], 1.0)))
+
+    def cov(points):
+        z, _ = machine.inverse(points)
+        return tip(machine, z, machine.forward(z)[1] - machine.dead_distance)[1]
+
+    feats = [FeatureResult(sphere, P, cov(P), 0, fit_sphere(P, cov(P)))]
+    for f in (fa, fb):
+        feats.append(FeatureResult(f, f.points, cov(f.points), 0, fit_point(f.points, cov(f.points))))
+    prog = Program("t", "t.toml", Settings(), [sphere, fa, fb], [Derived("L", "distance", ("A", "B"), 10.0, 9)])
+    plain = {(r.feature, r.characteristic): r.U95 for r in evaluate(prog, feats).rows}
+    shared = {(r.feature, r.characteristic): r.U95 for r in evaluate(prog, feats, (machine, "fused", "prototype")).rows}
+    point_u = 2 * np.sqrt(np.mean(np.diagonal(cov(P), axis1=1, axis2=2)))
+    assert shared[("ball", "centre x")] > 2 * plain[("ball", "centre x")]
+    assert shared[("ball", "centre x")] > 0.5 * point_u
+    assert shared[("L", "distance")] == plain[("L", "distance")]  # the independent U is the larger here

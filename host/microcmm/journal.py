@@ -40,12 +40,16 @@ class Point:
     time_s: float | None = None
 
 
-def trigger_extra(probed) -> dict:
-    """The journal's ``extra`` for a probed point: the trigger's host time by the clock model (s)."""
-    if probed.trigger_time is None:
-        return {}
-    t, u = probed.trigger_time
-    return {"trigger_host_time_s": t, "trigger_host_time_u_s": u}
+def probed_point(probed, estimator: str, machine_sha256: str, program: str = "", feature: str = "") -> Point:
+    """The journal's record of a hit (``sequencer.Probed``): the point, its covariance, the raw
+    readings it came from, and the trigger's host time by the clock model (s) where known."""
+    extra = {}
+    if probed.trigger_time is not None:
+        t, u = probed.trigger_time
+        extra = {"trigger_host_time_s": t, "trigger_host_time_u_s": u}
+    return Point(tuple(probed.point), tuple(probed.cov.ravel()), estimator, machine_sha256, probed.trigger_tick,
+                 tuple(probed.raw["steps"]), tuple(probed.raw["samples"]), program=program, feature=feature,
+                 extra=extra)
 
 
 class Journal:

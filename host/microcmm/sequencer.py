@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 import cmmwire
-from cmmwire.table import DONE_COMPLETE, DONE_PROBE, SEGMENT_PROBE
+from cmmwire.table import DONE_COMPLETE, DONE_PROBE, SEGMENT_PROBE, STATE_HOMED_A
 
 from . import estimate
 from .errors import MicroCMMError
@@ -67,6 +67,11 @@ def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_
 def laser_mm(codes, range_mm: float):
     """Raw 14-bit ILD codes -> readings (mm): ``(v · 1.02 / 16368 − 0.01) · range``."""
     return (np.asarray(codes, dtype=float) * 1.02 / 16368 - 0.01) * range_mm
+
+
+def all_homed(flags: int) -> bool:
+    """Whether a state's flags say every axis is homed (the position means something)."""
+    return flags & (7 * STATE_HOMED_A) == 7 * STATE_HOMED_A
 
 
 STRATEGIES = ("coordinated", "sequential")

@@ -14,8 +14,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cmmwire.table import STATE_HOMED_A
-
 from .. import scene
 from ..board import VirtualBoard
 from ..board.flash import flash
@@ -27,7 +25,7 @@ from ..link import Link
 from ..machine import Machine
 from ..measure import LocalProber, ProgramError, acceptance, load, measure, report
 from ..measure.remote import DaemonProber
-from ..sequencer import MotionError, Sequencer
+from ..sequencer import MotionError, Sequencer, all_homed
 from .output import console
 
 DEMO_PROGRAM = Path(__file__).resolve().parents[1] / "programs" / "demo.toml"
@@ -100,8 +98,7 @@ def run_measure(args) -> dict:
             link = stack.enter_context(Link(args.board))
             seq = Sequencer(link, m, budget=args.budget)
             seq.configure(deadman_ms=args.deadman_ms)
-            homed = 7 * STATE_HOMED_A
-            if link.fresh("state").flags & homed != homed:
+            if not all_homed(link.fresh("state").flags):
                 if not args.home:
                     raise MotionError("the machine needs homing (its position is not known): run with --home")
                 seq.home()

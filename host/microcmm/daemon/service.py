@@ -33,9 +33,9 @@ import cmmwire
 from .. import __version__, estimate
 from ..errors import MicroCMMError
 from ..estimate import geometry_from_readings
-from ..journal import Journal, Point, trigger_extra
+from ..journal import Journal, Point, probed_point
 from ..link import Link, LinkError
-from ..sequencer import MotionError, Sequencer
+from ..sequencer import MotionError, Sequencer, all_homed
 
 SCHEMA = "microcmm/1"
 RECONNECT_S = 0.5
@@ -210,10 +210,8 @@ class Daemon:
                               float(args.get("overtravel_mm", 2.0)))
                 result = {"hit": r.hit}
                 if r.hit:
-                    p = Point(tuple(r.point), tuple(r.cov.ravel()), seq.estimator, self.machine.sha256,
-                              r.trigger_tick, tuple(r.raw["steps"]), tuple(r.raw["samples"]),
-                              program=str(args.get("program", "")), feature=str(args.get("feature", "")),
-                              extra=trigger_extra(r))
+                    p = probed_point(r, seq.estimator, self.machine.sha256, str(args.get("program", "")),
+                                     str(args.get("feature", "")))
                     if self.journal is not None:
                         self.journal.record(p)  # in the journal before anyone is told
                     result.update(self._point_json(p))
@@ -247,7 +245,7 @@ class Daemon:
         controller is not homed (it restarted, or never was), "lost" when its lasers disagree with
         its step counts, else "re-established" (with the tip from the lasers and the motors)."""
         st = link.fresh("state")
-        if st.flags & (7 * cmmwire.table.STATE_HOMED_A) != 7 * cmmwire.table.STATE_HOMED_A:
+        if not all_homed(st.flags):
             return "needs homing", {}
         seq = self._sequencer(link)
         z, r = seq.read()
@@ -274,7 +272,7 @@ class Daemon:
             link.poll(0.0003)  # 0.3 ms: keeps up with a 1 kHz state stream at a few % of a core
             for msg in link.drain():
                 if msg.name == "state":
-                    homed = msg.flags & (7 * cmmwire.table.STATE_HOMED_A) == 7 * cmmwire.table.STATE_HOMED_A
+                    homed = all_homed(msg.flags)
                     state = dict(msg.fields, homed=homed)
                     with self.lock:
                         self.snapshot["state"] = state

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..fit import FITS, UnderConstrained
-from ..journal import Point, trigger_extra
+from ..journal import probed_point
 from ..sequencer import approach
 from . import results
 
@@ -72,10 +72,8 @@ class LocalProber:
             return Measured(False, None, None)
         jid = None
         if self.journal is not None:
-            jid = self.journal.record(Point(tuple(r.point), tuple(r.cov.ravel()), self.seq.estimator,
-                                            self.seq.m.sha256, r.trigger_tick, tuple(r.raw["steps"]),
-                                            tuple(r.raw["samples"]), program=self.program, feature=feature,
-                                            extra=trigger_extra(r)))
+            jid = self.journal.record(probed_point(r, self.seq.estimator, self.seq.m.sha256, self.program,
+                                                   feature))
         return Measured(True, r.point, r.cov, jid)
 
 
@@ -209,14 +207,13 @@ def systematic_u95(program, features: list[FeatureResult], machine, estimator: s
     sv = sources(machine, budget)
     J = [analytical(ESTIMATORS[estimator], machine, pose_at(machine, f.points), sv).J * sv.sigma
          if len(f.points) else np.zeros((0, 3, len(sv.sigma))) for f in features]  # (n_f, 3, 24) mm per σ
-    base = _rows(program, features)
-    var = np.zeros(len(base))
+    var = 0.0
     for k in range(len(sv.sigma)):
         up = _rows(program, _refit(features, [j[:, :, k] for j in J]))
         down = _rows(program, _refit(features, [-j[:, :, k] for j in J]))
-        for i, (u, d) in enumerate(zip(up, down, strict=True)):
-            if u.measured is not None and d.measured is not None:
-                var[i] += (0.5 * (u.measured - d.measured)) ** 2
+        half = [0.0 if u.measured is None or d.measured is None else 0.5 * (u.measured - d.measured)
+                for u, d in zip(up, down, strict=True)]
+        var = var + np.square(half)
     return [results.K95 * float(np.sqrt(v)) for v in var]
 
 

@@ -35,7 +35,6 @@ from .motion import Limits, MotionQueue, Segment
 
 LOOP_US = 1000
 GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
-EVENT_RING = 16
 PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
 FAULT_DEADMAN, FAULT_ESTOP, FAULT_LIMIT, FAULT_PROBE, FAULT_HOME = 1, 2, 3, 4, 8
 
@@ -63,8 +62,6 @@ class Controller:
         self.last_rx = board.ticks_us()
         self.last_state = 0  # board tick at which the next state is due
         self.last_stats = 0
-        self.event_seq = 0
-        self.events = []
         self.batch = []
         self.batch_no = 0
         self.batch_first = None
@@ -99,11 +96,6 @@ class Controller:
             return 0
         if name == "configure":
             return self.configure(msg)
-        if name == "resend_events":
-            for ev in self.events:
-                if ((ev[1]["event_seq"] - msg.from_event) & 0xFFFF) < 0x8000:
-                    self.link.send(ev[0], ev[1])
-            return 0
         if self.fault:
             return 6
         if not self.configured:
@@ -187,16 +179,8 @@ class Controller:
     def latch(self, code, detail, text):
         if not self.fault:
             self.fault = code
-        self.event("fault", {"code": code, "tick": self.board.ticks_us() & 0xFFFFFFFF, "detail": detail,
-                             "text": text})
-
-    def event(self, name, fields):
-        self.event_seq = (self.event_seq + 1) & 0xFFFF
-        fields["event_seq"] = self.event_seq
-        self.events.append((name, fields))
-        if len(self.events) > EVENT_RING:
-            self.events.pop(0)
-        self.link.send(name, fields)
+        self.link.event("fault", {"code": code, "tick": self.board.ticks_us() & 0xFFFFFFFF, "detail": detail,
+                                  "text": text})
 
     def stop_all(self, reason):
         seg = self.motion.current
@@ -206,8 +190,11 @@ class Controller:
         self.homing = None
         self.board.hold()
         if moving:
-            self.event("move_done", {"segment_id": seg.id if seg else 0, "tick": self.board.ticks_us() & 0xFFFFFFFF,
-                                     "steps": self.board.step_positions(), "reason": reason})
+            self.move_done(seg.id if seg else 0, self.board.ticks_us(), reason)
+
+    def move_done(self, segment_id, now, reason):
+        self.link.event("move_done", {"segment_id": segment_id, "tick": now & 0xFFFFFFFF,
+                                      "steps": self.board.step_positions(), "reason": reason})
 
     # -------------------------------------------------------------------- loop
     def tick(self, now):
@@ -260,15 +247,13 @@ class Controller:
             board.set_steps(target)
             if t >= dur:
                 self.jog = None
-                self.event("move_done", {"segment_id": 0, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
-                                         "reason": DONE_COMPLETE})
+                self.move_done(0, now, DONE_COMPLETE)
             return
         target, done = self.motion.update(now, board.step_positions())
         if target is not None:
             board.set_steps(target)
         if done is not None:
-            self.event("move_done", {"segment_id": done.id, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
-                                     "reason": DONE_COMPLETE})
+            self.move_done(done.id, now, DONE_COMPLETE)
 
     def step_homing(self, now):
         """Homing: fast onto the home sensor, back off, then slowly onto it again (a 20th of the
@@ -307,8 +292,7 @@ class Controller:
                 self.homed |= 1 << axis
         self.homing = None
         self.effective_limits()  # the hard travel moved with the zero
-        self.event("move_done", {"segment_id": 0, "tick": now & 0xFFFFFFFF, "steps": board.step_positions(),
-                                 "reason": DONE_COMPLETE})
+        self.move_done(0, now, DONE_COMPLETE)
 
     def on_trigger(self, now, trig):
         tick, steps, frame = trig
@@ -356,10 +340,10 @@ class Controller:
         for f in frames:
             samples.extend(f[2])
         first = frames[0] if frames else (frame, tick, ())
-        self.event("probe_event", {"trigger_tick": tick & 0xFFFFFFFF, "latch_tick": latch & 0xFFFFFFFF,
-                                   "steps": steps, "segment_id": seg_id, "frame": first[0],
-                                   "before": sum(1 for f in frames if f[0] <= frame),
-                                   "frame_tick": first[1] & 0xFFFFFFFF, "samples": samples})
+        self.link.event("probe_event", {"trigger_tick": tick & 0xFFFFFFFF, "latch_tick": latch & 0xFFFFFFFF,
+                                        "steps": steps, "segment_id": seg_id, "frame": first[0],
+                                        "before": sum(1 for f in frames if f[0] <= frame),
+                                        "frame_tick": first[1] & 0xFFFFFFFF, "samples": samples})
         self.post_trigger = None
 
     def flags(self):
@@ -384,7 +368,8 @@ class Controller:
         seg = self.motion.current
         self.link.send("state", {"tick": now & 0xFFFFFFFF, "steps": self.board.step_positions(),
                                  "flags": self.flags(), "queue": self.motion.depth(),
-                                 "segment_id": seg.id if seg else self.motion.last_id, "event_seq": self.event_seq})
+                                 "segment_id": seg.id if seg else self.motion.last_id,
+                                 "event_seq": self.link.event_seq})
 
     def send_stats(self, now):
         s, st = self.stats, self.link.all_stats()

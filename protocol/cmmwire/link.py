@@ -3,10 +3,11 @@
 
 from .codec import BY_NAME
 from .framing import Decoder, encode
-from .reliable import NONE_YET, Receiver, Sender, seq_diff
+from .reliable import EVENT_RING, NONE_YET, EventReceiver, Receiver, Sender, seq_diff
 from .table import C2H, DATAGRAM, H2C, PROTOCOL_VERSION, TABLE_HASH, URGENT
 
 RESYNC_BACKSTEP = 64  # a controller sequence this far behind means it restarted
+EVENTS = ("probe_event", "move_done", "fault")  # numbered, kept by the controller, asked for again
 
 
 class HostLink:
@@ -16,6 +17,8 @@ class HostLink:
         self.session = session & 0xFFFF
         self.decoder = Decoder(accept=C2H)
         self.sender = Sender(window=window, rto_us=rto_us)
+        self.events = EventReceiver()
+        self._own = []  # seqs of the link's own commands (resend_events): their results are not the caller's
         self.identity = None
         self.error = None
         self._out = []
@@ -56,7 +59,12 @@ class HostLink:
                 out.append(msg)
             elif self.identity is None:
                 self.stats["before_handshake"] += 1
+            elif msg.name in EVENTS:
+                if self.events.on_event(msg.event_seq):
+                    out.append(msg)
             else:
+                if msg.name == "state":
+                    self.events.on_newest(msg.event_seq)
                 out.append(msg)
         return out
 
@@ -83,6 +91,8 @@ class HostLink:
             self.error = ("controller speaks protocol v%d with table 0x%08x, host v%d with table 0x%08x"
                           % (msg.version, msg.table_hash, PROTOCOL_VERSION, TABLE_HASH))
             return
+        if self.identity is None:
+            self.events.on_newest(msg.event_seq)
         self.identity = msg
 
     def handshake_error(self):
@@ -96,10 +106,19 @@ class HostLink:
 
     def results(self):
         """(seq, result code) of acknowledged commands, each exactly once."""
-        return self.sender.take_results()
+        out = []
+        for seq, code in self.sender.take_results():
+            if seq in self._own:
+                self._own.remove(seq)
+            else:
+                out.append((seq, code))
+        return out
 
     def data_to_send(self, now_us):
-        """Bytes to write now: datagrams, new commands, retransmissions."""
+        """Bytes to write now: datagrams, new commands, retransmissions, asks for lost events."""
+        first = self.events.resend_from(now_us) if self.identity is not None else None
+        if first is not None:
+            self._own.append(self.command("resend_events", from_event=first))
         frames = self._out + self.sender.poll(now_us)
         self._out = []
         data = b"".join(frames)
@@ -111,6 +130,7 @@ class HostLink:
         """Every counter of this end in one dict."""
         out = dict(self.decoder.stats)
         out.update(self.sender.stats)
+        out.update(self.events.stats)
         out.update(self.stats)
         return out
 
@@ -124,6 +144,8 @@ class ControllerLink:
         self.receiver = Receiver(window=window)
         self.session = None
         self.tx_seq = 0
+        self.event_seq = 0  # the newest event's number (state.event_seq)
+        self.events = []  # the last EVENT_RING events (name, fields), for resend_events
         self._out = []
         self._early = []  # urgent commands acted on ahead of sequence
         self.stats = {"tx_frames": 0, "tx_bytes": 0}
@@ -152,6 +174,9 @@ class ControllerLink:
             if msg.seq in self._early:
                 self._early.remove(msg.seq)
                 self.receiver.delivered(0)
+            elif msg.name == "resend_events":
+                self._resend(msg.from_event)
+                self.receiver.delivered(0)
             else:
                 self.receiver.delivered(handler(msg) or 0)
         elif verdict == Receiver.AHEAD and delivery == URGENT and msg.seq not in self._early:
@@ -167,7 +192,23 @@ class ControllerLink:
         fields["session"] = msg.session
         fields["version"] = PROTOCOL_VERSION
         fields["table_hash"] = TABLE_HASH
+        fields["event_seq"] = self.event_seq
         self.send("identity", fields)
+
+    def _resend(self, first):
+        for ev in self.events:
+            if seq_diff(ev[1]["event_seq"], first) >= 0:
+                self.send(ev[0], ev[1])
+
+    def event(self, name, fields):
+        """Queue an event that must not be lost (one of EVENTS): numbered, and kept for the host to
+        ask for again (``resend_events``) if its frame does not arrive."""
+        self.event_seq = (self.event_seq + 1) & 0xFFFF
+        fields["event_seq"] = self.event_seq
+        self.events.append((name, fields))
+        if len(self.events) > EVENT_RING:
+            self.events.pop(0)
+        self.send(name, fields)
 
     def send(self, name, fields):
         """Queue a controller message; every frame gets the next sequence number."""

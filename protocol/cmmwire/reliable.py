@@ -139,3 +139,76 @@ class Receiver:
     def ack(self):
         """Fields of the acknowledgement to send: highest in-order seq and the recent codes."""
         return {"last": (self.expected - 1) & 0xFFFF if self.codes else NONE_YET, "codes": list(self.codes)}
+
+
+EVENT_RING = 16  # events the controller keeps for resend_events
+
+
+class EventReceiver:
+    """Host side of the controller's events (``probe_event``, ``move_done``, ``fault``).
+
+    Events travel as unacknowledged frames, numbered (u16) by the controller, which keeps the
+    last ``ring`` of them. A gap shows in the events' own numbers and in ``state.event_seq``
+    (the newest sent); the host then asks for the events from the first missing one again, at
+    most every ``resend_after_us``, until it arrives or has left the controller's ring (then it
+    is counted lost). Each event is delivered once; copies are dropped and counted.
+    """
+
+    def __init__(self, ring=EVENT_RING, resend_after_us=50000):
+        self.ring, self.resend_after_us = ring, resend_after_us
+        self.next = None  # the first event number not yet received in order
+        self.newest = None  # the newest event number known to exist
+        self.ahead = []  # numbers received beyond a gap
+        self.asked_us = None
+        self.stats = {"events": 0, "event_copies": 0, "event_asks": 0, "events_lost": 0}
+
+    def on_event(self, seq):
+        """True if the event numbered ``seq`` is new (deliver it), False for a copy."""
+        if self.next is None:
+            self.next = self.newest = seq
+        if seq_diff(seq, self.next) < 0 or seq in self.ahead:
+            self.stats["event_copies"] += 1
+            return False
+        self.stats["events"] += 1
+        self._saw(seq)
+        if seq == self.next:
+            self._past(seq)
+        else:
+            self.ahead.append(seq)
+        return True
+
+    def on_newest(self, seq):
+        """The controller says (in ``state``) that ``seq`` is the newest event it has sent."""
+        if self.next is None:  # events from before this connection are not ours
+            self.next, self.newest = (seq + 1) & 0xFFFF, seq
+        else:
+            self._saw(seq)
+
+    def missing(self):
+        """True while an event known to exist has not arrived."""
+        return self.next is not None and seq_diff(self.newest, self.next) >= 0
+
+    def resend_from(self, now_us):
+        """The event number to ask again from, now, or None (nothing missing, or asked recently)."""
+        while self.missing() and seq_diff(self.newest, self.next) >= self.ring:  # gone from the ring
+            self.stats["events_lost"] += 1
+            self._past(self.next)
+        if not self.missing():
+            return None
+        if self.asked_us is not None and now_us - self.asked_us < self.resend_after_us:
+            return None
+        self.asked_us = now_us
+        self.stats["event_asks"] += 1
+        return self.next
+
+    def _saw(self, seq):
+        if seq_diff(seq, self.newest) > 0:
+            self.newest = seq
+
+    def _past(self, seq):
+        # the first missing number is now the one after seq and after those already received
+        self.next = (seq + 1) & 0xFFFF
+        while self.next in self.ahead:
+            self.ahead.remove(self.next)
+            self.next = (self.next + 1) & 0xFFFF
+        self.asked_us = None

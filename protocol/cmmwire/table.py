@@ -40,7 +40,8 @@ MESSAGES = (
         ("max_payload", "u16", "bytes"),
         ("config_crc", "u32", "CRC-32 of the last accepted configure payload, 0 = none"),
         ("board", "str", "board name"),
-        ("build", "str", "firmware build id"))),
+        ("build", "str", "firmware build id"),
+        ("event_seq", "u16", "newest event sent: the host's events are the ones after it"))),
     (0x03, "heartbeat", H2C, DATAGRAM, (
         ("nonce", "u16", "echoed"),)),
     (0x04, "heartbeat_reply", C2H, DATAGRAM, (

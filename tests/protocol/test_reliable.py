@@ -1,4 +1,5 @@
-"""Reliable delivery in-process: exactly once, in order, under any schedule of losses."""
+"""Reliable delivery in-process: commands exactly once, in order, and the controller's events
+exactly once, under any schedule of losses."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cmmwire
-from cmmwire.reliable import Receiver, Sender, seq_diff
+from cmmwire.reliable import EVENT_RING, EventReceiver, Receiver, Sender, seq_diff
 
 IDENTITY = {"tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
             "max_payload": 240, "config_crc": 0, "board": "test", "build": "test"}
@@ -110,3 +111,62 @@ def test_urgent_command_acts_at_once_and_only_once():
     ctl.receive_data(jog + estop, handler)  # retransmission in order
     assert ran == [("estop", 1), ("jog", 0)]
     assert ctl.receiver.expected == 2
+
+
+def run_events(rng, n, p_loss_h2c, p_loss_c2h, every=10, rounds=3000, blackout=()):
+    """The controller raises ``n`` move_done events, one every ``every`` 10-ms rounds, beside a
+    state each round; frames are lost with the given probabilities (all controller frames in
+    the ``blackout`` rounds). Returns the segment ids the host application got, and the host."""
+    host, ctl = cmmwire.HostLink(session=7, rto_us=2000), cmmwire.ControllerLink(IDENTITY)
+    ctl.event("fault", {"code": 1, "tick": 0, "detail": 0, "text": "before the host came"})
+    host.connect()
+    ctl.receive_data(host.data_to_send(0), lambda msg: 0)
+    host.receive_data(ctl.data_to_send(), 0)  # the handshake: the identity names the newest event
+    got, now = [], 0
+    for r in range(rounds):
+        now += 10_000
+        if r % every == 0 and r // every < n:
+            ctl.event("move_done", {"segment_id": r // every, "tick": r, "steps": [0, 0, 0], "reason": 0})
+        ctl.send("state", {"tick": r, "steps": [0, 0, 0], "flags": 0, "queue": 0, "segment_id": 0,
+                           "event_seq": ctl.event_seq})
+        for f in host.data_to_send(now).split(b"\x00\x00"):
+            if f and rng.random() >= p_loss_h2c:
+                ctl.receive_data(b"\x00" + f.strip(b"\x00") + b"\x00", lambda msg: 0)
+        for f in ctl.data_to_send().split(b"\x00\x00"):
+            if f and r not in blackout and rng.random() >= p_loss_c2h:
+                got += [m.segment_id for m in host.receive_data(b"\x00" + f.strip(b"\x00") + b"\x00", now)
+                        if m.name == "move_done"]
+        assert host.results() == []  # the link's own asks never reach the application
+        if r // every >= n and not host.events.missing():
+            break
+    return got, host
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32), st.floats(0, 0.4), st.floats(0, 0.4))
+def test_every_event_arrives_once_under_loss(seed, p1, p2):
+    got, host = run_events(random.Random(seed), 30, p1, p2)
+    assert sorted(got) == list(range(30))  # each once: copies of resent events are dropped
+    s = host.all_stats()
+    assert s["events"] == 30 and s["events_lost"] == 0 and not host.events.missing()
+
+
+def test_an_event_gone_from_the_ring_is_counted_lost_and_the_rest_recovered():
+    n_dark = EVENT_RING + 4  # the host hears nothing while this many events are raised, one per round
+    got, host = run_events(random.Random(3), n_dark + 5, 0.0, 0.0, every=1, blackout=range(1, 1 + n_dark))
+    s = host.all_stats()
+    lost = s["events_lost"]  # at least those pushed out before the first word; more leave while asking
+    assert n_dark - EVENT_RING < lost <= n_dark - EVENT_RING + 2 and s["event_asks"] >= 1
+    assert sorted(got) == [0] + list(range(1 + lost, n_dark + 5))  # the rest all recovered, each once
+    assert not host.events.missing()
+
+
+def test_event_receiver_ignores_events_before_the_connection_and_asks_once_per_interval():
+    ev = EventReceiver(resend_after_us=50_000)
+    ev.on_newest(100)  # the first state: events up to 100 were someone else's
+    assert not ev.missing() and ev.resend_from(0) is None
+    assert ev.on_event(103) and ev.missing()  # 101 and 102 lost
+    assert ev.resend_from(10) == 101 and ev.resend_from(20) is None and ev.resend_from(60_010) == 101
+    assert ev.on_event(101) and not ev.on_event(103) and ev.resend_from(60_020) == 102
+    assert ev.on_event(102) and not ev.missing() and ev.next == 104
+    assert ev.stats == {"events": 3, "event_copies": 1, "event_asks": 3, "events_lost": 0}

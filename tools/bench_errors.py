@@ -7,8 +7,9 @@ did it (App. B-4, B-5), measured in the same run.
 - AM: points/s of the batched complex-step AM (24 sources) for each estimator; baseline:
   sympy's symbolic derivatives of the closed-form DPKM (thesis eq. 12–22) w.r.t. the pivot
   coordinates and leg lengths, substituted point by point.
-- MC: estimator evaluations/s of the chunked Monte-Carlo; baseline: a Python loop of
-  draws, each through the scalar closed-form DPKM.
+- MC: estimator evaluations/s of the chunked Monte-Carlo, on the compiled path (numba, where
+  the estimator has one) and on the NumPy path; baseline: a Python loop of draws, each through
+  the scalar closed-form DPKM.
 - Memory: peak traced memory of 10^6 draws at one point.
 """
 
@@ -98,9 +99,11 @@ def main() -> None:
         r[f"am_{name}_points_per_s"] = args.points / dt
     centre = pose_at(m, m.envelope_centre + [20.0, 10.0, -30.0])
     for name in ("trilateration", "reference_a"):
-        simulate(ESTIMATORS[name], m, centre, sv, 50_000)
+        simulate(ESTIMATORS[name], m, centre, sv, 50_000)  # compiles (or loads the cache) first
         dt, _ = timed(lambda name=name: simulate(ESTIMATORS[name], m, centre, sv, args.draws))
         r[f"mc_{name}_evaluations_per_s"] = args.draws / dt
+    dt, _ = timed(lambda: simulate(ESTIMATORS["trilateration"], m, centre, sv, args.draws, compiled=False))
+    r["mc_trilateration_numpy_evaluations_per_s"] = args.draws / dt
     # baselines (thesis-style, per point), same run; points away from level pivots (the closed form divides there)
     nb = 3
     base_pts = [(poses.z[k], poses.l[k]) for k in range(nb)]
@@ -111,6 +114,7 @@ def main() -> None:
     r["mc_loop_baseline_evaluations_per_s"] = nd / dt
     r["am_ratio"] = r["am_trilateration_points_per_s"] / r["am_symbolic_baseline_points_per_s"]
     r["mc_ratio"] = r["mc_trilateration_evaluations_per_s"] / r["mc_loop_baseline_evaluations_per_s"]
+    r["mc_compiled_to_numpy"] = r["mc_trilateration_evaluations_per_s"] / r["mc_trilateration_numpy_evaluations_per_s"]
     tracemalloc.start()
     simulate(ESTIMATORS["trilateration"], m, centre, sv, 1_000_000)
     r["mc_1e6_draws_peak_mib"] = tracemalloc.get_traced_memory()[1] / 2**20
@@ -122,6 +126,8 @@ def main() -> None:
     for name in ("trilateration", "reference_a"):
         print(f"AM {name:14s} {r[f'am_{name}_points_per_s']:10.3e} points/s   "
               f"MC {r[f'mc_{name}_evaluations_per_s']:10.3e} evaluations/s")
+    print(f"MC trilateration, NumPy path {r['mc_trilateration_numpy_evaluations_per_s']:10.3e} evaluations/s "
+          f"(compiled {r['mc_compiled_to_numpy']:.2f}x faster)")
     print(f"baselines: symbolic AM {r['am_symbolic_baseline_points_per_s']:.3g} points/s (ratio {r['am_ratio']:.3g}x), "
           f"loop MC {r['mc_loop_baseline_evaluations_per_s']:.3g} evaluations/s (ratio {r['mc_ratio']:.0f}x)")
     print(f"MC 10^6 draws at one point: peak {r['mc_1e6_draws_peak_mib']:.1f} MiB traced")

@@ -15,6 +15,29 @@ from __future__ import annotations
 import numpy as np
 
 
+def frame_solve(ax, ay, az, bx, by, bz, cx, cy, cz, l0, l1, l2):
+    """The tip in the pivots' frame, from pivot and length components (mm).
+
+    Returns ``(x, y, h2, u, t, n)``: the tip is ``a + x u + y t ± sqrt(h2) n`` with ``u, t, n``
+    the frame's unit axes (3-tuples). Pure arithmetic on scalars or arrays, real or complex,
+    so numpy runs it on component arrays and numba compiles it for one draw at a time
+    (``uncertainty.compiled``): one formula for both.
+    """
+    ux, uy, uz = bx - ax, by - ay, bz - az  # a -> b
+    vx, vy, vz = cx - ax, cy - ay, cz - az  # a -> c
+    d = np.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / d, uy / d, uz / d  # e_x
+    i = ux * vx + uy * vy + uz * vz
+    tx, ty, tz = vx - i * ux, vy - i * uy, vz - i * uz
+    j = np.sqrt(tx * tx + ty * ty + tz * tz)
+    tx, ty, tz = tx / j, ty / j, tz / j  # e_y
+    nx, ny, nz = uy * tz - uz * ty, uz * tx - ux * tz, ux * ty - uy * tx  # e_z
+    l0s, l1s, l2s = l0 * l0, l1 * l1, l2 * l2
+    x = (l0s - l1s + d * d) / (2 * d)
+    y = (l0s - l2s + i * i + j * j) / (2 * j) - i * x / j
+    return x, y, l0s - x * x - y * y, (ux, uy, uz), (tx, ty, tz), (nx, ny, nz)
+
+
 def trilaterate(p, l):
     """Tip ``P`` (mm) from pivots ``p (..., 3, 3)`` mm and lengths ``l (..., 3)`` mm.
 
@@ -26,21 +49,9 @@ def trilaterate(p, l):
     pc = np.ascontiguousarray(np.moveaxis(np.broadcast_to(p, shape + (3, 3)), (-2, -1), (0, 1)))
     lc = np.ascontiguousarray(np.moveaxis(np.broadcast_to(l, shape + (3,)), -1, 0))
     (ax, ay, az), (bx, by, bz), (cx, cy, cz) = pc
-    ux, uy, uz = bx - ax, by - ay, bz - az  # a -> b
-    vx, vy, vz = cx - ax, cy - ay, cz - az  # a -> c
-    d = np.sqrt(ux * ux + uy * uy + uz * uz)
-    ux, uy, uz = ux / d, uy / d, uz / d  # e_x
-    i = ux * vx + uy * vy + uz * vz
-    tx, ty, tz = vx - i * ux, vy - i * uy, vz - i * uz
-    j = np.sqrt(tx * tx + ty * ty + tz * tz)
-    tx, ty, tz = tx / j, ty / j, tz / j  # e_y
-    nx, ny, nz = uy * tz - uz * ty, uz * tx - ux * tz, ux * ty - uy * tx  # e_z
-    l0s, l1s, l2s = lc[0] * lc[0], lc[1] * lc[1], lc[2] * lc[2]
-    x = (l0s - l1s + d * d) / (2 * d)
-    y = (l0s - l2s + i * i + j * j) / (2 * j) - i * x / j
-    h2 = l0s - x * x - y * y
+    x, y, h2, u, t, n = frame_solve(ax, ay, az, bx, by, bz, cx, cy, cz, *lc)
     root = np.sqrt(h2) if np.iscomplexobj(h2) else np.sqrt(np.maximum(h2, 0.0))
-    h = np.where(np.real(nz) > 0, -root, root)
-    P = np.stack((ax + x * ux + y * tx + h * nx, ay + x * uy + y * ty + h * ny, az + x * uz + y * tz + h * nz),
+    h = np.where(np.real(n[2]) > 0, -root, root)  # below the pivot plane
+    P = np.stack([a + x * uk + y * tk + h * nk for a, uk, tk, nk in zip((ax, ay, az), u, t, n, strict=True)],
                  axis=-1)
     return P, h2

@@ -45,12 +45,18 @@ def pose_at(machine, P) -> Pose:
     return Pose(P, z, l, machine.laser_reading(l))
 
 
+def leg_length(l, r, dead, laser, half_cosine, tan_abbe, abbe_offset):
+    """One leg's length as its laser reports it (mm), from the true length ``l`` and reading
+    ``r`` (mm), the errors of dead distance and reading (mm), ``sin(θ/2)`` of the cosine-error
+    angle and ``tan α`` of the Abbé angle, and the Abbé offset (mm). Plain arithmetic on
+    scalars or arrays, shared with the compiled Monte-Carlo."""
+    return l + dead + laser - 2.0 * r * half_cosine * half_cosine + abbe_offset * tan_abbe
+
+
 def measured_lengths(machine, pose: Pose, e: dict, sources):
     """Leg lengths as the lasers report them under the errors ``e`` (mm)."""
-    abbe_offset = sources.abbe_offset
-    half = np.sin(0.5 * e["cosine_angle"])
-    return (pose.l + e["dead_distance"] + e["laser_reading"] - 2.0 * pose.r * half * half
-            + abbe_offset * np.tan(e["abbe_angle"]))
+    return leg_length(pose.l, pose.r, e["dead_distance"], e["laser_reading"], np.sin(0.5 * e["cosine_angle"]),
+                      np.tan(e["abbe_angle"]), sources.abbe_offset)
 
 
 def pivot_origins(machine, e: dict):

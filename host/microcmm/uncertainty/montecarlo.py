@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2
 
+from .compiled import COMPILED
 from .estimators import Pose
 from .sources import SourceVector, split
 
@@ -90,23 +91,28 @@ def _point(pose: Pose) -> Pose:
     return pose
 
 
-def _deviations(estimator, machine, pose, sources, rng, n, P0):
-    """``n`` draws through the estimator, minus the nominal tip: ``(n, 3)`` mm."""
-    return estimator(machine, pose, split(sources.draw(rng, n)), sources) - P0
+def _deviations(estimator, machine, pose, sources, rng, n, P0, compiled):
+    """``n`` draws through the estimator (its compiled form where it has one and ``compiled``),
+    minus the nominal tip: ``(n, 3)`` mm."""
+    draws = sources.draw(rng, n)
+    fast = COMPILED.get(estimator) if compiled else None
+    P = fast(machine, pose, draws, sources) if fast else estimator(machine, pose, split(draws), sources)
+    return P - P0
 
 
 def _nominal(estimator, machine, pose, sources):
     return estimator(machine, pose, split(np.zeros(24)), sources)
 
 
-def simulate(estimator, machine, pose: Pose, sources: SourceVector, n: int = 20_000, seed=0) -> MCResult:
-    """A fixed number ``n`` of draws at one point."""
+def simulate(estimator, machine, pose: Pose, sources: SourceVector, n: int = 20_000, seed=0,
+             compiled: bool = True) -> MCResult:
+    """A fixed number ``n`` of draws at one point (``compiled=False``: the NumPy path throughout)."""
     pose = _point(pose)
     rng = np.random.default_rng(seed)
     P0 = _nominal(estimator, machine, pose, sources)
     sums = _Sums()
     for start in range(0, n, CHUNK):
-        sums.add(_deviations(estimator, machine, pose, sources, rng, min(CHUNK, n - start), P0))
+        sums.add(_deviations(estimator, machine, pose, sources, rng, min(CHUNK, n - start), P0, compiled))
     mean, cov = sums.mean_cov()
     return MCResult(P0, n, P0 + mean, cov, np.concatenate(sums.kept))
 
@@ -118,7 +124,7 @@ def numerical_tolerance(u: np.ndarray, ndig: int = 2) -> np.ndarray:
 
 
 def adaptive(estimator, machine, pose: Pose, sources: SourceVector, ndig: int = 2, p: float = 0.95,
-             seed=0, max_draws: int = 5_000_000) -> MCResult:
+             seed=0, max_draws: int = 5_000_000, compiled: bool = True) -> MCResult:
     """JCGM 101 §7.9: batches of M = max(100/(1−p), 10⁴) draws until, for every axis, twice the
     standard deviations of the batch means and batch σ's over √h fall below δ(σ, ndig)."""
     pose = _point(pose)
@@ -130,7 +136,7 @@ def adaptive(estimator, machine, pose: Pose, sources: SourceVector, ndig: int = 
     while sums.n + M <= max_draws:
         batch = _Sums()
         for start in range(0, M, CHUNK):
-            d = _deviations(estimator, machine, pose, sources, rng, min(CHUNK, M - start), P0)
+            d = _deviations(estimator, machine, pose, sources, rng, min(CHUNK, M - start), P0, compiled)
             batch.add(d)
             sums.add(d)
         m, c = batch.mean_cov()

@@ -7,6 +7,7 @@ the deformation of the angle β between legs. A perturbation is a dict name -> `
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from ..machine import ERROR_SOURCES, Budget
@@ -41,14 +42,34 @@ class SourceVector:
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` draws ``(n, 24)``: uniform in ±ε (δV = 2εR − ε, thesis 4.5.2) or normal with σ = ε/3.
 
-        Single precision (24-bit draws, ample for an error's distribution) halves the cost of
-        the generator, which is a third of the Monte-Carlo's time; sums stay in double.
+        Single precision (24-bit uniforms, ample for an error's distribution), laid out source
+        by source (a view of a ``(24, n)`` array: each source's draws contiguous, which is how
+        the estimators read them). The uniforms come from the bit generator's raw 64-bit
+        words, two per word, converted in compiled code: the generator's own float interface
+        costs a call per number, half the Monte-Carlo's time.
         """
-        f32 = np.float32
-        out = rng.random((n, SIZE), dtype=f32)
-        out *= (2.0 * self.epsilon).astype(f32)
-        out -= self.epsilon.astype(f32)
-        if not self.uniform.all():
-            normal = rng.standard_normal((n, SIZE), dtype=f32) * self.sigma.astype(f32)
-            out = np.where(self.uniform, out, normal)
-        return out
+        out = np.empty((SIZE, n + n % 2), dtype=np.float32)
+        _uniform(rng.bit_generator.random_raw(out.size // 2), -self.epsilon, 2.0 * self.epsilon, out)
+        out = out[:, :n]
+        normal = ~self.uniform
+        if normal.any():
+            out[normal] = rng.standard_normal((int(normal.sum()), n), dtype=np.float32) * \
+                self.sigma[normal, None].astype(np.float32)
+        return out.T
+
+
+@numba.njit(cache=True)
+def _uniform(raw, low, width, out):
+    """``out[i, j] = low[i] + width[i] · u`` with u uniform in [0, 1): 24 bits from each half of
+    the 64-bit words ``raw`` (as NumPy makes a float32 from 32 bits); ``out`` has an even number
+    of columns, so each row takes whole words."""
+    rows, n = out.shape
+    half = n // 2
+    scale = 2.0 ** -24
+    mask = np.uint64(0xFFFFFF)
+    for i in range(rows):
+        lo, wd = low[i], width[i] * scale
+        for j in range(half):
+            x = raw[i * half + j]
+            out[i, 2 * j] = lo + wd * np.int64((x >> np.uint64(40)) & mask)
+            out[i, 2 * j + 1] = lo + wd * np.int64((x >> np.uint64(8)) & mask)

@@ -27,6 +27,25 @@ def singular_height(z_ref, ref, j, origin, slope):
     return -dot(s, w) / dot(s, s)
 
 
+def height_on_path(l_ref, l_j, cos_b, w, s, hint):
+    """Height (mm) of pivot j on its path ``origin_j + s z`` at the cosine-rule distance from the
+    reference pivot, and the discriminant of its quadratic.
+
+    ``l_ref``, ``l_j`` leg lengths (mm), ``cos_b`` cosine of the angle between them, ``w =
+    origin_j − p_ref`` and ``s`` as 3-tuples of components, ``hint`` (mm) picks the nearer root.
+    A negative discriminant is clamped to the double root. Plain arithmetic on scalars or arrays,
+    real or complex: numpy runs it on arrays, numba compiles it for one draw.
+    """
+    d2 = l_ref * l_ref + l_j * l_j - 2.0 * l_ref * l_j * cos_b
+    a = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
+    b = s[0] * w[0] + s[1] * w[1] + s[2] * w[2]
+    disc = b * b - a * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] - d2)
+    root = np.sqrt(disc * (disc.real >= 0))
+    hi, lo = (-b + root) / a, (-b - root) / a
+    pick = abs(hi.real - hint) <= abs(lo.real - hint)
+    return hi * pick + lo * (1 - pick), disc  # exact selection: x·1 + y·0
+
+
 def heights_from_reference(z_ref, ref, l, origin, slope, cos_beta, z_hint):
     """All three pivot heights from the reference motor ``ref`` (0, 1, 2).
 
@@ -44,17 +63,11 @@ def heights_from_reference(z_ref, ref, l, origin, slope, cos_beta, z_hint):
     for j in range(3):
         if j == ref:
             continue
-        c = cos_beta[..., pair_index(ref, j)]
-        d2 = l[..., ref] ** 2 + l[..., j] ** 2 - 2.0 * l[..., ref] * l[..., j] * c
         w = origin[..., j, :] - p_ref
         s = slope[..., j, :]
-        a, b = dot(s, s), dot(s, w)
-        disc = b * b - a * (dot(w, w) - d2)
-        root = np.sqrt(np.where(np.real(disc) < 0, 0.0, disc))
-        hi, lo = (-b + root) / a, (-b - root) / a
-        hint = np.real(z[..., j])
-        z[..., j] = np.where(np.abs(np.real(hi) - hint) <= np.abs(np.real(lo) - hint), hi, lo)
-        disc_all[..., j] = disc
+        z[..., j], disc_all[..., j] = height_on_path(
+            l[..., ref], l[..., j], cos_beta[..., pair_index(ref, j)], (w[..., 0], w[..., 1], w[..., 2]),
+            (s[..., 0], s[..., 1], s[..., 2]), np.real(z[..., j]))
     return z, disc_all
 
 

@@ -126,8 +126,13 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
     n2 = ask(s, "microcmm/lab-1/cmd/probe", {"point_mm": [14.4187, -217.7315, -20.0], "direction": [0, 0, -1],
                                              "prepos_mm": 4.0, "feature": "sphere"})["accepted"]
     assert ask(s, "microcmm/lab-1/cmd/status")["ok"]["link"] == "up"  # status answers during the move
+    def finished():  # the probe reported, and its point arrived (zenoh runs each subscriber's callbacks on
+        # its own thread, so the point, published first, may be handed over after the report)
+        ends = [e for e in events if e["action"] == n2 and e["state"] != "started"]
+        return ends and (points or not ends[0].get("result", {}).get("hit"))
+
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not any(e["action"] == n2 and e["state"] != "started" for e in events):
+    while time.monotonic() < deadline and not finished():
         time.sleep(0.2)
     for sub in subs:
         sub.undeclare()

@@ -16,20 +16,26 @@ def budget(machine, request):
     return SourceVector(machine.budgets[request.param])
 
 
+@pytest.mark.parametrize("name", ["trilateration", "reference_a", "reference_b", "reference_c"])
 @pytest.mark.parametrize("offset", [[0, 0, 0], [20, 10, -30], [-35, 30, 40], [40, -40, -45]])
-def test_compiled_trilateration_is_the_estimator(machine, budget, offset):
+def test_compiled_form_is_the_estimator(machine, budget, name, offset):
+    f = ESTIMATORS[name]
     pose = pose_at(machine, machine.envelope_centre + np.array(offset, dtype=float))
     draws = budget.draw(np.random.default_rng(7), 5001)  # odd: the strided layout too
-    numpy_tips = ESTIMATORS["trilateration"](machine, pose, split(draws), budget)
-    np.testing.assert_allclose(COMPILED[ESTIMATORS["trilateration"]](machine, pose, draws, budget), numpy_tips,
-                               rtol=0, atol=1e-10)  # mm: rounding, against deviations of 0.1 µm to 0.3 mm
-    assert np.ptp(numpy_tips, axis=0).min() > 100 * 1e-10
+    numpy_tips = f(machine, pose, split(draws), budget)
+    spread = np.ptp(numpy_tips, axis=0).min()  # mm: 0.3 µm (design, trilateration) to 14 mm (prototype, reference)
+    # equal to rounding: 1e-10 mm, or where the reference method is ill-conditioned (level pivots,
+    # MACHINE.md 3) rounding amplified as much as the errors are, 1e-8 of their spread
+    tol = 1e-10 if name == "trilateration" else max(1e-10, 1e-8 * spread)
+    np.testing.assert_allclose(COMPILED[f](machine, pose, draws, budget), numpy_tips, rtol=0, atol=tol)
+    assert spread > 100 * tol
 
 
-def test_simulate_gives_the_same_result_either_way(machine, budget):
+@pytest.mark.parametrize("name", ["trilateration", "reference_b"])
+def test_simulate_gives_the_same_result_either_way(machine, budget, name):
     pose = pose_at(machine, machine.envelope_centre + [10.0, -5.0, 20.0])
-    fast = simulate(ESTIMATORS["trilateration"], machine, pose, budget, 30_001, seed=3)
-    slow = simulate(ESTIMATORS["trilateration"], machine, pose, budget, 30_001, seed=3, compiled=False)
+    fast = simulate(ESTIMATORS[name], machine, pose, budget, 30_001, seed=3)
+    slow = simulate(ESTIMATORS[name], machine, pose, budget, 30_001, seed=3, compiled=False)
     np.testing.assert_allclose(fast.cov, slow.cov, rtol=1e-9, atol=0)
     np.testing.assert_allclose(fast.mean, slow.mean, rtol=0, atol=1e-11)
 

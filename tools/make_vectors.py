@@ -19,9 +19,9 @@ SAMPLES = [
     ("identity", 0, {"session": 0xBEEF, "version": 1, "table_hash": cmmwire.TABLE_HASH,
                      "tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
                      "max_payload": 240, "config_crc": 0x12345678, "board": "sim", "build": "0.1.0+dev",
-                     "event_seq": 3}),
+                     "boot": 0x0EC0FFEE, "event_seq": 3}),
     ("heartbeat", 0, {"nonce": 3}),  # a 0x03 in the payload must be stuffed away
-    ("heartbeat_reply", 17, {"nonce": 3, "tick": 0x03030303}),
+    ("heartbeat_reply", 17, {"nonce": 3, "tick": 0x03030303, "boot": 0x0EC0FFEE}),
     ("clock_query", 0, {"token": 0}),
     ("clock", 65535, {"token": 0xFFFFFFFF, "tick": 0}),
     ("ack", 9, {"last": 0xFFFF, "codes": []}),

@@ -8,6 +8,7 @@
 # headroom. Motion exists only as queued segments; a silent host stops it (dead-man).
 
 import gc
+import os
 import time
 from binascii import crc32
 
@@ -44,7 +45,8 @@ class Controller:
         self.board = board
         self.link = ControllerLink({"tick_hz": 1000000, "loop_hz": 1000000 // LOOP_US,
                                     "step_fm": board.step_fm, "window": 8, "max_payload": 240, "config_crc": 0,
-                                    "board": board.name, "build": BUILD})
+                                    "board": board.name, "build": BUILD,
+                                    "boot": int.from_bytes(os.urandom(4), "little")})
         self.motion = MotionQueue()
         self.soft = Limits(board.travel_min, board.travel_max, board.speed_max, board.accel_max)
         self.limits = self.soft
@@ -76,7 +78,7 @@ class Controller:
     def handle(self, msg):
         name = msg.name
         if name == "heartbeat":
-            self.link.send("heartbeat_reply", {"nonce": msg.nonce, "tick": self.board.ticks_us() & 0xFFFFFFFF})
+            self.link.reply_heartbeat(msg, self.board.ticks_us())
             return 0
         if name == "clock_query":
             self.link.send("clock", {"token": msg.token, "tick": self.board.ticks_us() & 0xFFFFFFFF})

@@ -101,7 +101,7 @@ class Link:
             raise LinkError(f"{self.url}: link lost: {exc}") from exc
         msgs = self.proto.receive_data(data, self.now_us()) if data else []
         if self.proto.stats["resyncs"]:
-            raise LinkError(f"{self.url}: the controller restarted (its frame counter went back)")
+            raise LinkError(f"{self.url}: the controller restarted (its frame counter went back, or its boot changed)")
         received = time.monotonic()
         for m in msgs:
             if m.name == "clock" and m.token in self._queries:

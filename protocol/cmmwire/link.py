@@ -50,6 +50,10 @@ class HostLink:
         """Feed bytes from the controller; returns the messages for the application, in order."""
         out = []
         for msg in self.decoder.feed(data):
+            if msg.name == "heartbeat_reply" and self.identity is not None and msg.boot != self.identity.boot:
+                # started again since the handshake; checked before the frame counter, under which a
+                # restart within 64 frames looks like late frames
+                self.stats["resyncs"] += 1
             if not self._in_sequence(msg.seq):
                 continue
             if msg.name == "ack":
@@ -209,6 +213,10 @@ class ControllerLink:
         if len(self.events) > EVENT_RING:
             self.events.pop(0)
         self.send(name, fields)
+
+    def reply_heartbeat(self, msg, tick):
+        """Answer a heartbeat at controller tick ``tick`` (us), naming this boot."""
+        self.send("heartbeat_reply", {"nonce": msg.nonce, "tick": tick & 0xFFFFFFFF, "boot": self.identity["boot"]})
 
     def send(self, name, fields):
         """Queue a controller message; every frame gets the next sequence number."""

@@ -41,12 +41,14 @@ MESSAGES = (
         ("config_crc", "u32", "CRC-32 of the last accepted configure payload, 0 = none"),
         ("board", "str", "board name"),
         ("build", "str", "firmware build id"),
+        ("boot", "u32", "random at each controller start: another value means it restarted"),
         ("event_seq", "u16", "newest event sent: the host's events are the ones after it"))),
     (0x03, "heartbeat", H2C, DATAGRAM, (
         ("nonce", "u16", "echoed"),)),
     (0x04, "heartbeat_reply", C2H, DATAGRAM, (
         ("nonce", "u16", "echo"),
-        ("tick", "u32", "us, controller tick at reply"))),
+        ("tick", "u32", "us, controller tick at reply"),
+        ("boot", "u32", "the identity's boot: another value means the controller restarted"))),
     (0x05, "clock_query", H2C, DATAGRAM, (
         ("token", "u32", "host's token, echoed (e.g. host send time in us)"),)),
     (0x06, "clock", C2H, DATAGRAM, (

@@ -12,7 +12,7 @@ import cmmwire
 from cmmwire.reliable import EVENT_RING, EventReceiver, Receiver, Sender, seq_diff
 
 IDENTITY = {"tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
-            "max_payload": 240, "config_crc": 0, "board": "test", "build": "test"}
+            "max_payload": 240, "config_crc": 0, "board": "test", "build": "test", "boot": 1}
 
 
 def test_seq_diff_wraps():
@@ -170,3 +170,19 @@ def test_event_receiver_ignores_events_before_the_connection_and_asks_once_per_i
     assert ev.on_event(101) and not ev.on_event(103) and ev.resend_from(60_020) == 102
     assert ev.on_event(102) and not ev.missing() and ev.next == 104
     assert ev.stats == {"events": 3, "event_copies": 1, "event_asks": 3, "events_lost": 0}
+
+
+def test_a_restart_within_64_frames_is_seen_in_the_heartbeat_reply():
+    host = cmmwire.HostLink(session=9)
+    first = cmmwire.ControllerLink(IDENTITY)
+    host.connect()
+    first.receive_data(host.data_to_send(0), lambda msg: 0)
+    host.receive_data(first.data_to_send(), 0)
+    beat = cmmwire.encode("heartbeat", 0, {"nonce": 1})
+    first.receive_data(beat, lambda msg: first.reply_heartbeat(msg, 10))
+    host.receive_data(first.data_to_send(), 0)
+    assert host.identity is not None and host.stats["resyncs"] == 0
+    again = cmmwire.ControllerLink(dict(IDENTITY, boot=IDENTITY["boot"] + 1))  # power cycled: frame counter at 0
+    again.receive_data(beat, lambda msg: again.reply_heartbeat(msg, 20))
+    host.receive_data(again.data_to_send(), 0)
+    assert host.stats["resyncs"] == 1 and host.stats["late"] == 1  # a frame counter only 2 back: not a jump

@@ -11,7 +11,8 @@ sys.path.insert(0, sys.argv[2])
 from cmmwire import ControllerLink  # noqa: E402
 
 IDENTITY = {"tick_hz": 1000000, "loop_hz": 1000, "step_fm": [99218750] * 3, "window": 8,
-            "max_payload": 240, "config_crc": 0, "board": "peer", "build": "conformance"}
+            "max_payload": 240, "config_crc": 0, "board": "peer", "build": "conformance",
+            "boot": 7}
 link = ControllerLink(IDENTITY)
 delivered = []
 urgent = []
@@ -23,7 +24,7 @@ def handler(msg):
     elif msg.name in ("stop", "estop"):
         urgent.append(msg.seq)
     elif msg.name == "heartbeat":
-        link.send("heartbeat_reply", {"nonce": msg.nonce, "tick": time.ticks_us() & 0xFFFFFFFF})
+        link.reply_heartbeat(msg, time.ticks_us())
     elif msg.name == "clock_query":
         link.send("clock", {"token": msg.token, "tick": time.ticks_us() & 0xFFFFFFFF})
     return 0

@@ -16,7 +16,15 @@ from dataclasses import dataclass
 import numpy as np
 
 import cmmwire
-from cmmwire.table import DONE_COMPLETE, DONE_PROBE, SEGMENT_PROBE, STATE_HOMED_A
+from cmmwire.table import (
+    DONE_COMPLETE,
+    DONE_EXPIRED,
+    DONE_FAULT,
+    DONE_PROBE,
+    DONE_STOPPED,
+    SEGMENT_PROBE,
+    STATE_HOMED_A,
+)
 
 from . import estimate
 from .errors import MicroCMMError
@@ -24,7 +32,7 @@ from .errors import MicroCMMError
 # the soft limit stays this far inside the top of the travel: the controller's hard travel is in
 # steps, and a motor's scale error moves its end in mm (the bottom is the home sensor itself)
 SOFT_MARGIN_MM = 0.5
-DONE_REASONS = {1: "probe triggered", 2: "stopped", 3: "fault", 4: "expired"}
+DONE_REASONS = {DONE_PROBE: "probe triggered", DONE_STOPPED: "stopped", DONE_FAULT: "fault", DONE_EXPIRED: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
 LAG_FRAMES = 4  # the ILD 13xx pipeline: a reading describes the length about four frames earlier
 

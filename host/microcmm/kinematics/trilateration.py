@@ -38,6 +38,15 @@ def frame_solve(ax, ay, az, bx, by, bz, cx, cy, cz, l0, l1, l2):
     return x, y, l0s - x * x - y * y, (ux, uy, uz), (tx, ty, tz), (nx, ny, nz)
 
 
+def frame_point(a, x, y, root, u, t, n):
+    """The tip ``a + x u + y t ∓ root n`` (3-tuple, mm) of :func:`frame_solve`'s frame: the one
+    below the pivot plane (the tetrahedron hangs vertex down), chosen without a branch
+    (``root − 2 root`` is ``−root`` exactly). Plain arithmetic, shared with the compiled Monte-Carlo."""
+    h = root - 2.0 * root * (n[2].real > 0)
+    return (a[0] + x * u[0] + y * t[0] + h * n[0], a[1] + x * u[1] + y * t[1] + h * n[1],
+            a[2] + x * u[2] + y * t[2] + h * n[2])
+
+
 def trilaterate(p, l):
     """Tip ``P`` (mm) from pivots ``p (..., 3, 3)`` mm and lengths ``l (..., 3)`` mm.
 
@@ -51,7 +60,4 @@ def trilaterate(p, l):
     (ax, ay, az), (bx, by, bz), (cx, cy, cz) = pc
     x, y, h2, u, t, n = frame_solve(ax, ay, az, bx, by, bz, cx, cy, cz, *lc)
     root = np.sqrt(h2) if np.iscomplexobj(h2) else np.sqrt(np.maximum(h2, 0.0))
-    h = np.where(np.real(n[2]) > 0, -root, root)  # below the pivot plane
-    P = np.stack([a + x * uk + y * tk + h * nk for a, uk, tk, nk in zip((ax, ay, az), u, t, n, strict=True)],
-                 axis=-1)
-    return P, h2
+    return np.stack(frame_point((ax, ay, az), x, y, root, u, t, n), axis=-1), h2

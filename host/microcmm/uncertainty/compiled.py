@@ -19,11 +19,12 @@ import numpy as np
 
 from ..kinematics.pivots import pair_index, pivot_positions
 from ..kinematics.reference_motor import height_on_path
-from ..kinematics.trilateration import frame_solve
+from ..kinematics.trilateration import frame_point, frame_solve
 from .estimators import ESTIMATORS, leg_length, trilateration
 from .sources import split
 
 _frame_solve = numba.njit(frame_solve, inline="always", cache=True)
+_frame_point = numba.njit(frame_point, inline="always", cache=True)
 _leg_length = numba.njit(leg_length, inline="always", cache=True)
 _height_on_path = numba.njit(height_on_path, inline="always", cache=True)
 _pair_index = numba.njit(pair_index, inline="always", cache=True)
@@ -32,11 +33,7 @@ _pair_index = numba.njit(pair_index, inline="always", cache=True)
 @numba.njit(inline="always", cache=True)
 def _tip(a, b, c, l0, l1, l2, out, k):
     x, y, h2, u, t, n = _frame_solve(a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], l0, l1, l2)
-    h = np.sqrt(max(h2, 0.0))
-    h -= 2.0 * h * (n[2] > 0)  # below the pivot plane, without a branch
-    out[0, k] = a[0] + x * u[0] + y * t[0] + h * n[0]
-    out[1, k] = a[1] + x * u[1] + y * t[1] + h * n[1]
-    out[2, k] = a[2] + x * u[2] + y * t[2] + h * n[2]
+    out[0, k], out[1, k], out[2, k] = _frame_point(a, x, y, np.sqrt(max(h2, 0.0)), u, t, n)
 
 
 @numba.njit(inline="always", cache=True)

@@ -32,10 +32,16 @@ def codes(table: dict) -> str:
     return "| code | meaning |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in table.items())
 
 
+def constants() -> str:
+    """Every STATE_*, SEGMENT_* and DONE_* of the table with its value."""
+    rows = [(k, v) for k, v in vars(cmmwire.table).items() if k.split("_")[0] in ("STATE", "SEGMENT", "DONE")]
+    return "| name | value |\n|---|---|\n" + "\n".join(f"| `{k}` | 0x{v:04x} |" for k, v in rows)
+
+
 def main() -> None:
     text = SPEC.read_text()
     for marker, body in (("messages", messages()), ("errors", codes(cmmwire.ERRORS)),
-                         ("faults", codes(cmmwire.FAULTS))):
+                         ("faults", codes(cmmwire.FAULTS)), ("constants", constants())):
         text = re.sub(f"<!-- {marker}:begin -->.*?<!-- {marker}:end -->",
                       lambda _m, b=body, k=marker: f"<!-- {k}:begin -->\n{b}\n<!-- {k}:end -->", text,
                       flags=re.S)

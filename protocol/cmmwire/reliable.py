@@ -9,6 +9,8 @@
 # Each acknowledgement carries the result codes of the last `window` commands, so a result
 # is never lost with a lost ack. Pure state machines: time is passed in (us, integers).
 
+from .table import NO_RESULT
+
 NONE_YET = 0xFFFF
 
 
@@ -78,7 +80,8 @@ class Sender:
                 remaining.append(entry)
                 continue
             k = seq_diff(seq, base)
-            self.results.append((seq, codes[k] if 0 <= k < len(codes) else 0))
+            # an ack that covers a command without its code says nothing of its fate: fail closed
+            self.results.append((seq, codes[k] if 0 <= k < len(codes) else NO_RESULT))
             self.stats["acked"] += 1
             if entry[4] == 1:  # Karn: time only frames sent once
                 self._sample_rtt(now_us - entry[2])

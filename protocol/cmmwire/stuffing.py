@@ -3,15 +3,16 @@
 #
 # Plain COBS removes one byte value; no maintained library removes two, so the codec is
 # ours. The encoded frame is a sequence of blocks "code byte + n literal bytes". The code
-# byte is taken from the 253-symbol alphabet 0x01..0xFF without 0x03 and says how many
+# byte is taken from the 253-symbol alphabet 0x01..0xFE without 0x03 and says how many
 # literals follow (n = 0..125) and which special byte, 0x00 or 0x03, the block stands
-# for after them; one more code means "125 literals and no special byte". As in COBS the
+# for after them; one more code (0xFE) means "125 literals and no special byte". 0xFF is
+# reserved and, like a 0x03 anywhere, makes a frame malformed. As in COBS the
 # data is encoded with a virtual 0x00 appended, which the decoder checks and removes.
 # Overhead: one byte per 125 bytes of data, plus one. Runs unchanged on MicroPython.
 
 RUN_MAX = 125
 _FULL = 2 * RUN_MAX + 2  # code index of a full block without a special byte
-ALPHABET = bytes([v for v in range(1, 256) if v != 3])
+ALPHABET = bytes([v for v in range(1, 255) if v != 3])  # 253 symbols: 0xFF stays reserved
 _INDEX = bytearray(b"\xff" * 256)
 for _i in range(len(ALPHABET)):
     _INDEX[ALPHABET[_i]] = _i
@@ -57,6 +58,8 @@ def stuff(data):
 
 def unstuff(enc):
     """Decode a stuffed frame (without its delimiter). Raises ValueError if it is malformed."""
+    if b"\x03" in enc:  # no code and no literal is ever 0x03: line noise (a stray Ctrl-C)
+        raise ValueError("byte 0x03 in a frame")
     out = bytearray()
     extend, append, index = out.extend, out.append, _INDEX
     pos, end = 0, len(enc)

@@ -146,33 +146,57 @@ MESSAGES = (
         ("tx_dropped", "u16", "frames not sent for lack of room"))),
 )
 
-# result codes in ack (0 = accepted)
+# result codes in ack (0 = accepted), by name for both ends and the tests
+OK = 0
+E_UNKNOWN = 1
+E_PAYLOAD = 2
+E_VALUE = 3
+E_QUEUE_FULL = 4
+E_LIMITS = 5
+E_FAULT = 6
+E_NOT_HOMED = 7
+E_BUSY = 8
+E_NOT_ARMED = 9
+E_PAST = 10
+E_NOT_CONFIGURED = 11
+# never on the wire: the host's verdict on an ack that covers a command but carries no code
+NO_RESULT = 255
 ERRORS = {
-    0: "ok",
-    1: "unknown message",
-    2: "bad payload",
-    3: "bad value",
-    4: "queue full",
-    5: "outside soft limits",
-    6: "fault latched",
-    7: "not homed",
-    8: "busy",
-    9: "probe not armed",
-    10: "start tick in the past",
-    11: "not configured",
+    OK: "ok",
+    E_UNKNOWN: "unknown message",
+    E_PAYLOAD: "bad payload",
+    E_VALUE: "bad value",
+    E_QUEUE_FULL: "queue full",
+    E_LIMITS: "outside soft limits",
+    E_FAULT: "fault latched",
+    E_NOT_HOMED: "not homed",
+    E_BUSY: "busy",
+    E_NOT_ARMED: "probe not armed",
+    E_PAST: "start tick in the past",
+    E_NOT_CONFIGURED: "not configured",
+    NO_RESULT: "acknowledged without a result code (taken as failed)",
 }
 
 # fault codes (latched until clear_fault)
+FAULT_DEADMAN = 1
+FAULT_ESTOP = 2
+FAULT_LIMIT = 3
+FAULT_PROBE = 4
+FAULT_OVERTRAVEL = 5
+FAULT_UNDERRUN = 6
+FAULT_LASER = 7
+FAULT_HOME = 8
+FAULT_INTERNAL = 9
 FAULTS = {
-    1: "dead-man timeout",
-    2: "e-stop",
-    3: "soft limit",
-    4: "probe trigger outside an armed move",
-    5: "probe overtravel",
-    6: "motion queue underrun",
-    7: "laser error",
-    8: "home sensor not found",
-    9: "internal error",
+    FAULT_DEADMAN: "dead-man timeout",
+    FAULT_ESTOP: "e-stop",
+    FAULT_LIMIT: "soft limit",
+    FAULT_PROBE: "probe trigger outside an armed move",
+    FAULT_OVERTRAVEL: "probe overtravel",
+    FAULT_UNDERRUN: "motion queue underrun",
+    FAULT_LASER: "laser error",
+    FAULT_HOME: "home sensor not found",
+    FAULT_INTERNAL: "internal error",
 }
 
 # state flags

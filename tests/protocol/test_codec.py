@@ -30,9 +30,11 @@ def test_stuffing_edge_cases(data):
 
 
 FULL_BLOCK = bytes([cmmwire.stuffing.ALPHABET[252]]) + b"a" * 125
+assert FULL_BLOCK[0] == 0xFE  # as SPEC.md says; 0xFF is reserved
 
 
-@pytest.mark.parametrize("enc, reason", [(b"\x03\x01", "reserved"), (b"\x10ab", "truncated"),
+@pytest.mark.parametrize("enc, reason", [(b"\x03\x01", "0x03"), (b"\x01\x04a\x03b", "0x03"),
+                                         (b"\xff" + b"a" * 126, "reserved byte 0xff"), (b"\x10ab", "truncated"),
                                          (FULL_BLOCK, "terminator")])
 def test_unstuff_refuses_malformed(enc, reason):
     with pytest.raises(ValueError, match=reason):

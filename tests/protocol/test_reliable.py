@@ -4,12 +4,14 @@ exactly once, under any schedule of losses."""
 from __future__ import annotations
 
 import random
+from pathlib import Path
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cmmwire
 from cmmwire.reliable import EVENT_RING, EventReceiver, Receiver, Sender, seq_diff
+from cmmwire.table import NO_RESULT
 
 IDENTITY = {"tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
             "max_payload": 240, "config_crc": 0, "board": "test", "build": "test", "boot": 1}
@@ -186,3 +188,23 @@ def test_a_restart_within_64_frames_is_seen_in_the_heartbeat_reply():
     again.receive_data(beat, lambda msg: again.reply_heartbeat(msg, 20))
     host.receive_data(again.data_to_send(), 0)
     assert host.stats["resyncs"] == 1 and host.stats["late"] == 1  # a frame counter only 2 back: not a jump
+
+
+def test_an_ack_without_a_result_code_fails_closed():
+    s = Sender(window=8)
+    for _ in range(3):
+        s.queue(lambda seq: b"frame%d" % seq)
+    s.poll(0)
+    s.on_ack(2, [0], 1000)  # covers 0, 1 and 2 but only names 2's code
+    assert s.take_results() == [(0, NO_RESULT), (1, NO_RESULT), (2, 0)]
+    assert cmmwire.ERRORS[NO_RESULT].startswith("acknowledged without a result code")
+
+
+def test_the_spec_names_every_constant_with_its_value():
+    from cmmwire import table
+
+    spec = (Path(__file__).resolve().parents[2] / "protocol" / "SPEC.md").read_text()
+    for name, value in vars(table).items():
+        if name.split("_")[0] in ("STATE", "SEGMENT", "DONE"):
+            assert f"| `{name}` | 0x{value:04x} |" in spec, name
+    assert "`A[252]` (0xFE)" in spec  # the full block's code, as the encoder writes it

@@ -20,6 +20,20 @@ from cmmwire.table import (
     DONE_FAULT,
     DONE_PROBE,
     DONE_STOPPED,
+    E_BUSY,
+    E_FAULT,
+    E_LIMITS,
+    E_NOT_ARMED,
+    E_NOT_CONFIGURED,
+    E_PAST,
+    E_UNKNOWN,
+    E_VALUE,
+    FAULT_DEADMAN,
+    FAULT_ESTOP,
+    FAULT_HOME,
+    FAULT_LIMIT,
+    FAULT_PROBE,
+    OK,
     SEGMENT_PROBE,
     STATE_ARMED,
     STATE_CONFIGURED,
@@ -36,8 +50,8 @@ from .motion import Limits, MotionQueue, Segment
 
 LOOP_US = 1000
 GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
+HOME_SLACK_US = 30000000  # the back-off and the slow second approach (about 5 s at any speed), and margin
 PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
-FAULT_DEADMAN, FAULT_ESTOP, FAULT_LIMIT, FAULT_PROBE, FAULT_HOME = 1, 2, 3, 4, 8
 
 
 class Controller:
@@ -79,48 +93,45 @@ class Controller:
         name = msg.name
         if name == "heartbeat":
             self.link.reply_heartbeat(msg, self.board.ticks_us())
-            return 0
+            return OK
         if name == "clock_query":
             self.link.send("clock", {"token": msg.token, "tick": self.board.ticks_us() & 0xFFFFFFFF})
-            return 0
+            return OK
         if name == "estop":
             self.stop_all(DONE_FAULT)
             self.estop = True
             self.latch(FAULT_ESTOP, msg.reason, "e-stop from host")
-            return 0
+            return OK
         if name == "stop":
             self.stop_all(DONE_STOPPED)
-            return 0
+            return OK
         if name == "clear_fault":
             if msg.code in (0, self.fault):
                 self.fault = 0
                 self.estop = False
-            return 0
+            return OK
         if name == "configure":
             return self.configure(msg)
         if self.fault:
-            return 6
+            return E_FAULT
         if not self.configured:
-            return 11
+            return E_NOT_CONFIGURED
         if name == "segment":
             return self.queue_segment(msg)
         if name == "arm_probe":
             self.armed_until = self.board.ticks_us() + msg.expiry_ms * 1000
             self.triggered = None
-            return 0
+            return OK
         if name == "extend_probe":
             if self.armed_until is None:
-                return 9
+                return E_NOT_ARMED
             self.armed_until = self.board.ticks_us() + msg.expiry_ms * 1000
-            return 0
+            return OK
         if name == "jog":
             return self.start_jog(msg)
         if name == "home":
-            if self.motion.moving():
-                return 8
-            self.homing = [msg.axes, msg.speed, self.board.ticks_us(), 0, None]
-            return 0
-        return 1
+            return self.start_homing(msg)
+        return E_UNKNOWN
 
     def effective_limits(self):
         """The travel that binds: the host's soft travel within the board's hard travel, which is
@@ -138,11 +149,11 @@ class Controller:
             # binds (effective_limits)
             homed = self.homed >> axis & 1
             if not lo < hi or (homed and not self.board.travel_min[axis] <= lo < hi <= self.board.travel_max[axis]):
-                return 5
+                return E_LIMITS
             if msg.speed_max[axis] <= 0 or msg.speed_max[axis] > self.board.speed_max[axis] or msg.accel_max[axis] <= 0:
-                return 3
+                return E_VALUE
         if not (0 < msg.laser_batch <= 70) or msg.deadman_ms == 0:
-            return 3
+            return E_VALUE
         self.soft = Limits(msg.travel_min, msg.travel_max, msg.speed_max, msg.accel_max)
         self.effective_limits()
         self.deadman_us = msg.deadman_ms * 1000
@@ -150,15 +161,15 @@ class Controller:
         self.laser_batch = msg.laser_batch
         self.configured = True
         self.link.identity["config_crc"] = crc32(BY_NAME["configure"].encode(msg.fields)) & 0xFFFFFFFF
-        return 0
+        return OK
 
     def queue_segment(self, msg):
         now = self.board.ticks_us()
         if msg.start_tick and ((msg.start_tick - now) & 0xFFFFFFFF) >= 0x80000000:
             self.stats["underruns"] += 1
-            return 10
+            return E_PAST
         if msg.flags & SEGMENT_PROBE and self.armed_until is None:
-            return 9
+            return E_NOT_ARMED
         start = self.extend(msg.start_tick, now) if msg.start_tick else 0
         seg = Segment(msg.segment_id, start, msg.duration_us, msg.accel_us, msg.decel_us, msg.steps, msg.flags)
         return self.motion.push(seg, self.board.step_positions(), self.limits)
@@ -170,12 +181,33 @@ class Controller:
 
     def start_jog(self, msg):
         if self.motion.moving():
-            return 8
+            return E_BUSY
         for axis in range(3):
             if abs(msg.speed[axis]) > self.limits.speed_max[axis]:
-                return 3
+                return E_VALUE
         self.jog = [list(msg.speed), self.board.ticks_us(), msg.duration_ms * 1000, self.board.step_positions()]
-        return 0
+        return OK
+
+    def start_homing(self, msg):
+        """Homing, bounded: each axis may travel its hard travel and a tenth more towards the
+        sensor, and the whole search may take that at ``speed`` plus the slow approaches' time
+        (HOME_SLACK_US); past either, FAULT_HOME stops every motor."""
+        if self.motion.moving() or self.jog is not None or self.homing is not None:
+            return E_BUSY
+        b = self.board
+        if not 0 < msg.axes <= 7 or msg.speed <= 0:
+            return E_VALUE
+        span = 0
+        for axis in range(3):
+            if msg.axes & (1 << axis):
+                if msg.speed > b.speed_max[axis]:
+                    return E_VALUE
+                span = max(span, b.travel_max[axis] - b.travel_min[axis])
+        now = b.ticks_us()
+        limit = span + span // 10
+        self.homing = [msg.axes, msg.speed, now, 0, None, list(b.step_positions()), limit,
+                       now + limit * 1000000 // msg.speed + HOME_SLACK_US]
+        return OK
 
     # ------------------------------------------------------------------ safety
     def latch(self, code, detail, text):
@@ -260,10 +292,17 @@ class Controller:
     def step_homing(self, now):
         """Homing: fast onto the home sensor, back off, then slowly onto it again (a 20th of the
         speed), so the zero lies within a slow tick's travel of the sensor's edge."""
-        axes, speed, last, phase, backoff = self.homing
+        axes, speed, last, phase, backoff, origin, limit, deadline = self.homing
         self.homing[2] = now
         board = self.board
         pos = board.step_positions()
+        for axis in range(3):
+            if axes & (1 << axis) and (origin[axis] - pos[axis] > limit or pos[axis] - origin[axis] > limit):
+                self.home_failed(axis, "home sensor of motor %s not found within its travel" % "abc"[axis])
+                return
+        if now > deadline:
+            self.home_failed(-1, "homing took longer than its travel allows")
+            return
         target = list(pos)
         rate = speed if phase == 0 else max(speed // 20, 1)
         step = max(1, rate * (now - last) // 1000000)
@@ -295,6 +334,10 @@ class Controller:
         self.homing = None
         self.effective_limits()  # the hard travel moved with the zero
         self.move_done(0, now, DONE_COMPLETE)
+
+    def home_failed(self, axis, text):
+        self.stop_all(DONE_FAULT)
+        self.latch(FAULT_HOME, axis, text)
 
     def on_trigger(self, now, trig):
         tick, steps, frame = trig

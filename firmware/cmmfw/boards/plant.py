@@ -96,6 +96,7 @@ class Plant:
         # where the carriages stand at power-up, above home (mm): step counts start at 0 there and mean
         # nothing absolute until homing finds the home sensor
         self.power_up = list(m.get("power_up", [0.0, 0.0, 0.0]))
+        self.dead_sensors = list(m.get("dead_home_sensors", []))  # axes whose home sensor never switches
         # spherical-joint run-out (mm): the pivot centre wanders with the joint's angle, repeatably
         self.runout = m.get("runout", [0.0, 0.0, 0.0])
         las = cfg["laser"]
@@ -121,7 +122,7 @@ class Plant:
 
     def at_home(self, axis):
         """The magnetic home sensor: the carriage at or below the home height."""
-        return self.carriage(axis) <= self.home
+        return axis not in self.dead_sensors and self.carriage(axis) <= self.home
 
     def zero(self, axis):
         """Homing found the sensor: the carriage is at home, its step count becomes 0."""

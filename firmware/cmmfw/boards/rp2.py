@@ -17,7 +17,10 @@ import sys
 import time
 
 import machine
+import micropython
 import rp2
+
+from ..console import Interrupt
 
 SYS_HZ = 125_000_000
 PIO_HZ = 2_000_000  # 0.5 us per PIO cycle
@@ -73,6 +76,8 @@ class Rp2Board:
         self.probe = machine.Pin(pins["probe"], machine.Pin.IN, machine.Pin.PULL_UP)
         self.probe.irq(self._trigger, machine.Pin.IRQ_FALLING, hard=True)
         self.elapsed, self.last_raw = 0, time.ticks_us()
+        micropython.kbd_intr(-1)  # 0x03 is data; only mpremote's sequence interrupts (cmmfw.console)
+        self.interrupt = Interrupt()
         self.poll = select.poll()
         self.poll.register(sys.stdin, select.POLLIN)
 
@@ -98,7 +103,10 @@ class Rp2Board:
     def serial_read(self):
         out = bytearray()
         while len(out) < 256 and self.poll.poll(0):
-            out.extend(sys.stdin.buffer.read(1))
+            b = sys.stdin.buffer.read(1)
+            if self.interrupt.byte(b[0], time.ticks_us()):
+                raise KeyboardInterrupt  # mpremote asks for the REPL (cmmfw.console)
+            out.extend(b)
         return bytes(out)
 
     def serial_write(self, data):

@@ -2,8 +2,8 @@
 #
 # Serial: the process's stdin/stdout, which the launcher connects to a pty and relays to
 # socket://127.0.0.1:PORT, so the host, pyserial and mpremote talk to it as to a USB board.
-# Like a USB CDC driver, the serial reader turns a received 0x03 into KeyboardInterrupt, so
-# mpremote can always interrupt the controller into the REPL. Time runs at `time_scale`
+# mpremote's interrupt (CR, Ctrl-C after a quiet line; cmmfw.console) raises KeyboardInterrupt,
+# so mpremote can interrupt the controller into the REPL; any other 0x03 is data. Time runs at `time_scale`
 # times real time. Ground truth (the true tip, for tests only) is served as JSON lines on
 # 127.0.0.1:truth_port.
 
@@ -13,6 +13,7 @@ import socket
 import sys
 import time
 
+from ..console import Interrupt
 from .plant import Plant
 
 CHUNK = 512
@@ -43,6 +44,7 @@ class SimBoard:
         self.poll = select.poll()
         self.poll.register(sys.stdin.buffer, select.POLLIN)
         self.stdin, self.stdout = sys.stdin.buffer, sys.stdout.buffer
+        self.interrupt = Interrupt()
         self.truth = None
         self.truth_clients = []
         port = cfg.get("truth_port")
@@ -90,8 +92,8 @@ class SimBoard:
             b = self.stdin.read(1)
             if not b:
                 raise SystemExit  # the relay went away: like unplugging the board
-            if b[0] == 3:
-                raise KeyboardInterrupt  # what a USB CDC driver does with Ctrl-C
+            if self.interrupt.byte(b[0], time.ticks_us()):
+                raise KeyboardInterrupt  # mpremote asks for the REPL
             out.extend(b)
         return bytes(out)
 

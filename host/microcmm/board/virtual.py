@@ -27,6 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[3]
 FIRMWARE = ROOT / "firmware"
 PROTOCOL = ROOT / "protocol" / "cmmwire"
+RELAY_BUFFER = 1 << 16  # bytes towards the board held by the relay, beyond the pty's own buffer
 
 
 def micropython() -> str:
@@ -57,11 +58,13 @@ def firmware_files() -> list[tuple[Path, str]]:
 
 def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None, laser_linearity=0.0,
                lag_frames=4, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
-               runout=(0.0, 0.0, 0.0), max_accel=20.0, power_up=(0.0, 0.0, 0.0), truth_port=None) -> dict:
+               runout=(0.0, 0.0, 0.0), max_accel=20.0, power_up=(0.0, 0.0, 0.0), truth_port=None,
+               dead_home_sensors=()) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
     The true machine's pivot paths, angles and dead distances are the plant's; its
     ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
+    ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
     ``{"kind": "block", "lo", "hi"}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"}`` (mm).
     """
@@ -73,7 +76,8 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                     "travel_min": m.motor.travel_min, "travel_max": m.motor.travel_max,
                     "microstep": m.motor.microstep, "max_speed": m.motor.max_speed, "max_accel": max_accel,
                     "motor_scale": list(motor_scale), "backlash": list(backlash),
-                    "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout)},
+                    "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout),
+                    "dead_home_sensors": list(dead_home_sensors)},
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
                   "linearity": laser_linearity, "lag_frames": lag_frames, "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter, "pretravel": 1e-3, "overtravel": m.probe.overtravel_z},
@@ -156,12 +160,18 @@ class VirtualBoard:
             time.sleep(0.05)
 
     def _relay(self):
-        """pty <-> one TCP client; with no client the board's output is drained, as into a closed port."""
+        """pty <-> one TCP client; with no client the board's output is drained, as into a closed port.
+
+        Input to the board waits in a buffer of its own (RELAY_BUFFER, then the client is no longer
+        read: TCP pushes back): a blocking write into a full pty would stop this thread from reading
+        the board's output, the board would block writing it, and neither would read again."""
         client = None
+        to_board = bytearray()
+        os.set_blocking(self.master, False)
         self.server.setblocking(False)
         while not self._stop.is_set():
-            fds = [self.master, self.server] + ([client] if client else [])
-            r, _, _ = select.select(fds, [], [], 0.05)
+            fds = [self.master, self.server] + ([client] if client and len(to_board) < RELAY_BUFFER else [])
+            r, w, _ = select.select(fds, [self.master] if to_board else [], [], 0.05)
             if self.server in r:
                 new, _ = self.server.accept()
                 new.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # acks must not wait behind Nagle
@@ -169,6 +179,7 @@ class VirtualBoard:
                     client.close()
                 client = new
                 client.setblocking(True)
+                to_board.clear()
             if self.master in r:
                 try:
                     data = os.read(self.master, 65536)
@@ -186,10 +197,15 @@ class VirtualBoard:
                 except OSError:
                     data = b""
                 if data:
-                    os.write(self.master, data)
+                    to_board.extend(data)
                 else:
                     client.close()
                     client = None
+            if self.master in w and to_board:
+                try:
+                    del to_board[:os.write(self.master, to_board)]
+                except (BlockingIOError, InterruptedError):
+                    pass
         if client:
             client.close()
 

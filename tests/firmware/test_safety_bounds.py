@@ -1,0 +1,63 @@
+"""The controller keeps itself safe and running without the host's help: homing is bounded (a home
+sensor that never switches faults within the travel), and line noise, 0x03 bytes included, never
+drops it to the REPL (only mpremote's interrupt does: tests/firmware/test_flash.py)."""
+
+from __future__ import annotations
+
+import random
+import time
+
+from cmmwire.table import DONE_FAULT, FAULT_HOME, STATE_HOMED_A, STATE_HOMING, STATE_MOVING
+from microcmm import Machine
+from microcmm.board import VirtualBoard, sim_config
+from microcmm.link import Link
+from tests.firmware.conftest import configure, start
+
+SPEED = 40_000  # steps/s, the motors' top speed
+
+
+def test_homing_with_a_dead_home_sensor_faults_within_the_travel():
+    m = Machine.load()
+    span = int((m.motor.travel_max - m.motor.travel_min) / m.motor.microstep)
+    cfg = sim_config(m, time_scale=20.0, power_up=[10.0, 10.0, 10.0], dead_home_sensors=[1])
+    with VirtualBoard(cfg) as board, Link(board.url) as link:
+        configure(link, deadman_ms=20_000)  # board time: 20x real, heartbeats every 50 ms real
+        start_b = link.fresh("state").steps[1]
+        assert link.command("home", axes=7, speed=SPEED) == 0
+        fault = link.wait_for("fault", timeout=60)
+        done = link.wait_for("move_done", timeout=5)
+        assert fault.code == FAULT_HOME and "motor b" in fault.text, fault.fields
+        assert done.reason == DONE_FAULT
+        moved = start_b - done.steps[1]
+        assert span * 1.1 <= moved <= span * 1.1 + SPEED // 50, (moved, span)  # the bound, and one tick more
+        first = link.fresh("state")
+        time.sleep(0.3)
+        later = link.fresh("state")
+        assert later.steps == first.steps and not later.flags & (STATE_MOVING | STATE_HOMING)  # stopped
+        assert not later.flags & (STATE_HOMED_A << 1)  # b is not homed
+        assert link.command("home", axes=7, speed=SPEED) == 6  # the fault is latched until cleared
+
+
+def test_a_mebibyte_of_line_noise_never_stops_the_controller():
+    rng = random.Random(3)
+    noise = rng.randbytes(1 << 20)
+    assert noise.count(b"\x03") > 3000 and noise.count(b"\r\x03") > 5
+    with start(5.0) as board, Link(board.url) as link:
+        configure(link)
+        boot = link.identity.boot
+        replies = []
+        link.on("heartbeat_reply", lambda m: replies.append(m.nonce))
+        for k in range(0, len(noise), 8192):
+            link.port.write(noise[k:k + 8192])
+            link.poll(0.001)  # heartbeats go on between the chunks (a restart would raise LinkError here)
+        last = link._nonce  # the controller has read all the noise once it answers this heartbeat
+        deadline = time.monotonic() + 60
+        while not any(n >= last for n in replies) and time.monotonic() < deadline:
+            link.poll(0.01)
+        assert any(n >= last for n in replies), "the controller never answered after the noise"
+        assert board.boots == 1 and board.proc.poll() is None, board.log.read_text()[-500:]
+        assert link.command("clear_fault", code=0) == 0
+        assert link.identity.boot == boot and link.proto.stats["resyncs"] == 0
+        link.drain("stats")
+        stats = link.wait_for("stats", timeout=5)
+        assert stats.rx_errors > 100  # the noise was read, counted and skipped

@@ -1,7 +1,9 @@
 """The host's end of the serial link: any pyserial URL, the handshake, commands and streams.
 
 A thin I/O shell around the sans-IO ``cmmwire.HostLink``: it owns the port, keeps the
-controller's dead-man timer fed with heartbeats, and hands received messages to the caller.
+controller's dead-man timer fed with heartbeats, and hands every received message to the
+handlers registered for its name (``on``: Klipper's ``register_response``) and to the inbox
+that waiting code reads (``wait_for``), so a running action and a republisher both see it.
 Synchronous and single-threaded; the daemon runs it on its own thread.
 """
 
@@ -21,6 +23,7 @@ from .errors import MicroCMMError
 HEARTBEAT_S = 0.05
 IDENTIFY_S = 0.1
 CLOCK_S = 0.25  # a clock query this often: the model follows a drifting controller clock
+INBOX_MAX = 4096  # messages kept for waiters; older ones go (a waiter looks only at recent ones)
 
 
 class LinkError(MicroCMMError, ConnectionError):
@@ -43,6 +46,7 @@ class Link:
         self._queries: dict[int, float] = {}  # token -> host send time (s)
         self._last_query = 0.0
         self.urgent: list = []  # (name, fields) from other threads, sent at the next poll: stop, estop
+        self.handlers: dict[str, list] = {}
 
     def now_us(self) -> int:
         return int((time.monotonic() - self.t0) * 1e6)
@@ -69,6 +73,10 @@ class Link:
             self.poll(0.01)
         self.inbox = [m for m in self.inbox if m.name != "identity"]
         return self
+
+    def on(self, name: str, handler) -> None:
+        """Call ``handler(msg)`` on the link's thread for every message called ``name`` ("*": all)."""
+        self.handlers.setdefault(name, []).append(handler)
 
     @property
     def identity(self):
@@ -106,7 +114,12 @@ class Link:
         for m in msgs:
             if m.name == "clock" and m.token in self._queries:
                 self.clock.add(self._queries.pop(m.token), received, m.tick)
+        for m in msgs:
+            for handler in self.handlers.get(m.name, []) + self.handlers.get("*", []):
+                handler(m)
         self.inbox.extend(m for m in msgs if m.name not in ("heartbeat_reply", "clock"))
+        if len(self.inbox) > INBOX_MAX:
+            del self.inbox[:len(self.inbox) - INBOX_MAX]
         for seq, code in self.proto.results():
             self.results[seq] = code
         if self.proto.sender.failed:

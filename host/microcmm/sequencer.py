@@ -11,11 +11,13 @@
 
 from __future__ import annotations
 
+from binascii import crc32
 from dataclasses import dataclass
 
 import numpy as np
 
 import cmmwire
+from cmmwire.codec import BY_NAME
 from cmmwire.table import (
     DONE_COMPLETE,
     DONE_EXPIRED,
@@ -35,6 +37,8 @@ SOFT_MARGIN_MM = 0.5
 DONE_REASONS = {DONE_PROBE: "probe triggered", DONE_STOPPED: "stopped", DONE_FAULT: "fault", DONE_EXPIRED: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
 LAG_FRAMES = 4  # the ILD 13xx pipeline: a reading describes the length about four frames earlier
+ACCEL_MM_S2 = 20.0  # the motors' acceleration limit (the sim board's too); not yet in the machine file
+HOME_SLACK_S = 40.0  # homing's back-off and slow second approach, and margin, beyond the travel at speed
 
 
 class MotionError(MicroCMMError, RuntimeError):
@@ -72,14 +76,35 @@ def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_
     return contact - prepos_mm * direction, contact + overtravel_mm * direction
 
 
+LASER_ERROR_CODES = 16370  # and above: the ILD 13xx's error codes (no target, out of range), never lengths
+
+
 def laser_mm(codes, range_mm: float):
-    """Raw 14-bit ILD codes -> readings (mm): ``(v · 1.02 / 16368 − 0.01) · range``."""
-    return (np.asarray(codes, dtype=float) * 1.02 / 16368 - 0.01) * range_mm
+    """Raw 14-bit ILD codes ``(..., 3)`` -> readings (mm): ``(v · 1.02 / 16368 − 0.01) · range``.
+
+    MotionError names the laser when a code is one of the sensor's error codes: a lost target
+    would otherwise read as about 101 % of the range."""
+    codes = np.asarray(codes, dtype=float)
+    bad = codes >= LASER_ERROR_CODES
+    if bad.any():
+        legs = sorted({"abc"[k] for k in np.nonzero(bad.reshape(-1, 3))[1]})
+        raise MotionError(f"laser {', '.join(legs)} reports an error code (no target or out of range)")
+    return (codes * 1.02 / 16368 - 0.01) * range_mm
 
 
 def all_homed(flags: int) -> bool:
     """Whether a state's flags say every axis is homed (the position means something)."""
     return flags & (7 * STATE_HOMED_A) == 7 * STATE_HOMED_A
+
+
+def ensure_homed(seq, home: bool) -> None:
+    """Every path that moves the machine from a session of its own starts here: homed already,
+    homed now (``home``), or MotionError before anything moves."""
+    if all_homed(seq.link.fresh("state").flags):
+        return
+    if not home:
+        raise MotionError("the machine needs homing (its position is not known): run with --home")
+    seq.home()
 
 
 STRATEGIES = ("coordinated", "sequential")
@@ -109,7 +134,8 @@ def _single_motor_poses(z, dz, parts: int) -> np.ndarray:
 class Sequencer:
     def __init__(self, link, machine, estimator: str = estimate.DEFAULT_ESTIMATOR, budget: str = "prototype",
                  speed_mm_s: float = 3.0, probe_speed_mm_s: float = 0.5, zero_mm: float | None = None,
-                 strategy: str = "coordinated"):
+                 strategy: str = "coordinated", abort=None):
+        """``abort``: a ``threading.Event``; once set, no further segment is sent (stop wins)."""
         if strategy not in STRATEGIES:
             raise ValueError(f"unknown move strategy {strategy!r} (one of {', '.join(STRATEGIES)})")
         self.strategy = strategy
@@ -119,6 +145,7 @@ class Sequencer:
         self.speed, self.probe_speed = speed_mm_s, probe_speed_mm_s
         self.micro = machine.motor.microstep
         self.seg_id = 0
+        self.abort = abort
 
     # ------------------------------------------------------------ readings
     def motor_mm(self, steps):
@@ -129,23 +156,59 @@ class Sequencer:
         """Step counts for motor heights ``z`` (mm)."""
         return np.round((np.asarray(z) - self.zero) / self.micro).astype(int)
 
-    def configure(self, deadman_ms: int = 500, state_period_ms: int = 10):
+    def configure_fields(self, deadman_ms: int = 500, state_period_ms: int = 10) -> dict:
+        """The ``configure`` command's wire fields (steps, steps/s, ms) from the machine file."""
         m = self.m
         spm = 1.0 / self.micro
-        code = self.link.command(
-            "configure", deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
+        return dict(
+            deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
             laser_period_us=int(round(1e6 / m.laser.rate)),
             travel_min=[int((m.motor.travel_min - m.motor.home) * spm)] * 3,
             travel_max=[int((m.motor.travel_max - SOFT_MARGIN_MM - m.motor.home) * spm)] * 3,
-            speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(20.0 * spm)] * 3)
+            speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(ACCEL_MM_S2 * spm)] * 3)
+
+    def configured(self, config_crc: int, **kw) -> bool:
+        """Whether a controller whose identity names ``config_crc`` holds this configuration."""
+        return config_crc == crc32(BY_NAME["configure"].encode(self.configure_fields(**kw))) & 0xFFFFFFFF
+
+    def configure(self, deadman_ms: int = 500, state_period_ms: int = 10):
+        code = self.link.command("configure", **self.configure_fields(deadman_ms, state_period_ms))
         if code:
             raise MotionError(f"configure refused: {cmmwire.ERRORS[code]}")
 
-    def home(self, timeout: float = 200.0):
-        code = self.link.command("home", axes=7, speed=int(self.m.motor.max_speed / self.micro))
+    @property
+    def home_speed(self) -> int:
+        """The one homing speed (steps/s): the motors' top speed from the machine file."""
+        return int(self.m.motor.max_speed / self.micro)
+
+    def home(self):
+        """Home every axis; MotionError if the controller refuses, faults (its bound on travel and
+        time: FAULT_HOME) or does not finish within the travel at speed and HOME_SLACK_S, after which
+        it is sent stop."""
+        self._check_abort()
+        code = self.link.command("home", axes=7, speed=self.home_speed)
         if code:
             raise MotionError(f"home refused: {cmmwire.ERRORS[code]}")
-        self.link.wait_for("move_done", timeout=timeout)
+        m = self.m
+        bound = (m.motor.travel_max - m.motor.travel_min) * 1.1 / m.motor.max_speed + HOME_SLACK_S
+        try:
+            done = self.link.wait_for("move_done", timeout=bound)
+        except MicroCMMError:
+            self.link.send("stop", flags=0)
+            self.link.poll()
+            raise MotionError(f"homing did not finish within {bound:.0f} s: stopped") from None
+        self._ended(done, "homing")
+
+    def _check_abort(self):
+        if self.abort is not None and self.abort.is_set():
+            raise MotionError("stopped by the operator")
+
+    def _ended(self, done, what: str = "move"):
+        """MotionError unless ``done`` (a move_done) says complete, with the controller's fault text."""
+        if done.reason != DONE_COMPLETE:
+            faults = [m.text for m in self.link.inbox if m.name == "fault"]
+            why = f": {faults[-1]}" if faults else ""
+            raise MotionError(f"{what} ended early ({DONE_REASONS.get(done.reason, done.reason)}){why}")
 
     def read(self, frames: int = 25):
         """Motor and laser readings (mm) at rest: the state's steps, lasers averaged over ``frames``."""
@@ -164,6 +227,7 @@ class Sequencer:
 
     # -------------------------------------------------------------- moves
     def _segment(self, steps, speed_mm_s, flags=0):
+        self._check_abort()
         steps = [int(s) for s in steps]
         dist = max(abs(s) for s in steps) * self.micro
         ramp = 200_000
@@ -180,10 +244,7 @@ class Sequencer:
         pos = np.array(self.link.fresh("state").steps)
         sid, duration = self._segment(np.asarray(target_steps) - pos, speed_mm_s)
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
-        if done.reason != DONE_COMPLETE:
-            faults = [m.text for m in self.link.inbox if m.name == "fault"]
-            why = f": {faults[-1]}" if faults else ""
-            raise MotionError(f"move ended early ({DONE_REASONS.get(done.reason, done.reason)}){why}")
+        self._ended(done)
 
     def path(self, P0, P1, path_tol: float = 0.05):
         """Motor heights along the straight path P0 → P1, as few as keep the tip within path_tol (mm)."""
@@ -270,6 +331,9 @@ class Sequencer:
         sid, duration = self._segment(self.steps_for(z_end) - pos, self.probe_speed, flags=SEGMENT_PROBE)
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
         if done.reason != DONE_PROBE:
+            self._check_abort()  # stopped: no retract either
+            if done.reason != DONE_COMPLETE:
+                self._ended(done, "probing move")
             self.move_coordinated(start, tol=RETRACT_TOL)  # straight back off the surface, whatever the strategy
             return Probed(False, None, None, None, None, None)
         ev = self.link.wait_for("probe_event", timeout=5)

@@ -11,9 +11,9 @@ import json
 import sys
 
 from ..errors import MicroCMMError
-from . import board, calibrate, daemon, errors, kinematics, measure, proto, workspace
+from . import board, calibrate, control, daemon, errors, kinematics, measure, proto, workspace
 
-GROUPS = (kinematics, workspace, errors, calibrate, board, daemon, measure, proto)
+GROUPS = (kinematics, workspace, errors, calibrate, board, daemon, control, measure, proto)
 
 
 def main(argv=None) -> int:

@@ -12,6 +12,7 @@ import numpy as np
 import zenoh
 
 from ..daemon import Daemon, zenoh_config
+from ..daemon.schema import state_words
 from ..daemon.service import machine_key
 from ..machine import Machine
 
@@ -33,10 +34,16 @@ def register(sub) -> None:
     p.add_argument("--no-configure", action="store_true", help="leave the controller's configuration as it is")
     p.add_argument("--speed", type=float, default=3.0, help="travel speed, mm/s (default %(default)s)")
     p.add_argument("--probe-speed", type=float, default=1.0, help="probing speed, mm/s (default %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="no operator lines (link, homing, faults) on stderr")
     p.add_argument("--deadman-ms", type=int, default=500,
                    help="the controller stops when the host is silent this long (default %(default)s)")
     add_common(p)
     p.set_defaults(run=run_daemon, render=None)
+
+    p = sub.add_parser("router", help="a zenoh router for a lab of machines: daemons and monitors --connect to it")
+    p.add_argument("--listen", action="append", help="endpoint to listen on (default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", help="a zenoh JSON5 configuration file (TLS, users, ACL), used as given")
+    p.set_defaults(run=run_router, render=None)
 
     p = sub.add_parser("monitor", help="watch machines on zenoh: state, events, machines appearing and vanishing")
     p.add_argument("machine_id", nargs="?", default="*")
@@ -56,12 +63,13 @@ def _stop_on_signals() -> threading.Event:
 
 def run_daemon(args) -> None:
     m = Machine.load(args.machine)
-    cfg = zenoh_config(listen=args.listen or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
-                       connect=args.connect, config_file=args.zenoh_config)
+    # connected to a router, a daemon listens on nothing unless told: several run on one host
+    default = None if args.zenoh_config or args.connect else ["tcp/127.0.0.1:7447"]
+    cfg = zenoh_config(listen=args.listen or default, connect=args.connect, config_file=args.zenoh_config)
     mid = machine_key(args.id or m.name)
     daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db",
                     speed_mm_s=args.speed, probe_speed_mm_s=args.probe_speed, deadman_ms=args.deadman_ms,
-                    raw_lasers=args.raw_lasers, strategy=args.strategy)
+                    raw_lasers=args.raw_lasers, strategy=args.strategy, verbose=not args.quiet)
     daemon.configure = not args.no_configure
     stop = _stop_on_signals()
     print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix, "board": args.board}), flush=True)
@@ -69,32 +77,44 @@ def run_daemon(args) -> None:
     return None
 
 
+def run_router(args) -> None:
+    """Route until SIGINT/SIGTERM (zenoh-python's router mode: zenohd is not needed)."""
+    listen = args.listen or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"])
+    cfg = zenoh_config(listen=listen, config_file=args.zenoh_config, mode="router")
+    stop = _stop_on_signals()
+    with zenoh.open(cfg):
+        print(json.dumps({"router": (listen or ["as configured"])[0]}), flush=True)
+        stop.wait()
+    return None
+
+
+STATE_EVERY_S = 0.5  # a person reads the state twice a second; --json gets every sample
+NO_MACHINE_S = 3.0
+
+
 def run_monitor(args) -> None:
-    cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
-                       config_file=args.zenoh_config)
+    endpoints = args.connect or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"])
+    cfg = zenoh_config(connect=endpoints, config_file=args.zenoh_config)
     who = "*" if args.machine_id == "*" else machine_key(args.machine_id)
     stop = _stop_on_signals()
     lines = 0
+    where = ", ".join(endpoints or ["the configured endpoints"])
 
     def show(kind, machine, payload):
         nonlocal lines
         if args.json:
             print(json.dumps({"kind": kind, "machine": machine, "data": payload}), flush=True)
-        elif kind == "point":
-            sig = np.sqrt(np.diag(np.reshape(payload["cov_mm2"], (3, 3)))) * 1e3
-            at = ", ".join(f"{v:.4f}" for v in payload["point_mm"])
-            print(f"{machine}: point {payload['id']} {payload['feature']!r} at ({at}) mm, "
-                  f"σ ({', '.join(f'{v:.0f}' for v in sig)}) µm", flush=True)
-        elif kind == "state":
-            print(f"{machine}: tick {payload['tick']} steps {payload['steps']} flags 0x{payload['flags']:04x} "
-                  f"queue {payload['queue']}", flush=True)
         else:
-            print(f"{machine}: {kind} {payload}", flush=True)
+            print(f"{time.strftime('%H:%M:%S')} {machine}: {_words(kind, payload)}", flush=True)
         lines += 1
         if args.count and lines >= args.count:
             stop.set()
 
+    if not args.json:
+        print(f"connecting to {where} …", flush=True)
     last_point: dict[str, int] = {}  # machine -> id of the last point shown
+    last_state: dict[str, float] = {}  # machine -> when its state was last shown
+    seen, t0, said_none = set(), time.monotonic(), False
     with zenoh.open(cfg) as s:
         handlers = [
             ("state", s.declare_subscriber(f"microcmm/{who}/telemetry/state", zenoh.handlers.RingChannel(256))),
@@ -109,23 +129,56 @@ def run_monitor(args) -> None:
                 sample = sub.try_recv()
                 while sample is not None and not stop.is_set():
                     idle = False
-                    parts = str(sample.key_expr).split("/")
+                    machine = str(sample.key_expr).split("/")[1]
                     if kind == "alive":
-                        show("appeared" if sample.kind == zenoh.SampleKind.PUT else "vanished", parts[1], {})
+                        seen.add(machine)
+                        show("appeared" if sample.kind == zenoh.SampleKind.PUT else "vanished", machine, {})
                     else:
                         data = json.loads(sample.payload.to_string())
                         if kind == "point":
-                            for missed in _missed_points(s, parts[1], last_point.get(parts[1]), data["id"]):
-                                show("point", parts[1], missed)
-                            last_point[parts[1]] = data["id"]
-                        show(parts[-1] if kind == "event" else kind, parts[1], data)
+                            for missed in _missed_points(s, machine, last_point.get(machine), data["id"]):
+                                show("point", machine, missed)
+                            last_point[machine] = data["id"]
+                        now = time.monotonic()
+                        if kind != "state" or args.json or now - last_state.get(machine, 0.0) >= STATE_EVERY_S:
+                            last_state[machine] = now if kind == "state" else last_state.get(machine, 0.0)
+                            show(str(sample.key_expr).split("/")[-1] if kind == "event" else kind, machine, data)
                     sample = sub.try_recv()
+            if not seen and not said_none and not args.json and time.monotonic() - t0 > NO_MACHINE_S:
+                print(f"no machine seen on {where} (is `microcmm daemon` running, and its link up?)", flush=True)
+                said_none = True
             if idle:
                 time.sleep(0.01)
         for _, sub in handlers:
             sub.undeclare()
     sys.stdout.flush()
     return None
+
+
+def _words(kind: str, payload: dict) -> str:
+    """One monitor line in words: the state, a point with its σ, an event."""
+    if kind == "state":
+        return state_words(payload)
+    if kind == "point":
+        sig = np.sqrt(np.diag(np.reshape(payload["cov_mm2"], (3, 3)))) * 1e3
+        at = ", ".join(f"{v:.4f}" for v in payload["point_mm"])
+        return (f"point {payload['id']} {payload['feature']!r} at ({at}) mm, "
+                f"σ ({', '.join(f'{v:.1f}' for v in sig)}) µm")
+    if kind in ("appeared", "vanished"):
+        return f"machine {kind}"
+    if kind == "link":
+        extra = payload.get("why") or payload.get("position", "")
+        return f"link {payload['link']} ({extra})"
+    if kind == "fault":
+        return f"FAULT {payload.get('code')} ({payload.get('name', '')}): {payload.get('text', '')}"
+    if kind == "action":
+        tail = payload.get("error") or ""
+        return f"action {payload['action']} {payload['verb']} {payload['state']}{': ' + tail if tail else ''}"
+    if kind == "move_done":
+        return f"move done (segment {payload['segment_id']}, reason {payload['reason']})"
+    if kind == "probe_event":
+        return f"probe triggered at tick {payload['trigger_tick']}"
+    return f"{kind} {payload}"
 
 
 def _missed_points(session, machine: str, last: int | None, now: int) -> list[dict]:

@@ -25,7 +25,7 @@ from ..link import Link
 from ..machine import Machine
 from ..measure import LocalProber, ProgramError, acceptance, load, measure, report
 from ..measure.remote import DaemonProber
-from ..sequencer import MotionError, Sequencer, all_homed
+from ..sequencer import Sequencer, ensure_homed
 from .output import console
 
 DEMO_PROGRAM = Path(__file__).resolve().parents[1] / "programs" / "demo.toml"
@@ -63,6 +63,7 @@ def register(sub) -> None:
     p.add_argument("--budget", default="prototype", choices=("prototype", "design"),
                    help="error budget of the uncertainty (and, with --sim, of the virtual machine)")
     p.add_argument("--time-scale", type=float, default=DEMO_TIME_SCALE, help="virtual board time per real time")
+    p.add_argument("--home", action="store_true", help="home the machine first if it needs it (with --board)")
     add_common(p)
     p.set_defaults(run=run_accept, render=render_accept)
 
@@ -98,10 +99,7 @@ def run_measure(args) -> dict:
             link = stack.enter_context(Link(args.board))
             seq = Sequencer(link, m, budget=args.budget)
             seq.configure(deadman_ms=args.deadman_ms)
-            if not all_homed(link.fresh("state").flags):
-                if not args.home:
-                    raise MotionError("the machine needs homing (its position is not known): run with --home")
-                seq.home()
+            ensure_homed(seq, args.home)
             prober = LocalProber(seq, stack.enter_context(Journal(args.journal)), program.name)
         else:
             s = stack.enter_context(zenoh.open(zenoh_config(connect=args.connect or ["tcp/127.0.0.1:7447"])))
@@ -132,8 +130,7 @@ def run_accept(args) -> dict:
         link = stack.enter_context(Link(url))
         seq = Sequencer(link, m, budget=args.budget)
         seq.configure(deadman_ms=int(1000 * args.time_scale) if args.sim else 500)
-        if args.sim:
-            seq.home()
+        ensure_homed(seq, args.sim or args.home)  # a virtual board starts unhomed: home it
         with bar:
             out = acceptance.run(program, LocalProber(seq), m.probe.ball_diameter / 2, on_point)
     out.update(budget=args.budget, board="virtual" if args.sim else args.board)

@@ -1,7 +1,8 @@
 """The daemon: the controller link on its own thread, republished on zenoh.
 
 Keys, under ``microcmm/<machine-id>/``:
-- ``alive``: a liveliness token, held while the controller link is up;
+- ``alive``: a liveliness token, held while the controller link is up; ``daemon``: another,
+  held while the daemon runs (a second daemon with the same id is refused);
 - ``info`` (queryable): versions, machine file hash, board identity, payload schema;
 - ``telemetry/state``: state samples, rate-limited, congestion control DROP (a slow
   monitor never stalls the serial path); ``telemetry/laser``: the raw laser batches, when
@@ -9,12 +10,18 @@ Keys, under ``microcmm/<machine-id>/``:
   (loop timing, link counters) beside the host link's counters (frames rejected, lost, resent);
 - ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
 - ``cmd/<verb>`` (queryables): status, where, stop, clear_fault, home, jog, move, probe — each
-  replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": ...}``; move and
-  probe reply ``{"accepted": n}`` at once and report on ``events/action``;
+  replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": text, "code": ...}``
+  (codes: bad_payload with its ``field``, busy, not_homed, unreachable, link_down, timeout,
+  refused); the actions home, jog, move and probe reply ``{"accepted": n}`` once checked (their
+  payload, the position, the reach, nothing else running) and report on ``events/action``. A
+  command is either accepted and runs, or refused and never runs; ``stop`` always wins (it
+  cancels the running action too);
 - ``points`` (every probed point, after it is in the journal) and ``points/history``
   (queryable: the journal's recent points, for late joiners).
-Serial I/O happens only on the link thread; zenoh callbacks put requests on a queue and
-read snapshots. Payloads are JSON, schema ``microcmm/1`` (in ``info``).
+Serial I/O happens only on the link thread; every controller message reaches the link's
+handlers there (state and events flow while an action runs); zenoh callbacks check payloads
+(``schema``), put requests on a queue and read snapshots. The link, the position and the
+action slot are explicit state machines (``states``). Payloads are JSON, schema ``microcmm/1``.
 """
 
 from __future__ import annotations
@@ -22,8 +29,10 @@ from __future__ import annotations
 import json
 import queue
 import re
+import sys
 import threading
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
@@ -31,17 +40,59 @@ import zenoh
 import cmmwire
 
 from .. import __version__, estimate
-from ..errors import MicroCMMError
+from ..errors import MicroCMMError, ReachError
 from ..estimate import geometry_from_readings
 from ..journal import Journal, Point, probed_point
 from ..link import Link, LinkError
-from ..sequencer import MotionError, Sequencer, all_homed
+from ..sequencer import MotionError, Sequencer, all_homed, approach
+from . import schema
+from .schema import SCHEMA, PayloadError
+from .states import ActionSlot, LinkState, PositionState, StateError
 
-SCHEMA = "microcmm/1"
 RECONNECT_S = 0.5
 # after a reconnection the position is trusted again only if the legs the lasers measure agree
 # with the motors' step counts through the kinematics this closely (mm)
 POSITION_CHECK_MM = 0.05
+CLAIM_WAIT_S = 0.5  # for the network's liveliness tokens to reach a new session, before the id check
+REQUEST_WAIT_S = 2.0  # a quick command not taken up by the link thread within this is withdrawn
+ACTIONS = ("home", "jog", "move", "probe")
+MOVING = ("jog", "move", "probe")  # need a known position
+
+
+class MachineIdTaken(MicroCMMError, RuntimeError):
+    """Another daemon on the network serves this machine id."""
+
+
+@dataclass
+class Request:
+    """A quick command (clear_fault, where) for the link thread; withdrawn if not taken in time."""
+
+    verb: str
+    args: dict
+    reply: dict = field(default_factory=dict)
+    done: threading.Event = field(default_factory=threading.Event)
+    _state: str = "pending"  # pending -> running -> done, or pending -> withdrawn
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def take(self) -> bool:
+        """The link thread's claim; False if the asker already withdrew it (it must not run)."""
+        with self._lock:
+            if self._state != "pending":
+                return False
+            self._state = "running"
+            return True
+
+    def withdraw(self) -> bool:
+        """The asker's; False if it already runs (then wait for it)."""
+        with self._lock:
+            if self._state != "pending":
+                return False
+            self._state = "withdrawn"
+            return True
+
+
+def refusal(code: str, text: str, **extra) -> dict:
+    return {"error": text, "code": code, **extra}
 
 
 def machine_key(name: str) -> str:
@@ -52,11 +103,14 @@ def machine_key(name: str) -> str:
     return key
 
 
-def zenoh_config(listen=None, connect=None, config_file=None) -> zenoh.Config:
-    """Safe defaults: peer mode, multicast scouting and gossip off, explicit endpoints only."""
+def zenoh_config(listen=None, connect=None, config_file=None, mode: str | None = None) -> zenoh.Config:
+    """Safe defaults: multicast scouting and gossip off, explicit endpoints only; a session that
+    only connects is a client (through a router it then sees every machine's liveliness and
+    queryables: a peer behind a router does not get other peers' liveliness), one that listens a
+    peer, and a router when asked."""
     cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     if not config_file:
-        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("mode", json.dumps(mode or ("client" if connect and not listen else "peer")))
         cfg.insert_json5("scouting/multicast/enabled", "false")
         cfg.insert_json5("scouting/gossip/enabled", "false")
     if listen:
@@ -71,27 +125,33 @@ class Daemon:
 
     def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0,
                  journal=None, speed_mm_s: float = 3.0, probe_speed_mm_s: float = 1.0, deadman_ms: int = 500,
-                 raw_lasers: bool = False, strategy: str = "coordinated"):
+                 raw_lasers: bool = False, strategy: str = "coordinated", verbose: bool = False):
         self.url, self.machine = url, machine
         self.speeds = {"speed_mm_s": speed_mm_s, "probe_speed_mm_s": probe_speed_mm_s}
         self.deadman_ms = deadman_ms
         self.raw_lasers = raw_lasers
         self.strategy = strategy
+        self.verbose = verbose
         self.id = machine_key(machine_id)
         self.prefix = f"microcmm/{self.id}"
         self.cfg = cfg
         self.state_hz = state_hz
-        self.state_period = 1.0 / state_hz if state_hz > 0 else None
+        self.schemas = schema.schemas_for(machine)
         self.requests: queue.Queue = queue.Queue()
+        self.link_state, self.position, self.slot = LinkState(), PositionState(), ActionSlot()
         self.snapshot = {"link": "down", "state": None, "fault": None, "needs_homing": True, "identity": None,
-                         "position": "unknown"}
-        self.position_lost = True  # until homed, or re-established from the lasers after a reconnection
+                         "position": "needs homing", "action": None}
         self.lock = threading.Lock()
         self.stop = threading.Event()
         self.journal_path = journal
         self.configure = True
-        self.actions = 0
         self.link = None
+        self._tokens, self._last_state = 1.0, time.monotonic()
+
+    def say(self, text: str) -> None:
+        """A line for the operator on the daemon's terminal (stderr: stdout carries the JSON banner)."""
+        if self.verbose:
+            print(f"{time.strftime('%H:%M:%S')} {self.id}: {text}", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------- zenoh side
     def run(self, stop: threading.Event | None = None) -> None:
@@ -100,17 +160,16 @@ class Daemon:
         with zenoh.open(self.cfg) as session:
             self.session = session
             self.token = None
-            self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state",
-                                                       congestion_control=zenoh.CongestionControl.DROP)
-            self.pub_stats = session.declare_publisher(f"{self.prefix}/telemetry/stats",
-                                                       congestion_control=zenoh.CongestionControl.DROP)
-            self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser",
-                                                       congestion_control=zenoh.CongestionControl.DROP)
+            self._claim_id(session)
+            drop = zenoh.CongestionControl.DROP
+            self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state", congestion_control=drop)
+            self.pub_stats = session.declare_publisher(f"{self.prefix}/telemetry/stats", congestion_control=drop)
+            self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser", congestion_control=drop)
             queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info)]
             self.journal = Journal(self.journal_path) if self.journal_path else None
             queryables.append(session.declare_queryable(f"{self.prefix}/points/history", self._on_history))
-            for verb in ("status", "where", "stop", "clear_fault", "home", "jog", "move", "probe"):
-                queryables.append(session.declare_queryable(f"{self.prefix}/cmd/{verb}",
+            for verb in ("status", "where", "stop", "clear_fault", *ACTIONS):
+                queryables.append(session.declare_queryable(schema.command_key(self.id, verb),
                                                             lambda q, v=verb: self._on_command(q, v)))
             worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
             worker.start()
@@ -118,13 +177,23 @@ class Daemon:
             worker.join(timeout=2)
             for q in queryables:
                 q.undeclare()
+            self.claim.undeclare()
             if self.token is not None:
                 self.token.undeclare()
             if self.journal is not None:
                 self.journal.close()
 
+    def _claim_id(self, session) -> None:
+        """Hold ``<prefix>/daemon`` (a liveliness token) for as long as this daemon runs; refuse to
+        start if another daemon on the network holds it: two daemons never merge into one machine."""
+        key = f"{self.prefix}/daemon"
+        time.sleep(CLAIM_WAIT_S)  # let the session learn the tokens already on the network
+        if list(session.liveliness().get(key, timeout=CLAIM_WAIT_S)):
+            raise MachineIdTaken(f"machine id {self.id!r} is already served by another daemon on this network")
+        self.claim = session.liveliness().declare_token(key)
+
     def _publish_event(self, kind: str, payload: dict) -> None:
-        self.session.put(f"{self.prefix}/events/{kind}", json.dumps(payload))
+        self.session.put(schema.event_key(self.id, kind), json.dumps(payload))
 
     def _on_history(self, query) -> None:
         pts = self.journal.points()[-100:] if self.journal else []
@@ -144,101 +213,115 @@ class Daemon:
             "machine_sha256": self.machine.sha256, "board": ident}))
 
     def _on_command(self, query, verb: str) -> None:
-        key = f"{self.prefix}/cmd/{verb}"
+        key = schema.command_key(self.id, verb)
         try:
-            args = json.loads(query.payload.to_string()) if query.payload else {}
-        except ValueError:
-            query.reply(key, json.dumps({"error": "payload is not JSON"}))
-            return
-        if verb == "status":  # answered from the snapshot: always, even while a move runs
+            args = schema.parse(verb, query.payload.to_bytes() if query.payload else None, self.schemas)
+            reply = self._answer(verb, args)
+        except PayloadError as exc:
+            reply = exc.reply()
+        query.reply(key, json.dumps(reply))
+
+    def _answer(self, verb: str, args: dict) -> dict:
+        """The reply to one checked command; decides at once whether it will run."""
+        if verb == "status":  # from the snapshot: always, even while an action runs
             with self.lock:
-                query.reply(key, json.dumps({"ok": dict(self.snapshot)}))
-            return
-        if verb == "stop" and self.link is not None:  # reaches the controller even during a move
-            self.link.urgent.append(("stop", {"flags": 0}))
-            query.reply(key, json.dumps({"ok": "sent"}))
-            return
-        if verb in ("move", "probe"):  # long actions: accepted now, reported as events
-            self.actions += 1
-            self.requests.put((verb, dict(args, action=self.actions), {}, threading.Event()))
-            query.reply(key, json.dumps({"accepted": self.actions}))
-            return
-        done = threading.Event()
-        box = {}
-        self.requests.put((verb, args, box, done))
-        if not done.wait(timeout=2.0):
-            query.reply(key, json.dumps({"error": "controller busy or unreachable"}))
-            return
-        query.reply(key, json.dumps(box))
+                return {"ok": dict(self.snapshot)}
+        link = self.link
+        if not self.link_state.up or link is None:
+            return refusal("link_down", "the controller is not connected")
+        if verb == "stop":  # reaches the controller even during an action, and ends the action
+            cancelled = self.slot.cancel()
+            link.urgent.append(("stop", {"flags": 0}))
+            self.say("stop" + (f" (cancels action {cancelled.n}, {cancelled.verb})" if cancelled else ""))
+            return {"ok": "sent", "cancelled": cancelled.n if cancelled else None}
+        if verb in ACTIONS:
+            return self._accept(verb, args)
+        busy = self.slot.current
+        if busy is not None:
+            return refusal("busy", f"busy: action {busy.n} ({busy.verb}) is running", running=busy.summary())
+        req = Request(verb, args)
+        self.requests.put(req)
+        if not req.done.wait(REQUEST_WAIT_S) and req.withdraw():
+            return refusal("timeout", f"the link did not take {verb} within {REQUEST_WAIT_S:g} s: not sent")
+        req.done.wait()
+        return req.reply
+
+    def _accept(self, verb: str, args: dict) -> dict:
+        """Accept an action (its number) or refuse it; nothing is queued that will not run."""
+        if verb in MOVING and not self.position.known:
+            return refusal("not_homed", f"{verb}: the machine needs homing: its position is "
+                           f"{self.position.words}")
+        try:
+            self._check_reach(verb, args)
+        except ReachError as exc:
+            return refusal("unreachable", f"{verb}: {exc}", violations=exc.violations)
+        try:
+            action = self.slot.take(verb, args)
+        except StateError as exc:
+            busy = self.slot.current
+            return refusal("busy", str(exc), running=busy.summary() if busy else None)
+        with self.lock:
+            self.snapshot["action"] = action.summary()
+        self.requests.put(action)
+        return {"accepted": action.n}
+
+    def _check_reach(self, verb: str, args: dict) -> None:
+        """ReachError for a target the machine cannot reach, before anything is accepted."""
+        if verb == "move":
+            self.machine.inverse(np.array(args["target_mm"]))
+        elif verb == "probe":
+            d = np.array(args["direction"]) / np.linalg.norm(args["direction"])
+            for end in approach(args["point_mm"], d, self.machine.probe.ball_diameter / 2, args["prepos_mm"],
+                                args["overtravel_mm"]):
+                self.machine.inverse(end)
 
     # -------------------------------------------------------------- link side
     def _link_loop(self, stop: threading.Event) -> None:
         while not stop.is_set():
             try:
                 with Link(self.url, timeout=2.0) as link:
-                    self.link = link
                     self._link_up(link)
                     self._serve(link, stop)
             except LinkError as exc:
-                self.link = None
                 self._link_down(str(exc))
                 stop.wait(RECONNECT_S)
             except Exception as exc:  # noqa: BLE001 - the link thread must outlive any one bug: report, reconnect
-                self.link = None
                 self._link_down(f"internal error: {type(exc).__name__}: {exc}")
                 stop.wait(RECONNECT_S)
         self._link_down("daemon stopping")
 
-    def _action(self, link: Link, verb: str, args: dict) -> None:
-        """A move or a probe on the link thread; progress and result as events/action."""
-        n = args.pop("action")
-        self._publish_event("action", {"action": n, "verb": verb, "state": "started"})
-        with self.lock:
-            unknown = self.snapshot["needs_homing"]
-        if unknown:  # a move or a point from a position nobody knows would be a guess
-            self._publish_event("action", {"action": n, "verb": verb, "state": "failed",
-                                           "error": "the machine needs homing: its position is not known"})
-            return
-        try:
-            seq = self._sequencer(link, args.pop("strategy", None))
-            if verb == "move":
-                r = seq.move_to(args["target_mm"], tol=float(args.get("tol_mm", 0.005)))
-                result = {"reached_mm": r.P.tolist(), "sigma_mm": np.sqrt(np.diag(r.cov)).tolist(),
-                          "error_mm": r.error_mm, "strategy": r.strategy, "corrections": r.corrections}
-            else:
-                r = seq.probe(args["point_mm"], args["direction"], float(args.get("prepos_mm", 3.0)),
-                              float(args.get("overtravel_mm", 2.0)))
-                result = {"hit": r.hit}
-                if r.hit:
-                    p = probed_point(r, seq.estimator, self.machine.sha256, str(args.get("program", "")),
-                                     str(args.get("feature", "")))
-                    if self.journal is not None:
-                        self.journal.record(p)  # in the journal before anyone is told
-                    result.update(self._point_json(p))
-                    self.session.put(f"{self.prefix}/points", json.dumps(result))
-            self._publish_event("action", {"action": n, "verb": verb, "state": "done", "result": result})
-        except (MotionError, MicroCMMError, KeyError, TypeError, ValueError) as exc:
-            self._publish_event("action", {"action": n, "verb": verb, "state": "failed", "error": str(exc)})
-
-    def _sequencer(self, link: Link, strategy: str | None = None) -> Sequencer:
-        return Sequencer(link, self.machine, strategy=strategy or self.strategy, **self.speeds)
+    def _sequencer(self, link: Link, strategy: str | None = None, abort=None, **speeds) -> Sequencer:
+        return Sequencer(link, self.machine, strategy=strategy or self.strategy, abort=abort,
+                         **{**self.speeds, **speeds})
 
     def _link_up(self, link: Link) -> None:
         ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}
+        for name in ("state", "stats", "laser_batch", "fault", "move_done", "probe_event"):
+            link.on(name, getattr(self, f"_on_{name}"))
         if self.configure:  # limits, speeds, dead-man from the machine file; state a little above our rate
             period_ms = max(1, int(1000 / (1.25 * self.state_hz))) if self.state_hz > 0 else 0
-            try:
-                self._sequencer(link).configure(deadman_ms=self.deadman_ms, state_period_ms=period_ms)
-            except MotionError as exc:  # e.g. a controller whose travel does not match the file: say so, go on
-                self._publish_event("fault", {"code": 0, "text": f"configuration from the machine file refused: {exc}"})
-        position, detail = self._restore_position(link)
-        self.position_lost = position != "re-established"
-        with self.lock:
-            self.snapshot.update(link="up", identity=ident, needs_homing=self.position_lost, position=position)
+            seq = self._sequencer(link)
+            if not seq.configured(ident["config_crc"], deadman_ms=self.deadman_ms, state_period_ms=period_ms):
+                try:
+                    seq.configure(deadman_ms=self.deadman_ms, state_period_ms=period_ms)
+                except MotionError as exc:  # e.g. a controller whose travel does not match the file: say so
+                    self._publish_event("fault", {"code": 0, "text": f"configuration from the machine file "
+                                                                      f"refused: {exc}"})
+        verdict, detail = self._restore_position(link)
+        self.position.connected(verdict)
+        self.link = link
+        self.link_state.connected()
+        self._update(link="up", identity=ident)
         if self.token is None:
             self.token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
-        self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": self.position_lost,
-                                     "position": position, **detail})
+        self.say(f"link up ({ident['board']} {ident['build']}), position {self.position.words}")
+        self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": not self.position.known,
+                                     "position": self.position.words, **detail})
+
+    def _update(self, **fields) -> None:
+        """The snapshot from the state machines and ``fields``, under the lock."""
+        with self.lock:
+            self.snapshot.update(fields, position=self.position.words, needs_homing=not self.position.known)
 
     def _restore_position(self, link: Link) -> tuple[str, dict]:
         """What the position is worth after a (re)connection, never guessed: "needs homing" when the
@@ -249,84 +332,195 @@ class Daemon:
             return "needs homing", {}
         seq = self._sequencer(link)
         z, r = seq.read()
-        zz, l, _ = geometry_from_readings(self.machine, z, r)
-        gap = float(np.max(np.abs(l - self.machine.forward(zz, check=False)[1])))
+        zz, legs, _ = geometry_from_readings(self.machine, z, r)
+        gap = float(np.max(np.abs(legs - self.machine.forward(zz, check=False)[1])))
         if not gap <= POSITION_CHECK_MM:
             return "lost", {"leg_gap_mm": gap}
         P, _ = estimate.tip(self.machine, z, r, seq.estimator, seq.budget, with_covariance=False)
         return "re-established", {"leg_gap_mm": gap, "tip_mm": P.tolist()}
 
     def _link_down(self, why: str) -> None:
-        with self.lock:
-            was = self.snapshot["link"]
-            self.snapshot.update(link="down")
+        self.link = None
+        was = self.link_state.up
+        self.link_state.disconnected()
+        self.position.disconnected()
+        self._fail_pending(f"link down: {why}")
+        self._update(link="down")
         if self.token is not None:
             self.token.undeclare()
             self.token = None
-        if was == "up":
+        if was:
+            self.say(f"link down: {why}")
             self._publish_event("link", {"link": "down", "why": why})
 
-    def _serve(self, link: Link, stop: threading.Event) -> None:
-        tokens, last = 1.0, time.monotonic()  # a token bucket: state_hz on average, bursts of serial reads pass
-        while not stop.is_set():
-            link.poll(0.0003)  # 0.3 ms: keeps up with a 1 kHz state stream at a few % of a core
-            for msg in link.drain():
-                if msg.name == "state":
-                    homed = all_homed(msg.flags)
-                    state = dict(msg.fields, homed=homed)
-                    with self.lock:
-                        self.snapshot["state"] = state
-                        self.snapshot["needs_homing"] = not homed or self.position_lost
-                    now = time.monotonic()
-                    tokens, last = min(tokens + (now - last) * self.state_hz, 8.0), now
-                    if self.state_period and tokens >= 1.0:
-                        tokens -= 1.0
-                        self.pub_state.put(json.dumps(state))
-                elif msg.name == "stats":  # the controller's loop and link figures with the host's link counters
-                    self.pub_stats.put(json.dumps({"controller": msg.fields, "host": link.proto.all_stats()}))
-                elif msg.name == "laser_batch" and self.raw_lasers:  # raw 14-bit codes, frames of (a, b, c)
-                    self.pub_laser.put(json.dumps(msg.fields))
-                elif msg.name in ("fault", "move_done", "probe_event"):
-                    if msg.name == "fault":
-                        with self.lock:
-                            self.snapshot["fault"] = msg.fields
-                    self._publish_event(msg.name, msg.fields)
-            self._do_requests(link)
-
-    def _do_requests(self, link: Link) -> None:
+    def _fail_pending(self, why: str) -> None:
+        """Every queued request and action ends now, reported: none runs on a later link."""
         while True:
             try:
-                verb, args, box, done = self.requests.get_nowait()
+                item = self.requests.get_nowait()
             except queue.Empty:
                 return
-            if verb in ("move", "probe"):
-                self._action(link, verb, args)
-                continue
-            try:
-                if verb == "where":  # the tip as the machine measures it now (mm, mm²)
-                    P, cov = self._sequencer(link).where()
-                    box.update({"ok": {"tip_mm": P.tolist(), "cov_mm2": cov.tolist()}})
-                    done.set()
-                    continue
-                code = link.command(verb, **self._fields(verb, args))
-                box.update({"ok": cmmwire.ERRORS[code]} if code == 0 else {"error": cmmwire.ERRORS.get(code, code)})
-                if verb == "home" and code == 0:  # homing sets the zero again: the flags say when it is done
-                    self.position_lost = False
-                    with self.lock:
-                        self.snapshot["position"] = "homed"
-                if verb == "clear_fault" and code == 0:
-                    with self.lock:
-                        self.snapshot["fault"] = None
-            except (MicroCMMError, TypeError, ValueError, KeyError) as exc:
-                box.update({"error": str(exc)})
-            done.set()
+            if isinstance(item, Request):
+                if item.take():
+                    item.reply.update(refusal("link_down", why))
+                    item.done.set()
+            else:
+                self.slot.release(item)
+                self._report(item, "failed", error=why)
 
-    @staticmethod
-    def _fields(verb: str, args: dict) -> dict:
-        """Wire fields for a verb from the JSON arguments (steps/s, ms); unknown arguments refused."""
-        spec = {"stop": {"flags": 0}, "clear_fault": {"code": 0}, "home": {"axes": 7, "speed": 20000},
-                "jog": {"speed": [0, 0, 0], "duration_ms": 200}}[verb]
-        unknown = set(args) - set(spec)
-        if unknown:
-            raise ValueError(f"{verb}: unknown argument(s) {', '.join(sorted(unknown))}")
-        return dict(spec, **args)
+    # ---------------------------------------------------- controller messages
+    def _on_state(self, msg) -> None:
+        homed = all_homed(msg.flags)
+        if not homed and self.position.known:  # the controller lost its zero: our position is a guess now
+            self.position.unhomed()
+        state = dict(msg.fields, homed=homed)
+        fault = None
+        if msg.flags & cmmwire.table.STATE_FAULT:
+            fault = self.snapshot["fault"] or {"code": None, "text": "a fault is latched (from before this "
+                                                                      "connection): clear_fault clears it"}
+        self._update(state=state, fault=fault)
+        now = time.monotonic()  # a token bucket: state_hz on average, bursts of serial reads pass
+        self._tokens, self._last_state = min(self._tokens + (now - self._last_state) * self.state_hz, 8.0), now
+        if self.state_hz > 0 and self._tokens >= 1.0:
+            self._tokens -= 1.0
+            state["tip_mm"] = self._open_loop_tip(msg.steps) if self.position.known else None
+            self.pub_state.put(json.dumps(state))
+
+    def _open_loop_tip(self, steps) -> list[float] | None:
+        """The tip (mm) from the step counts alone (the machine file's kinematics): what a screen
+        shows while moving; points come from the lasers."""
+        z = self.machine.motor.home + np.asarray(steps) * self.machine.motor.microstep
+        P, _ = self.machine.forward(z, check=False)
+        return [round(float(v), 6) for v in P]
+
+    def _on_stats(self, msg) -> None:  # the controller's loop and link figures with the host's link counters
+        self.pub_stats.put(json.dumps({"controller": msg.fields, "host": self.link_host_stats()}))
+
+    def link_host_stats(self) -> dict:
+        link = self.link
+        return link.proto.all_stats() if link is not None else {}
+
+    def _on_laser_batch(self, msg) -> None:  # raw 14-bit codes, frames of (a, b, c)
+        if self.raw_lasers:
+            self.pub_laser.put(json.dumps(msg.fields))
+
+    def _on_fault(self, msg) -> None:
+        fault = {**msg.fields, "name": cmmwire.FAULTS.get(msg.code, "unknown")}
+        self._update(fault=fault)
+        self.say(f"fault {msg.code} ({fault['name']}): {msg.text}")
+        self._publish_event("fault", fault)
+
+    def _on_move_done(self, msg) -> None:
+        self._publish_event("move_done", msg.fields)
+
+    def _on_probe_event(self, msg) -> None:
+        self._publish_event("probe_event", msg.fields)
+
+    # --------------------------------------------------------------- the work
+    def _serve(self, link: Link, stop: threading.Event) -> None:
+        while not stop.is_set():
+            link.poll(0.0003)  # 0.3 ms: keeps up with a 1 kHz state stream at a few % of a core
+            link.drain()  # the handlers saw everything; between actions nothing waits for the inbox
+            while True:
+                try:
+                    item = self.requests.get_nowait()
+                except queue.Empty:
+                    break
+                if isinstance(item, Request):
+                    self._quick(link, item)
+                else:
+                    self._run_action(link, item)
+
+    def _quick(self, link: Link, req: Request) -> None:
+        if not req.take():
+            return  # withdrawn by its asker: it was reported as not sent
+        try:
+            if req.verb == "where":  # the tip as the machine measures it now (mm, mm²)
+                P, cov = self._sequencer(link).where()
+                req.reply.update({"ok": {"tip_mm": P.tolist(), "cov_mm2": cov.tolist()}})
+            else:
+                code = link.command("clear_fault", code=req.args["code"])
+                if code == 0:
+                    self._update(fault=None)
+                    req.reply.update({"ok": "ok"})
+                else:
+                    req.reply.update(refusal("refused", cmmwire.ERRORS.get(code, str(code)), result=code))
+        except MicroCMMError as exc:
+            req.reply.update(refusal("refused", str(exc)))
+            if isinstance(exc, LinkError):
+                raise
+        finally:
+            req.done.set()
+
+    def _report(self, action, state: str, **extra) -> None:
+        self._publish_event("action", {"action": action.n, "verb": action.verb, "state": state, **extra})
+
+    def _run_action(self, link: Link, action) -> None:
+        """One action on the link thread; progress and result as events/action. The slot is free
+        before the final report goes out (a client that got it may ask for the next action at once).
+        A lost link ends the action (reported) and goes on up to the reconnection."""
+        self._report(action, "started")
+        lost = None
+        try:
+            if action.cancelled.is_set():
+                raise MotionError("stopped by the operator before it started")
+            outcome = {"state": "done", "result": getattr(self, f"_do_{action.verb}")(link, action)}
+        except MicroCMMError as exc:
+            outcome = {"state": "failed", "error": str(exc)}
+            lost = exc if isinstance(exc, LinkError) else None
+        self.slot.release(action)
+        self._update(action=None)
+        self._report(action, **outcome)
+        if lost is not None:
+            raise lost
+
+    def _do_home(self, link: Link, action) -> dict:
+        self.position.home_started()
+        self._update()
+        self.say("homing")
+        try:
+            self._sequencer(link, abort=action.cancelled).home()
+        except MicroCMMError:
+            self.position.home_failed()
+            self._update()
+            raise
+        if not all_homed(link.fresh("state").flags):
+            self.position.home_failed()
+            self._update()
+            raise MotionError("homing ended but the controller does not report every axis homed")
+        self.position.home_done()
+        self._update()
+        self.say("homed")
+        return {"position": self.position.words}
+
+    def _do_jog(self, link: Link, action) -> dict:
+        a = action.args
+        steps_s = [int(round(v / self.machine.motor.microstep)) for v in a["speed_mm_s"]]
+        code = link.command("jog", speed=steps_s, duration_ms=a["duration_ms"])
+        if code:
+            raise MotionError(f"jog refused: {cmmwire.ERRORS.get(code, code)}")
+        seq = self._sequencer(link, abort=action.cancelled)
+        seq._ended(link.wait_for("move_done", timeout=a["duration_ms"] / 1e3 + 2.0), "jog")
+        return {"steps": list(link.fresh("state").steps)}
+
+    def _do_move(self, link: Link, action) -> dict:
+        a = action.args
+        speeds = {"speed_mm_s": a["speed_mm_s"]} if "speed_mm_s" in a else {}
+        seq = self._sequencer(link, a.get("strategy"), abort=action.cancelled, **speeds)
+        r = seq.move_to(a["target_mm"], tol=a["tol_mm"])
+        return {"reached_mm": r.P.tolist(), "sigma_mm": np.sqrt(np.diag(r.cov)).tolist(),
+                "error_mm": r.error_mm, "strategy": r.strategy, "corrections": r.corrections}
+
+    def _do_probe(self, link: Link, action) -> dict:
+        a = action.args
+        speeds = {"probe_speed_mm_s": a["speed_mm_s"]} if "speed_mm_s" in a else {}
+        seq = self._sequencer(link, a.get("strategy"), abort=action.cancelled, **speeds)
+        r = seq.probe(a["point_mm"], a["direction"], a["prepos_mm"], a["overtravel_mm"])
+        result = {"hit": r.hit}
+        if r.hit:
+            p = probed_point(r, seq.estimator, self.machine.sha256, a["program"], a["feature"])
+            if self.journal is not None:
+                self.journal.record(p)  # in the journal before anyone is told
+            result.update(self._point_json(p))
+            self.session.put(f"{self.prefix}/points", json.dumps(result))
+        return result

@@ -15,6 +15,7 @@ from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.virtual import free_port
 from microcmm.daemon import zenoh_config
+from microcmm.daemon.client import DaemonClient
 from microcmm.daemon.service import machine_key
 
 
@@ -29,17 +30,23 @@ def rig(tmp_journal):
     sphere = {"kind": "sphere", "centre": [14.4187, -217.7315, -30.0], "radius": 10.0}
     cfg = sim_config(Machine.load(), workpieces=[sphere], laser_noise=0.005, time_scale=5.0)
     with VirtualBoard(cfg) as board:
-        d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab 1",
-                              "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(tmp_journal), "--raw-lasers"],
-                             stdout=subprocess.PIPE, text=True)
+        d = spawn_daemon(board.url, port, tmp_journal, "lab 1", "--raw-lasers")
         try:
-            assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
             with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 wait_alive(s, True)
                 yield board, d, s, port
         finally:
             if d.poll() is None:
                 d.kill()
+
+
+def spawn_daemon(url, port, journal, machine_id="lab-1", *extra):
+    """``microcmm daemon`` for the board at ``url``, listening on ``port``, once it printed its banner."""
+    d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", url, "--id", machine_id,
+                          "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(journal), *extra],
+                         stdout=subprocess.PIPE, text=True)
+    assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
+    return d
 
 
 def wait_alive(s, alive: bool, timeout=15.0):
@@ -54,14 +61,11 @@ def wait_alive(s, alive: bool, timeout=15.0):
 
 def home(s, timeout=60.0):
     """Home through the daemon and wait until it says the position is known."""
-    assert ask(s, "microcmm/lab-1/cmd/home", {}) == {"ok": "ok"}
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        st = ask(s, "microcmm/lab-1/cmd/status")["ok"]
-        if not st["needs_homing"] and st["state"]["queue"] == 0:
-            return st
-        time.sleep(0.1)
-    raise AssertionError("homing did not finish")
+    with DaemonClient(s, "lab-1") as c:
+        assert c.home() == {"position": "homed"}
+        st = c.status()
+    assert not st["needs_homing"] and st["position"] == "homed", st
+    return st
 
 
 def ask(s, key, payload=None):
@@ -85,7 +89,8 @@ def test_status_info_and_commands(rig):
     info = ask(s, "microcmm/lab-1/info")
     assert info["schema"] == "microcmm/1" and info["machine_sha256"] == Machine.load().sha256
     assert ask(s, "microcmm/lab-1/cmd/clear_fault", {}) == {"ok": "ok"}
-    assert "unknown argument" in ask(s, "microcmm/lab-1/cmd/home", {"bogus": 1})["error"]
+    r = ask(s, "microcmm/lab-1/cmd/home", {"bogus": 1})
+    assert r["code"] == "bad_payload" and r["field"] == "bogus" and "unknown field" in r["error"], r
     replies = list(s.get("microcmm/lab-1/cmd/stop", payload="{not json", timeout=3))
     assert "not JSON" in json.loads(replies[0].ok.payload.to_string())["error"]
     assert list(s.get("microcmm/lab-2/cmd/status", timeout=1)) == []  # an absent machine: no reply at once
@@ -120,12 +125,17 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
         smp.payload.to_string()))),
             s.declare_subscriber("microcmm/lab-1/points", lambda smp: points.append(json.loads(
                 smp.payload.to_string())))]
-    n0 = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0]})["accepted"]
+    refused = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0]})
+    assert refused["code"] == "not_homed" and "needs homing" in refused["error"], refused  # never a guess
     home(s)
-    n1 = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0], "tol_mm": 0.05})["accepted"]
+    with DaemonClient(s, "lab-1") as c:
+        moved = c.move([44.4187, -217.7315, -5.0], tol_mm=0.05)
+    assert moved["error_mm"] < 0.05, moved
     n2 = ask(s, "microcmm/lab-1/cmd/probe", {"point_mm": [14.4187, -217.7315, -20.0], "direction": [0, 0, -1],
                                              "prepos_mm": 4.0, "feature": "sphere"})["accepted"]
-    assert ask(s, "microcmm/lab-1/cmd/status")["ok"]["link"] == "up"  # status answers during the move
+    assert ask(s, "microcmm/lab-1/cmd/status")["ok"]["link"] == "up"  # status answers during the probe
+    busy = ask(s, "microcmm/lab-1/cmd/move", {"target_mm": [44.4187, -217.7315, -5.0]})
+    assert busy["code"] == "busy" and busy["running"]["action"] == n2, busy  # refused, never queued
     def finished():  # the probe reported, and its point arrived (zenoh runs each subscriber's callbacks on
         # its own thread, so the point, published first, may be handed over after the report)
         ends = [e for e in events if e["action"] == n2 and e["state"] != "started"]
@@ -137,9 +147,7 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
     for sub in subs:
         sub.undeclare()
     done = {e["action"]: e for e in events if e["state"] != "started"}
-    assert done[n0]["state"] == "failed" and "needs homing" in done[n0]["error"]  # never from a guessed position
-    assert done[n1]["state"] == "done" and done[n1]["result"]["error_mm"] < 0.05
-    assert done[n2]["state"] == "done" and done[n2]["result"]["hit"]
+    assert done[n2]["state"] == "done" and done[n2]["result"]["hit"], done[n2]
     assert points and abs(points[0]["point_mm"][2] + 20.0) < 0.05
     history = ask(s, "microcmm/lab-1/points/history")
     assert history[-1]["id"] == points[0]["id"]  # the published point is the journaled one

@@ -23,8 +23,9 @@ from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.relay import FaultyRelay
 from microcmm.board.virtual import free_port
 from microcmm.daemon import zenoh_config
+from microcmm.daemon.client import DaemonError
 from microcmm.journal import Journal
-from microcmm.measure.remote import DaemonProber, RemoteError
+from microcmm.measure.remote import DaemonProber
 from tests.host.daemon.test_daemon import wait_alive
 
 CENTRE, RADIUS = np.array([-10.0, -217.7315, -30.0]), 10.0  # off the column the tip rises through from home
@@ -125,7 +126,7 @@ def test_sigkill_mid_program_loses_no_acknowledged_point(rig):
             for p, d in sphere_targets(6)[:2]:
                 acknowledged.append(prober.probe(p, d, 2.0, 1.5, "sphere"))
             prober.move(CENTRE + [0, 0, 40.0], 0.5)  # a long move up: the daemon dies in it
-        except RemoteError as exc:
+        except DaemonError as exc:
             errors.append(exc)
 
     t = threading.Thread(target=program, daemon=True)
@@ -146,7 +147,7 @@ def test_sigkill_mid_program_loses_no_acknowledged_point(rig):
     time.sleep(0.5)
     steps[2] = rig.board.truth()["steps"]
     assert steps[1] == steps[2]  # standing still
-    prober.timeout = 0.1
+    prober.client.action_timeout = 0.1  # its report will never come: the daemon is dead
     t.join(timeout=70)
     prober.close()
     done = [m for m in acknowledged if m.hit]

@@ -75,7 +75,7 @@ def test_a_watcher_watches_but_cannot_command(daemon):
 
 def test_an_operator_commands(daemon):
     n, status, stop, _ = observe(daemon, "operator", "op-pw")
-    assert n >= 10 and status == [True] and stop == [{"ok": "sent"}]
+    assert n >= 10 and status == [True] and stop == [{"ok": "sent", "cancelled": None}]
 
 
 @pytest.mark.parametrize(("user", "password"), [(None, None), ("watcher", "wrong-pw")])

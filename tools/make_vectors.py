@@ -1,5 +1,7 @@
 #!/usr/bin/env python3
-"""Write the protocol's golden vectors: one or more sample frames for every message.
+"""Write the protocol's golden vectors: one or more sample frames for every message (one of them
+the largest payload, one whose stuffing needs the 0x03 escape), and frames that a decoder must
+refuse, each with the counter that refuses it.
 
     .venv/bin/python tools/make_vectors.py   # rewrites protocol/vectors.json
 
@@ -10,9 +12,13 @@ the tests check both implementations, CPython and MicroPython, against the file.
 from __future__ import annotations
 
 import json
+import struct
+from binascii import crc32
 from pathlib import Path
 
 import cmmwire
+from cmmwire.framing import HEADER, MAX_PAYLOAD, whiten
+from cmmwire.stuffing import stuff
 
 SAMPLES = [
     ("identify", 0, {"session": 0xBEEF, "version": 1, "table_hash": cmmwire.TABLE_HASH}),
@@ -56,15 +62,55 @@ SAMPLES = [
 ]
 
 
+# the largest payload: a fault whose text fills the frame
+LONGEST = ("fault", 106, {"event_seq": 7, "code": 9, "tick": 5, "detail": 0, "text": "x" * (MAX_PAYLOAD - 12)})
+
+
+def escaped() -> tuple:
+    """A heartbeat whose whitened body holds 0x03 and 0x00: its stuffing uses both escapes."""
+    for seq in range(1, 65536):
+        body = struct.pack(HEADER, cmmwire.PROTOCOL_VERSION, 0x04, seq) + struct.pack("<HII", 3, 0, 0x0EC0FFEE)
+        white = whiten(body + struct.pack("<I", crc32(body)))
+        if 3 in white and 0 in white:
+            return "heartbeat_reply", seq, {"nonce": 3, "tick": 0, "boot": 0x0EC0FFEE}
+    raise SystemExit("no escaped sample found")
+
+
+def raw_frame(body: bytes) -> bytes:
+    """A frame from a body (header + payload) as the encoder would frame it, right or wrong."""
+    return b"\x00" + stuff(whiten(body + struct.pack("<I", crc32(body)))) + b"\x00"
+
+
+def refusals() -> list[dict]:
+    """Frames every decoder must refuse, each with the reject counter it lands in."""
+    good = cmmwire.encode("heartbeat", 0, {"nonce": 9})
+    hb = struct.pack(HEADER, cmmwire.PROTOCOL_VERSION, 0x03, 0) + struct.pack("<H", 9)
+    literal = 2  # a literal byte of the first block (the good frame is one block)
+    flipped = bytes([good[literal] ^ 0x40 if good[literal] ^ 0x40 not in (0, 3) else good[literal] ^ 0x20])
+    out = [
+        ("bad_stuffing", good[:literal] + b"\x03" + good[literal + 1:], "a 0x03 literal"),
+        ("bad_stuffing", good[:1] + b"\xff" + good[2:], "the reserved code 0xFF"),
+        ("bad_crc", good[:literal] + flipped + good[literal + 1:], "one bit of the body changed"),
+        ("short", b"\x00" + stuff(b"\x01\x03\x00") + b"\x00", "fewer bytes than header and CRC"),
+        ("oversize", b"\x00" + b"\x01" * 300 + b"\x00", "longer than the longest stuffed frame"),
+        ("bad_version", raw_frame(struct.pack(HEADER, cmmwire.PROTOCOL_VERSION + 1, 0x03, 0) + b"\x09\x00"),
+         "another protocol version"),
+        ("unknown_id", raw_frame(struct.pack(HEADER, cmmwire.PROTOCOL_VERSION, 0x7F, 0)), "an id not in the table"),
+        ("bad_payload", raw_frame(hb + b"\x00"), "one byte more than the fields"),
+    ]
+    return [{"reject": why, "what": what, "frame": frame.hex()} for why, frame, what in out]
+
+
 def main() -> None:
     vectors = []
-    for name, seq, fields in SAMPLES:
+    for name, seq, fields in [*SAMPLES, LONGEST, escaped()]:
         frame = cmmwire.encode(name, seq, fields)
         vectors.append({"name": name, "seq": seq, "fields": fields, "frame": frame.hex()})
     missing = {m[1] for m in cmmwire.MESSAGES} - {v["name"] for v in vectors}
     if missing:
         raise SystemExit(f"no vector for {sorted(missing)}")
-    doc = {"protocol_version": cmmwire.PROTOCOL_VERSION, "table_hash": cmmwire.TABLE_HASH, "vectors": vectors}
+    doc = {"protocol_version": cmmwire.PROTOCOL_VERSION, "table_hash": cmmwire.TABLE_HASH, "vectors": vectors,
+           "refused": refusals()}
     path = Path(__file__).resolve().parent.parent / "protocol" / "vectors.json"
     path.write_text(json.dumps(doc, indent=1) + "\n")
     print(f"wrote {len(vectors)} vectors to {path}")

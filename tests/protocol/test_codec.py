@@ -52,6 +52,18 @@ def test_golden_vectors_cpython():
         assert (msg.name, msg.seq, msg.fields) == (v["name"], v["seq"], v["fields"])
 
 
+def test_refused_vectors_are_refused_and_counted():
+    doc = json.loads(VECTORS.read_text())
+    assert {r["reject"] for r in doc["refused"]} >= {"bad_stuffing", "bad_crc", "short", "oversize", "bad_version",
+                                                    "unknown_id", "bad_payload"}
+    for r in doc["refused"]:
+        dec = cmmwire.Decoder()
+        assert dec.feed(bytes.fromhex(r["frame"])) == [] and dec.stats[r["reject"]] == 1, r["what"]
+    longest = max(len(v["frame"]) // 2 for v in doc["vectors"])
+    assert longest - 2 <= cmmwire.framing.MAX_STUFFED and any(  # the largest payload is among the vectors
+        len(cmmwire.BY_NAME[v["name"]].encode(v["fields"])) == cmmwire.framing.MAX_PAYLOAD for v in doc["vectors"])
+
+
 def test_golden_vectors_and_unit_checks_under_micropython(micropython):
     r = subprocess.run([micropython, str(MP_DIR / "unit.py"), str(PROTOCOL_DIR), str(VECTORS)],
                        capture_output=True, text=True, timeout=60)

@@ -39,6 +39,12 @@ def test_every_vector_decodes_from_the_spec_alone():
         assert set(fields) == set(want) and all(approx_equal(fields[k], want[k]) for k in want), (name, fields)
 
 
+def test_the_spec_decoder_refuses_what_the_spec_forbids():
+    table, version, _ = SPEC
+    for r in json.loads(VECTORS.read_text())["refused"]:
+        assert decode_stream(bytes.fromhex(r["frame"]), table, version) == [], r["what"]
+
+
 def test_a_live_boards_stream_decodes_byte_exact(tmp_path):
     from microcmm.board import VirtualBoard, sim_config
     from microcmm.link import Link

@@ -30,6 +30,10 @@ for v in doc["vectors"]:
           and msgs[0].fields == v["fields"], "decode " + v["name"])
     check(3 not in frame[1:-1] and 0 not in frame[1:-1], "no 0x00 or 0x03 in " + v["name"])
 
+for r in doc["refused"]:
+    dec = cmmwire.Decoder()
+    check(dec.feed(bytes.fromhex(r["frame"])) == [] and dec.stats[r["reject"]] == 1, "refuse " + r["what"])
+
 # stuffing round trips with the special bytes everywhere
 seed = 12345
 for n in range(0, 300, 7):

@@ -31,6 +31,8 @@ from cmmwire.table import (
     FAULT_DEADMAN,
     FAULT_ESTOP,
     FAULT_HOME,
+    FAULT_INTERNAL,
+    FAULT_LASER,
     FAULT_LIMIT,
     FAULT_PROBE,
     OK,
@@ -50,7 +52,9 @@ from .motion import Limits, MotionQueue, Segment
 
 LOOP_US = 1000
 GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
+WATCHDOG_MS = 2000  # a loop stopped this long is restarted (real time); ticks are 1 ms
 HOME_SLACK_US = 30000000  # the back-off and the slow second approach (about 5 s at any speed), and margin
+LASER_ERROR_CODE = 16370  # and above: the ILD 13xx's error codes (no target, out of range)
 PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
 
 
@@ -339,6 +343,15 @@ class Controller:
         self.stop_all(DONE_FAULT)
         self.latch(FAULT_HOME, axis, text)
 
+    def crash(self, exc):
+        """The loop died of ``exc``: motors held, FAULT_INTERNAL sent as far as the line takes it;
+        the watchdog (or the launcher) then restarts the controller, which the host sees."""
+        self.board.hold()
+        self.latch(FAULT_INTERNAL, 0, ("internal error: %r" % (exc,))[:200])
+        out = self.link.data_to_send()
+        if out:
+            self.board.serial_write(out)
+
     def on_trigger(self, now, trig):
         tick, steps, frame = trig
         now = self.board.ticks_us()  # the instant the loop takes it over from the IRQ's latch
@@ -356,6 +369,12 @@ class Controller:
     def collect_lasers(self, now):
         for frame in self.board.laser_frames():
             index, tick, raw = frame
+            seg = self.motion.current
+            if seg is not None and seg.flags & SEGMENT_PROBE and max(raw) >= LASER_ERROR_CODE:
+                # a probed point needs the three lengths at its trigger: a lost target ends the move
+                self.stop_all(DONE_FAULT)
+                self.latch(FAULT_LASER, index, "laser %s reports an error code during a probing move"
+                           % "abc"[[v >= LASER_ERROR_CODE for v in raw].index(True)])
             self.recent.append(frame)
             if len(self.recent) > 4 * PROBE_WINDOW:
                 self.recent.pop(0)
@@ -439,6 +458,7 @@ class Controller:
         gc.threshold(-1)
         gc.collect()
         self.gc_base = gc.mem_alloc()  # what is live: collect again once GC_BYTES more were allocated
+        board.watchdog_start(WATCHDOG_MS)
         next_tick = board.ticks_us()
         while self.running:
             now = board.ticks_us()
@@ -459,4 +479,5 @@ class Controller:
                 g = time.ticks_diff(time.ticks_us(), g0)
                 if g > s["gc_max"]:
                     s["gc_max"] = g
+            board.watchdog_feed()
             board.sleep_until(next_tick)

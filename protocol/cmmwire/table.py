@@ -182,8 +182,8 @@ FAULT_DEADMAN = 1
 FAULT_ESTOP = 2
 FAULT_LIMIT = 3
 FAULT_PROBE = 4
-FAULT_OVERTRAVEL = 5
-FAULT_UNDERRUN = 6
+# 5 and 6 (probe overtravel, queue underrun) are retired: the trigger stops the motors within a
+# tick, far inside the overtravel, and a late timed segment is refused (E_PAST), not a fault
 FAULT_LASER = 7
 FAULT_HOME = 8
 FAULT_INTERNAL = 9
@@ -192,8 +192,6 @@ FAULTS = {
     FAULT_ESTOP: "e-stop",
     FAULT_LIMIT: "soft limit",
     FAULT_PROBE: "probe trigger outside an armed move",
-    FAULT_OVERTRAVEL: "probe overtravel",
-    FAULT_UNDERRUN: "motion queue underrun",
     FAULT_LASER: "laser error",
     FAULT_HOME: "home sensor not found",
     FAULT_INTERNAL: "internal error",

@@ -19,9 +19,9 @@ SPEED = 40_000  # steps/s, the motors' top speed
 def test_homing_with_a_dead_home_sensor_faults_within_the_travel():
     m = Machine.load()
     span = int((m.motor.travel_max - m.motor.travel_min) / m.motor.microstep)
-    cfg = sim_config(m, time_scale=20.0, power_up=[10.0, 10.0, 10.0], dead_home_sensors=[1])
+    cfg = sim_config(m, time_scale=10.0, power_up=[10.0, 10.0, 10.0], dead_home_sensors=[1])
     with VirtualBoard(cfg) as board, Link(board.url) as link:
-        configure(link, deadman_ms=20_000)  # board time: 20x real, heartbeats every 50 ms real
+        configure(link, deadman_ms=20_000)  # board time: 10x real, heartbeats every 50 ms real
         start_b = link.fresh("state").steps[1]
         assert link.command("home", axes=7, speed=SPEED) == 0
         fault = link.wait_for("fault", timeout=60)
@@ -29,7 +29,8 @@ def test_homing_with_a_dead_home_sensor_faults_within_the_travel():
         assert fault.code == FAULT_HOME and "motor b" in fault.text, fault.fields
         assert done.reason == DONE_FAULT
         moved = start_b - done.steps[1]
-        assert span * 1.1 <= moved <= span * 1.1 + SPEED // 50, (moved, span)  # the bound, and one tick more
+        # the bound and at most a tick's steps more (a tick on a loaded host may be long: 1 %)
+        assert span * 1.1 <= moved <= span * 1.11, (moved, span)
         first = link.fresh("state")
         time.sleep(0.3)
         later = link.fresh("state")

@@ -5,3 +5,5 @@
 # serial_read() -> bytes, serial_write(data), serial_room(); step_positions() -> 3 ints,
 # set_steps(targets), hold(), zero(axis), home_sensor(axis) -> bool; laser_frames() -> list of
 # (frame index, tick, (3 raw codes)); probe_latch() -> (tick, steps, frame index) or None.
+# watchdog_start(ms), watchdog_feed() (every tick), watchdog_stop() (before the REPL mpremote asked
+# for: the REPL must not be reset under it).

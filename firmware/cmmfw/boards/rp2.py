@@ -8,8 +8,10 @@
 # RS422 digital output needs three UARTs, one more than the RP2040 has).
 # Probe: a hard Pin IRQ on the TP8's trigger output latches (tick, steps, laser frame) into
 # preallocated storage; the loop reports it. Home sensors: one input per motor (low = home).
-# Serial: the USB CDC REPL port, read without blocking; a received 0x03 interrupts into the
-# REPL, which no frame can contain. Configuration: board.json on the flash.
+# Serial: the USB CDC REPL port, read without blocking; 0x03 is data (kbd_intr(-1)): only
+# mpremote's interrupt sequence (cmmfw.console) reaches the REPL. Watchdog: machine.WDT,
+# stopped for that REPL through the RP2040's WATCHDOG_CTRL (MicroPython's rp2 WDT has no
+# deinit). Configuration: board.json on the flash.
 
 import json
 import select
@@ -45,6 +47,10 @@ def stepper():
     jmp(y_dec, "low")
     jmp(x_dec, "pulse")
     jmp("idle")
+
+
+WATCHDOG_CTRL = 0x40058000  # RP2040 datasheet 4.7: WATCHDOG_BASE + CTRL
+WATCHDOG_ENABLE = 1 << 30
 
 
 class Rp2Board:
@@ -128,6 +134,15 @@ class Rp2Board:
             half = max(PIO_HZ * self.loop_us // 1_000_000 // (2 * n) - 2, 1)
             self.sm[k].put(((half & 0xFFFF) << 16) | ((n - 1) & 0xFFFF))
             self.positions[k] = targets[k]
+
+    def watchdog_start(self, ms):
+        self.wdt = machine.WDT(timeout=min(ms, 8388))  # the RP2040's longest
+
+    def watchdog_feed(self):
+        self.wdt.feed()
+
+    def watchdog_stop(self):
+        machine.mem32[WATCHDOG_CTRL] &= ~WATCHDOG_ENABLE
 
     def hold(self):
         for sm in self.sm:

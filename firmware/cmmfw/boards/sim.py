@@ -5,7 +5,10 @@
 # mpremote's interrupt (CR, Ctrl-C after a quiet line; cmmfw.console) raises KeyboardInterrupt,
 # so mpremote can interrupt the controller into the REPL; any other 0x03 is data. Time runs at `time_scale`
 # times real time. Ground truth (the true tip, for tests only) is served as JSON lines on
-# 127.0.0.1:truth_port.
+# 127.0.0.1:truth_port; the line "hang" there stops the loop for good (to test the watchdog).
+# Watchdog: the same contract as rp2's, kept by the launcher: start, feeds (UDP datagrams to
+# 127.0.0.1:watchdog_port, at most every FEED_US of real time) and stop; a board that stops
+# feeding is killed and booted again.
 
 import json
 import select
@@ -17,6 +20,7 @@ from ..console import Interrupt
 from .plant import Plant
 
 CHUNK = 512
+FEED_US = 50000
 
 
 class SimBoard:
@@ -47,6 +51,7 @@ class SimBoard:
         self.interrupt = Interrupt()
         self.truth = None
         self.truth_clients = []
+        self.wdt_sock, self.last_feed = None, time.ticks_us()
         port = cfg.get("truth_port")
         if port:
             s = socket.socket()
@@ -71,6 +76,27 @@ class SimBoard:
     @property
     def travel_max(self):
         return self._travel(1)
+
+    # watchdog ----------------------------------------------------------------
+    def _wdt(self, msg):
+        port = self.cfg.get("watchdog_port")
+        if port:
+            if self.wdt_sock is None:
+                self.wdt_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self.wdt_addr = socket.getaddrinfo("127.0.0.1", port)[0][-1]
+            self.wdt_sock.sendto(msg, self.wdt_addr)
+
+    def watchdog_start(self, ms):
+        self._wdt(b"start %d" % ms)
+
+    def watchdog_feed(self):
+        now = time.ticks_us()
+        if time.ticks_diff(now, self.last_feed) >= FEED_US:
+            self.last_feed = now
+            self._wdt(b"feed")
+
+    def watchdog_stop(self):
+        self._wdt(b"stop")
 
     # time --------------------------------------------------------------------
     def ticks_us(self):
@@ -163,6 +189,9 @@ class SimBoard:
                 self.truth_clients.remove(c)
                 c.close()
                 continue
+            if line.startswith(b"hang"):
+                while True:  # a controller stuck in a loop: only the watchdog gets it out
+                    pass
             p = self.plant
             c.send(json.dumps({"tick": self.ticks_us(), "tip": p.P, "legs": p.l, "pivots": p.p, "steps": p.steps,
                                "penetration": p.penetration(), "max_penetration": self.max_penetration,

@@ -4,8 +4,11 @@ The firmware's serial port is the micropython process's stdin/stdout on a pty; a
 thread connects the pty to ``socket://127.0.0.1:PORT`` (one client at a time), so pyserial,
 the host and mpremote reach it exactly as a USB board. The board's flash is a folder (the
 process's working directory); when the process exits (``sys.exit()`` from the REPL, or a
-crash) the launcher starts it again, like a board rebooting. Ground truth, for tests only,
-comes from the plant's own socket (``truth()``).
+crash) the launcher starts it again, like a board rebooting. The launcher also keeps the
+board's watchdog (the firmware's start / feed / stop datagrams): a controller that stops
+feeding it for its timeout is killed and booted again (``watchdog_resets``), as an rp2's
+machine.WDT resets the chip. Ground truth, for tests only, comes from the plant's own socket
+(``truth()``).
 """
 
 from __future__ import annotations
@@ -57,8 +60,8 @@ def firmware_files() -> list[tuple[Path, str]]:
 
 
 def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None, laser_linearity=0.0,
-               lag_frames=4, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
-               runout=(0.0, 0.0, 0.0), max_accel=20.0, power_up=(0.0, 0.0, 0.0), truth_port=None,
+               lag_frames=None, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
+               runout=(0.0, 0.0, 0.0), max_accel=None, power_up=(0.0, 0.0, 0.0), truth_port=None,
                dead_home_sensors=()) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
@@ -74,12 +77,14 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
         "machine": {"origin": m.origin.tolist(), "slope": m.slope.tolist(), "beta": m.beta.tolist(),
                     "dead_distance": m.dead_distance.tolist(), "home": m.motor.home,
                     "travel_min": m.motor.travel_min, "travel_max": m.motor.travel_max,
-                    "microstep": m.motor.microstep, "max_speed": m.motor.max_speed, "max_accel": max_accel,
+                    "microstep": m.motor.microstep, "max_speed": m.motor.max_speed,
+                    "max_accel": m.motor.max_accel if max_accel is None else max_accel,
                     "motor_scale": list(motor_scale), "backlash": list(backlash),
                     "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout),
                     "dead_home_sensors": list(dead_home_sensors)},
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
-                  "linearity": laser_linearity, "lag_frames": lag_frames, "period_us": round(1e6 / m.laser.rate)},
+                  "linearity": laser_linearity, "lag_frames": m.laser.lag_frames if lag_frames is None else lag_frames,
+                  "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter, "pretravel": 1e-3, "overtravel": m.probe.overtravel_z},
         "workpieces": list(workpieces), "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
     }
@@ -97,6 +102,13 @@ class VirtualBoard:
     def __init__(self, config: dict, port: int = 0, flash_dir=None, deploy: bool = True, restart: bool = True):
         self.config = dict(config)
         self.config["truth_port"] = self.config.get("truth_port") or free_port()
+        self.watchdog = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.watchdog.bind(("127.0.0.1", 0))
+        self.watchdog.setblocking(False)
+        self.config["watchdog_port"] = self.watchdog.getsockname()[1]
+        self.watchdog_resets = 0
+        self._wdt_timeout = None  # s while armed
+        self._wdt_fed = 0.0
         self.port = port or free_port()
         self._own_flash = flash_dir is None  # a folder of our own is removed again at stop()
         self.flash = Path(flash_dir) if flash_dir else Path(tempfile.mkdtemp(prefix="microcmm-board-"))
@@ -153,11 +165,30 @@ class VirtualBoard:
 
     def _supervise(self):
         while not self._stop.is_set():
+            self._keep_watchdog()
             if self.proc.poll() is not None and self.restart and not self._stop.is_set():
                 time.sleep(0.2)  # a reboot takes a moment
+                self._wdt_timeout = None  # a new boot starts its own
                 if not self._stop.is_set():
                     self._boot()
             time.sleep(0.05)
+
+    def _keep_watchdog(self):
+        """The firmware's watchdog datagrams; a board armed and not fed in time is reset."""
+        while True:
+            try:
+                msg = self.watchdog.recv(64)
+            except BlockingIOError:
+                break
+            if msg.startswith(b"start"):
+                self._wdt_timeout = int(msg.split()[1]) / 1000
+            elif msg == b"stop":
+                self._wdt_timeout = None
+            self._wdt_fed = time.monotonic()
+        if self._wdt_timeout and time.monotonic() - self._wdt_fed > self._wdt_timeout and self.proc.poll() is None:
+            self.watchdog_resets += 1
+            self._wdt_timeout = None
+            self.proc.kill()  # the chip resets; the loop above boots it again
 
     def _relay(self):
         """pty <-> one TCP client; with no client the board's output is drained, as into a closed port.
@@ -225,6 +256,11 @@ class VirtualBoard:
         """Kill the process; the supervisor boots it again."""
         self.proc.kill()
 
+    def hang(self):
+        """Stop the controller's loop for good (test hook): only its watchdog brings it back."""
+        with socket.create_connection(("127.0.0.1", self.config["truth_port"]), timeout=5) as s:
+            s.sendall(b"hang\n")
+
     def stop(self):
         self._stop.set()
         if self.proc and self.proc.poll() is None:
@@ -236,6 +272,7 @@ class VirtualBoard:
         for t in self._threads:
             t.join(timeout=2)
         self.server.close()
+        self.watchdog.close()
         for fd in (self.master, self.slave):
             try:
                 os.close(fd)

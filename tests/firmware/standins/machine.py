@@ -1,4 +1,4 @@
-# Stand-in for MicroPython's `machine` on the unix port: just enough of Pin and ADC to
+# Stand-in for MicroPython's `machine` on the unix port: just enough of Pin, ADC, WDT and mem32 to
 # import and exercise the rp2 board. Records what the board does; never touches hardware.
 class Pin:
     OUT, IN, PULL_UP, IRQ_FALLING = 1, 0, 1, 2
@@ -30,3 +30,24 @@ class ADC:
 
     def read_u16(self):
         return self.u16
+
+
+class WDT:
+    """Records the timeout and the feeds."""
+
+    last = None
+
+    def __init__(self, timeout=5000):
+        self.timeout, self.feeds = timeout, 0
+        WDT.last = self
+
+    def feed(self):
+        self.feeds += 1
+
+
+class _Mem32(dict):
+    def __missing__(self, addr):
+        return 0
+
+
+mem32 = _Mem32()

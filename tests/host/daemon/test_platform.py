@@ -10,12 +10,11 @@ import sys
 import time
 
 import pytest
-import zenoh
 
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.virtual import free_port
-from microcmm.daemon import zenoh_config
+from microcmm.daemon import open_session, zenoh_config
 from microcmm.daemon.client import DaemonClient, DaemonError
 from tests.host.daemon.test_daemon import spawn_daemon, wait_alive
 from tests.host.daemon.test_states import bad_payloads
@@ -32,7 +31,7 @@ def lab(tmp_path_factory):
     with VirtualBoard(cfg) as board:
         d = spawn_daemon(board.url, port, journal, "lab-1", "--quiet")
         try:
-            with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 wait_alive(s, True, timeout=30)
                 c = DaemonClient(s, "lab-1", action_timeout_s=120)
                 yield board, c, s, port
@@ -129,3 +128,22 @@ def test_the_command_line_drives_the_daemon(lab):
     r = subprocess.run([sys.executable, "-m", "microcmm", "move", "lab-1", "1e9", "0", "0", *where],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "target_mm" in json.loads(r.stdout)["error"], r.stdout + r.stderr
+
+
+def test_a_stuck_controller_is_restarted_by_its_watchdog_and_the_daemon_recovers(lab):
+    board, c, s, _ = lab
+    links = []
+    sub = s.declare_subscriber("microcmm/lab-1/events/link", lambda smp: links.append(json.loads(
+        smp.payload.to_string())))
+    t0 = time.monotonic()
+    board.hang()  # the loop stops for good: no feed, no frame
+    deadline = t0 + 30
+    while [e["link"] for e in links][:2] != ["down", "up"] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    sub.undeclare()
+    assert [e["link"] for e in links][:2] == ["down", "up"], links
+    assert board.watchdog_resets == 1 and board.boots == 2
+    assert links[1]["needs_homing"] and c.status()["position"] == "needs homing"  # by itself, never a guess
+    with pytest.raises(DaemonError) as info:
+        c.move(NEAR)
+    assert info.value.code == "not_homed"

@@ -26,6 +26,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_fits.py
 	$(BIN)/python tools/bench_firmware.py
 	$(BIN)/python tools/bench_daemon.py
+	$(BIN)/python tools/bench_lab.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

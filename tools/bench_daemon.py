@@ -19,13 +19,12 @@ import time
 from dataclasses import replace
 
 import numpy as np
-import zenoh
 
 from microcmm import Machine, scene
 from microcmm.board import VirtualBoard
 from microcmm.board.virtual import free_port
 from microcmm.cli.measure import DEMO_PROGRAM
-from microcmm.daemon import zenoh_config
+from microcmm.daemon import open_session, zenoh_config
 from microcmm.measure import load, measure
 from microcmm.measure.remote import DaemonProber
 
@@ -53,7 +52,7 @@ def main() -> None:
                              stdout=subprocess.PIPE, text=True)
         d.stdout.readline()
         try:
-            with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 deadline = time.monotonic() + 15
                 while time.monotonic() < deadline:  # until the daemon answers and its link is up
                     replies = list(s.get("microcmm/bench/cmd/status", timeout=2))

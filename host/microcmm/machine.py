@@ -42,7 +42,8 @@ DISTRIBUTIONS = ("uniform", "normal")
 
 @dataclass(frozen=True)
 class Motor:
-    """Linear motor (mm, mm/s): travel, home and neutral heights, microstep, top speed."""
+    """Linear motor (mm, mm/s, mm/s²): travel, home and neutral heights, microstep, top speed and
+    acceleration."""
 
     travel_min: float
     travel_max: float
@@ -50,11 +51,14 @@ class Motor:
     neutral: float
     microstep: float
     max_speed: float
+    max_accel: float
 
 
 @dataclass(frozen=True)
 class Laser:
-    """Laser distance sensor (mm, Hz): measuring range, start of range, rate, resolution, linearity."""
+    """Laser distance sensor (mm, Hz): measuring range, start of range, rate, resolution, linearity;
+    its pipeline lag (frames: a reading describes the length that many frames earlier) and the
+    lowest of its raw codes that is an error code (no target, out of range), never a length."""
 
     model: str
     range: float
@@ -62,6 +66,8 @@ class Laser:
     rate: float
     resolution: float
     linearity: float
+    lag_frames: int
+    error_code_min: int
 
 
 @dataclass(frozen=True)
@@ -343,6 +349,7 @@ def _parse(root: machinefile.Table) -> dict:
         neutral=mot.quantity("neutral", "length"),
         microstep=mot.quantity("microstep", "length", positive=True),
         max_speed=mot.quantity("max_speed", "speed", positive=True),
+        max_accel=mot.quantity("max_accel", "acceleration", positive=True),
     )
     if not motor.travel_min < motor.travel_max:
         mot.fail("travel_max_mm", "must be above travel_min")
@@ -370,6 +377,8 @@ def _parse(root: machinefile.Table) -> dict:
             rate=las.quantity("rate", "rate", positive=True),
             resolution=las.quantity("resolution", "length", positive=True),
             linearity=las.quantity("linearity", "length", lo=0.0),
+            lag_frames=int(las.number("lag_frames", lo=0, hi=64)),
+            error_code_min=int(las.number("error_code_min", lo=1, hi=65535)),
         ),
         probe=Probe(
             model=prb.text("model"),

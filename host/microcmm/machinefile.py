@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .errors import MachineFileError
 
-# unit suffix -> (kind, factor to internal unit: mm, rad, Hz, mm/s, 1)
+# unit suffix -> (kind, factor to internal unit: mm, rad, Hz, mm/s, mm/s², 1)
 UNITS = {
     "mm": ("length", 1.0),
     "um": ("length", 1e-3),
@@ -26,6 +26,7 @@ UNITS = {
     "rad": ("angle", 1.0),
     "hz": ("rate", 1.0),
     "mm_s": ("speed", 1.0),
+    "mm_s2": ("acceleration", 1.0),
 }
 
 
@@ -135,7 +136,7 @@ class Table:
 
 
 def _canonical(kind: str) -> str:
-    return {"length": "mm", "angle": "deg", "rate": "hz", "speed": "mm_s"}[kind]
+    return {"length": "mm", "angle": "deg", "rate": "hz", "speed": "mm_s", "acceleration": "mm_s2"}[kind]
 
 
 def read(path: Path) -> tuple[Table, bytes]:

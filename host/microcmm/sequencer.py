@@ -36,8 +36,6 @@ from .errors import MicroCMMError
 SOFT_MARGIN_MM = 0.5
 DONE_REASONS = {DONE_PROBE: "probe triggered", DONE_STOPPED: "stopped", DONE_FAULT: "fault", DONE_EXPIRED: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
-LAG_FRAMES = 4  # the ILD 13xx pipeline: a reading describes the length about four frames earlier
-ACCEL_MM_S2 = 20.0  # the motors' acceleration limit (the sim board's too); not yet in the machine file
 HOME_SLACK_S = 40.0  # homing's back-off and slow second approach, and margin, beyond the travel at speed
 
 
@@ -76,20 +74,19 @@ def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_
     return contact - prepos_mm * direction, contact + overtravel_mm * direction
 
 
-LASER_ERROR_CODES = 16370  # and above: the ILD 13xx's error codes (no target, out of range), never lengths
+def laser_mm(codes, laser):
+    """Raw 14-bit ILD codes ``(..., 3)`` -> readings (mm): ``(v · 1.02 / 16368 − 0.01) · range``
+    for the machine file's ``laser``.
 
-
-def laser_mm(codes, range_mm: float):
-    """Raw 14-bit ILD codes ``(..., 3)`` -> readings (mm): ``(v · 1.02 / 16368 − 0.01) · range``.
-
-    MotionError names the laser when a code is one of the sensor's error codes: a lost target
-    would otherwise read as about 101 % of the range."""
+    MotionError names the laser when a code is one of the sensor's error codes
+    (``laser.error_code_min`` and above): a lost target would otherwise read as about 101 % of
+    the range."""
     codes = np.asarray(codes, dtype=float)
-    bad = codes >= LASER_ERROR_CODES
+    bad = codes >= laser.error_code_min
     if bad.any():
         legs = sorted({"abc"[k] for k in np.nonzero(bad.reshape(-1, 3))[1]})
         raise MotionError(f"laser {', '.join(legs)} reports an error code (no target or out of range)")
-    return (codes * 1.02 / 16368 - 0.01) * range_mm
+    return (codes * 1.02 / 16368 - 0.01) * laser.range
 
 
 def all_homed(flags: int) -> bool:
@@ -165,7 +162,7 @@ class Sequencer:
             laser_period_us=int(round(1e6 / m.laser.rate)),
             travel_min=[int((m.motor.travel_min - m.motor.home) * spm)] * 3,
             travel_max=[int((m.motor.travel_max - SOFT_MARGIN_MM - m.motor.home) * spm)] * 3,
-            speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(ACCEL_MM_S2 * spm)] * 3)
+            speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(m.motor.max_accel * spm)] * 3)
 
     def configured(self, config_crc: int, **kw) -> bool:
         """Whether a controller whose identity names ``config_crc`` holds this configuration."""
@@ -217,7 +214,7 @@ class Sequencer:
         while len(codes) < frames:
             b = self.link.wait_for("laser_batch")
             codes += [b.samples[k:k + 3] for k in range(0, len(b.samples), 3)]
-        r = laser_mm(np.array(codes[:frames]), self.m.laser.range).mean(axis=0)
+        r = laser_mm(np.array(codes[:frames]), self.m.laser).mean(axis=0)
         return self.motor_mm(self.link.fresh("state").steps), r
 
     def where(self):
@@ -347,14 +344,14 @@ class Sequencer:
     def laser_at(self, ev, tick: int):
         """Laser readings (mm) at ``tick``, interpolated between the frames around the trigger.
 
-        Frame k was sampled at ``frame_tick + k · period`` but describes the length ``LAG_FRAMES``
+        Frame k was sampled at ``frame_tick + k · period`` but describes the length ``laser.lag_frames``
         periods earlier.
         """
         period = 1e6 / self.m.laser.rate
         codes = np.array(ev.samples, dtype=float).reshape(-1, 3)
         if len(codes) < 2:
             raise MotionError(f"the probe event carries {len(codes)} laser frames: the point cannot be dated")
-        t = ev.frame_tick + (np.arange(len(codes)) - LAG_FRAMES) * period
+        t = ev.frame_tick + (np.arange(len(codes)) - self.m.laser.lag_frames) * period
         tt = ((tick - ev.frame_tick + 2**31) % 2**32 - 2**31) + ev.frame_tick  # unwrap the u32 tick
-        r = laser_mm(codes, self.m.laser.range)
+        r = laser_mm(codes, self.m.laser)
         return np.array([np.interp(tt, t, r[:, k]) for k in range(3)])

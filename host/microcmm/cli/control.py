@@ -38,16 +38,15 @@ def register(sub) -> None:
 
 
 def _with(args, call):
-    import zenoh
-
-    from ..daemon import zenoh_config
+    from ..daemon import open_session, zenoh_config
     from ..daemon.client import DaemonClient
     from ..daemon.service import machine_key
 
     cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
                        config_file=args.zenoh_config)
-    with zenoh.open(cfg) as s, contextlib.closing(DaemonClient(s, machine_key(args.machine_id))) as client:
-        return call(client)
+    with open_session(cfg, wait_s=5.0) as s:
+        with contextlib.closing(DaemonClient(s, machine_key(args.machine_id))) as client:
+            return call(client)
 
 
 def _render(result) -> None:

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import zenoh
 
-from ..daemon import Daemon, zenoh_config
+from ..daemon import Daemon, open_session, zenoh_config
 from ..daemon.schema import state_words
 from ..daemon.service import machine_key
 from ..machine import Machine
@@ -82,7 +82,7 @@ def run_router(args) -> None:
     listen = args.listen or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"])
     cfg = zenoh_config(listen=listen, config_file=args.zenoh_config, mode="router")
     stop = _stop_on_signals()
-    with zenoh.open(cfg):
+    with open_session(cfg, wait_s=0):
         print(json.dumps({"router": (listen or ["as configured"])[0]}), flush=True)
         stop.wait()
     return None
@@ -115,7 +115,9 @@ def run_monitor(args) -> None:
     last_point: dict[str, int] = {}  # machine -> id of the last point shown
     last_state: dict[str, float] = {}  # machine -> when its state was last shown
     seen, t0, said_none = set(), time.monotonic(), False
-    with zenoh.open(cfg) as s:
+    waiting = None if args.json else (lambda exc: print(f"nothing answers at {where} yet; still trying "
+                                                         f"(Ctrl-C stops)", flush=True))
+    with open_session(cfg, None, stop, waiting) as s:
         handlers = [
             ("state", s.declare_subscriber(f"microcmm/{who}/telemetry/state", zenoh.handlers.RingChannel(256))),
             ("event", s.declare_subscriber(f"microcmm/{who}/events/*", zenoh.handlers.RingChannel(256))),

@@ -9,7 +9,6 @@ import threading
 import time
 from pathlib import Path
 
-import zenoh
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -17,7 +16,7 @@ from rich.table import Table
 from .. import scene
 from ..board import VirtualBoard
 from ..board.flash import flash
-from ..daemon import Daemon, zenoh_config
+from ..daemon import Daemon, open_session, zenoh_config
 from ..errors import MicroCMMError
 from ..estimate import DEFAULT_ESTIMATOR
 from ..journal import Journal
@@ -102,7 +101,8 @@ def run_measure(args) -> dict:
             ensure_homed(seq, args.home)
             prober = LocalProber(seq, stack.enter_context(Journal(args.journal)), program.name)
         else:
-            s = stack.enter_context(zenoh.open(zenoh_config(connect=args.connect or ["tcp/127.0.0.1:7447"])))
+            s = stack.enter_context(open_session(zenoh_config(connect=args.connect or ["tcp/127.0.0.1:7447"]),
+                                                 wait_s=5.0))
             prober = DaemonProber(s, args.daemon, program.name)
             stack.callback(prober.close)
         with bar:
@@ -188,7 +188,7 @@ def run_demo(args) -> dict:
         say(f"[bold]3[/] daemon for machine [bold]demo[/] on zenoh {listen}; watch it live from another terminal: "
             f"[bold].venv/bin/microcmm monitor demo[/]")
         try:
-            with zenoh.open(zenoh_config(connect=[listen])) as s:
+            with open_session(zenoh_config(connect=[listen])) as s:
                 prober = DaemonProber(s, "demo", program.name)
                 _wait_link(prober)
                 say("[bold]4[/] homing …")

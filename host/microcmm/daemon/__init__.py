@@ -1,5 +1,5 @@
 """The host daemon: one machine's controller link bridged to eclipse-zenoh (see ZENOH keys in service)."""
 
-from .service import Daemon, zenoh_config
+from .service import Daemon, open_session, zenoh_config
 
-__all__ = ["Daemon", "zenoh_config"]
+__all__ = ["Daemon", "open_session", "zenoh_config"]

@@ -4,7 +4,7 @@ Everything that drives or watches a machine goes through here: the CLI's command
 monitor, ``measure --daemon`` (``measure.remote.DaemonProber``), and next the web UI and the
 I++ DME server. Keys and payloads are those of ``schema`` (``microcmm/1``)::
 
-    with zenoh.open(zenoh_config(connect=["tcp/127.0.0.1:7447"])) as s:
+    with open_session(zenoh_config(connect=["tcp/127.0.0.1:7447"])) as s:  # retries until it answers
         m = DaemonClient(s, "lab-1")
         m.home()                                   # waits for the report; DaemonError if it failed
         r = m.move([14.4, -217.7, -5.0], tol_mm=0.01)

@@ -120,6 +120,29 @@ def zenoh_config(listen=None, connect=None, config_file=None, mode: str | None =
     return cfg
 
 
+class NoZenoh(MicroCMMError, ConnectionError):
+    """No zenoh session could be opened: nothing answers at the endpoints."""
+
+
+def open_session(cfg: zenoh.Config, wait_s: float | None = 15.0, stop: threading.Event | None = None,
+                 waiting=None) -> zenoh.Session:
+    """``zenoh.open(cfg)``, tried again while its endpoints are not up yet: a client cannot open
+    without one (a daemon started a moment before its router, a test before its daemon).
+    ``wait_s`` None: until ``stop`` is set; ``waiting(exc)`` is called once, on the first refusal."""
+    t0 = time.monotonic()
+    told = False
+    while True:
+        try:
+            return zenoh.open(cfg)
+        except zenoh.ZError as exc:
+            if (wait_s is not None and time.monotonic() - t0 > wait_s) or (stop is not None and stop.is_set()):
+                raise NoZenoh(f"zenoh: {exc}") from None
+            if waiting is not None and not told:
+                waiting(exc)
+                told = True
+            time.sleep(0.2)
+
+
 class Daemon:
     """``Daemon(url, machine, machine_id, cfg).run(stop_event)``."""
 
@@ -157,7 +180,7 @@ class Daemon:
     def run(self, stop: threading.Event | None = None) -> None:
         """Serve until ``stop`` is set (the caller turns SIGINT/SIGTERM into it)."""
         stop = stop or self.stop
-        with zenoh.open(self.cfg) as session:
+        with open_session(self.cfg, None, stop, lambda exc: self.say(f"waiting for zenoh: {exc}")) as session:
             self.session = session
             self.token = None
             self._claim_id(session)

@@ -9,12 +9,11 @@ import sys
 import time
 
 import pytest
-import zenoh
 
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.virtual import free_port
-from microcmm.daemon import zenoh_config
+from microcmm.daemon import open_session, zenoh_config
 from microcmm.daemon.client import DaemonClient
 from microcmm.daemon.service import machine_key
 
@@ -32,7 +31,7 @@ def rig(tmp_journal):
     with VirtualBoard(cfg) as board:
         d = spawn_daemon(board.url, port, tmp_journal, "lab 1", "--raw-lasers")
         try:
-            with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+            with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 wait_alive(s, True)
                 yield board, d, s, port
         finally:
@@ -181,8 +180,8 @@ def test_board_reboot_drops_and_restores_the_link(rig):
 
 SLOW_MONITOR = """
 import sys, time, zenoh
-from microcmm.daemon import zenoh_config
-s = zenoh.open(zenoh_config(connect=[sys.argv[1]]))
+from microcmm.daemon import open_session, zenoh_config
+s = open_session(zenoh_config(connect=[sys.argv[1]]))
 sub = s.declare_subscriber("microcmm/lab-1/telemetry/**", lambda smp: time.sleep(0.5))  # never keeps up
 print("subscribed", flush=True)
 time.sleep(60)

@@ -15,14 +15,13 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from cmmwire.table import STATE_FAULT
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.relay import FaultyRelay
 from microcmm.board.virtual import free_port
-from microcmm.daemon import zenoh_config
+from microcmm.daemon import open_session, zenoh_config
 from microcmm.daemon.client import DaemonError
 from microcmm.journal import Journal
 from microcmm.measure.remote import DaemonProber
@@ -51,7 +50,7 @@ class Rig:
         self.journal = tmp_path / "faults.db"
         self.daemon = None
         self.start_daemon()
-        self.session = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{self.port}"]))
+        self.session = open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{self.port}"]))
         self.links = []
         self.sub = self.session.declare_subscriber("microcmm/lab-1/events/link", lambda smp: self.links.append(
             json.loads(smp.payload.to_string())))

@@ -12,12 +12,11 @@ import threading
 import time
 
 import pytest
-import zenoh
 
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.virtual import free_port
-from microcmm.daemon import zenoh_config
+from microcmm.daemon import open_session, zenoh_config
 from microcmm.daemon.client import DaemonClient, machines
 from microcmm.journal import Journal
 
@@ -50,7 +49,7 @@ def lab(tmp_path_factory):
                          "--journal", str(tmp / f"{mid}.db"), "--quiet", "--state-hz", "10", "--deadman-ms", "2000")
             procs.append(d)
             assert json.loads(d.stdout.readline())["machine"] == mid
-        with zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
+        with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
             deadline = time.monotonic() + 60
             while machines(s) != list(IDS) and time.monotonic() < deadline:
                 time.sleep(0.2)

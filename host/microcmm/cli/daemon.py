@@ -118,12 +118,12 @@ def run_monitor(args) -> None:
     waiting = None if args.json else (lambda exc: print(f"nothing answers at {where} yet; still trying "
                                                          f"(Ctrl-C stops)", flush=True))
     with open_session(cfg, None, stop, waiting) as s:
-        handlers = [
+        handlers = [  # a machine appears before anything it says: liveliness is read first
+            ("alive", s.liveliness().declare_subscriber(f"microcmm/{who}/alive", history=True,
+                                                       handler=zenoh.handlers.RingChannel(64))),
             ("state", s.declare_subscriber(f"microcmm/{who}/telemetry/state", zenoh.handlers.RingChannel(256))),
             ("event", s.declare_subscriber(f"microcmm/{who}/events/*", zenoh.handlers.RingChannel(256))),
             ("point", s.declare_subscriber(f"microcmm/{who}/points", zenoh.handlers.RingChannel(256))),
-            ("alive", s.liveliness().declare_subscriber(f"microcmm/{who}/alive", history=True,
-                                                       handler=zenoh.handlers.RingChannel(64))),
         ]
         while not stop.is_set():
             idle = True
@@ -142,7 +142,9 @@ def run_monitor(args) -> None:
                                 show("point", machine, missed)
                             last_point[machine] = data["id"]
                         now = time.monotonic()
-                        if kind != "state" or args.json or now - last_state.get(machine, 0.0) >= STATE_EVERY_S:
+                        if kind == "state" and machine not in seen:
+                            pass  # its liveliness is on the way: the machine appears first
+                        elif kind != "state" or args.json or now - last_state.get(machine, 0.0) >= STATE_EVERY_S:
                             last_state[machine] = now if kind == "state" else last_state.get(machine, 0.0)
                             show(str(sample.key_expr).split("/")[-1] if kind == "event" else kind, machine, data)
                     sample = sub.try_recv()

@@ -68,10 +68,14 @@ def new_stats():
 
 
 class Decoder:
-    """Bytes in, messages out. ``accept`` is the direction to accept (None: both)."""
+    """Bytes in, messages out. ``accept`` is the direction to accept (None: both). With
+    ``malformed``, a frame that is whole (CRC right) but whose payload does not fit its message
+    comes out too, as a Message whose ``fields`` is None (still counted as bad_payload): the
+    controller refuses such a command by its number instead of leaving the host to resend it."""
 
-    def __init__(self, accept=None, stats=None):
+    def __init__(self, accept=None, stats=None, malformed=False):
         self.accept = accept
+        self.malformed = malformed
         self.stats = new_stats() if stats is None else stats
         self.peer_version = None  # version of the last frame refused for its version
         self._buf = bytearray()
@@ -128,10 +132,11 @@ class Decoder:
 
     def _complete(self, raw, out):
         msg = self._decode(raw)
-        if msg is None:
+        if msg is None or msg.fields is None:
             self.stats["discarded_bytes"] += len(raw)
         else:
             self.stats["rx_frames"] += 1
+        if msg is not None:
             out.append(msg)
 
     def _reject(self, reason):
@@ -163,5 +168,6 @@ class Decoder:
         try:
             fields = spec.decode(body, HEADER_SIZE, end)
         except (ValueError, IndexError):
-            return self._reject("bad_payload")
+            self._reject("bad_payload")
+            return Message(spec, seq, None) if self.malformed else None
         return Message(spec, seq, fields)

@@ -4,7 +4,7 @@
 from .codec import BY_NAME
 from .framing import Decoder, encode
 from .reliable import EVENT_RING, NONE_YET, EventReceiver, Receiver, Sender, seq_diff
-from .table import C2H, DATAGRAM, H2C, PROTOCOL_VERSION, TABLE_HASH, URGENT
+from .table import C2H, DATAGRAM, E_PAYLOAD, H2C, PROTOCOL_VERSION, TABLE_HASH, URGENT
 
 RESYNC_BACKSTEP = 64  # a controller sequence this far behind means it restarted
 EVENTS = ("probe_event", "move_done", "fault")  # numbered, kept by the controller, asked for again
@@ -144,7 +144,7 @@ class ControllerLink:
 
     def __init__(self, identity, window=8):
         self.identity = identity  # fields of the identity message but session
-        self.decoder = Decoder(accept=H2C)
+        self.decoder = Decoder(accept=H2C, malformed=True)
         self.receiver = Receiver(window=window)
         self.session = None
         self.tx_seq = 0
@@ -161,7 +161,12 @@ class ControllerLink:
         acked = False
         for msg in msgs:
             delivery = msg.spec.delivery
-            if msg.name == "identify":
+            if msg.fields is None:  # whole but malformed: a command is refused by its number, E_PAYLOAD
+                if delivery != DATAGRAM:
+                    acked = True
+                    if self.receiver.classify(msg.seq) == Receiver.DELIVER:
+                        self.receiver.delivered(E_PAYLOAD)
+            elif msg.name == "identify":
                 self._on_identify(msg)
             elif delivery == DATAGRAM:
                 handler(msg)

@@ -154,7 +154,8 @@ E_VALUE = 3
 E_QUEUE_FULL = 4
 E_LIMITS = 5
 E_FAULT = 6
-E_NOT_HOMED = 7
+# 7 (not homed) is retired: before homing the controller moves in the frame homing will set
+# (the host refuses moves from an unknown position); the number stays free
 E_BUSY = 8
 E_NOT_ARMED = 9
 E_PAST = 10
@@ -169,7 +170,6 @@ ERRORS = {
     E_QUEUE_FULL: "queue full",
     E_LIMITS: "outside soft limits",
     E_FAULT: "fault latched",
-    E_NOT_HOMED: "not homed",
     E_BUSY: "busy",
     E_NOT_ARMED: "probe not armed",
     E_PAST: "start tick in the past",

@@ -208,3 +208,21 @@ def test_the_spec_names_every_constant_with_its_value():
         if name.split("_")[0] in ("STATE", "SEGMENT", "DONE"):
             assert f"| `{name}` | 0x{value:04x} |" in spec, name
     assert "`A[252]` (0xFE)" in spec  # the full block's code, as the encoder writes it
+
+
+def test_a_whole_command_with_a_malformed_payload_is_refused_by_its_number():
+    import struct
+    from binascii import crc32
+
+    from cmmwire.framing import HEADER, whiten
+    from cmmwire.stuffing import stuff
+    from cmmwire.table import C2H, E_PAYLOAD
+
+    ctrl = cmmwire.ControllerLink({"boot": 1})
+    body = struct.pack(HEADER, cmmwire.PROTOCOL_VERSION, cmmwire.BY_NAME["clear_fault"].id, 0)  # its u8 missing
+    frame = b"\x00" + stuff(whiten(body + struct.pack("<I", crc32(body)))) + b"\x00"
+    handled = []
+    ctrl.receive_data(frame + cmmwire.encode("clear_fault", 1, {"code": 0}), lambda m: handled.append(m.name) or 0)
+    acks = [m for m in cmmwire.Decoder(accept=C2H).feed(ctrl.data_to_send()) if m.name == "ack"]
+    assert handled == ["clear_fault"] and acks[-1].last == 1 and acks[-1].codes == [E_PAYLOAD, 0], acks
+    assert ctrl.decoder.stats["bad_payload"] == 1 and ctrl.decoder.stats["rx_frames"] == 1

@@ -15,6 +15,7 @@ from ..daemon import Daemon, open_session, zenoh_config
 from ..daemon.schema import state_words
 from ..daemon.service import machine_key
 from ..machine import Machine
+from .screen import Screen
 
 
 def register(sub) -> None:
@@ -100,23 +101,38 @@ def run_monitor(args) -> None:
     lines = 0
     where = ", ".join(endpoints or ["the configured endpoints"])
 
+    screen = Screen(where) if sys.stdout.isatty() and not (args.json or args.count) else None
+
     def show(kind, machine, payload):
         nonlocal lines
         if args.json:
             print(json.dumps({"kind": kind, "machine": machine, "data": payload}), flush=True)
+        elif screen is not None:
+            screen.update(kind, machine, payload, _words(kind, payload))
         else:
             print(f"{time.strftime('%H:%M:%S')} {machine}: {_words(kind, payload)}", flush=True)
         lines += 1
         if args.count and lines >= args.count:
             stop.set()
 
-    if not args.json:
-        print(f"connecting to {where} …", flush=True)
+    if screen is not None:
+        with screen:
+            _watch(args, cfg, who, where, stop, show, screen)
+    else:
+        if not args.json:
+            print(f"connecting to {where} …", flush=True)
+        _watch(args, cfg, who, where, stop, show, None)
+    sys.stdout.flush()
+    return None
+
+
+def _watch(args, cfg, who, where, stop, show, screen) -> None:
+    """The monitor's loop: liveliness, state, events and points of the machines ``who``."""
     last_point: dict[str, int] = {}  # machine -> id of the last point shown
     last_state: dict[str, float] = {}  # machine -> when its state was last shown
     seen, t0, said_none = set(), time.monotonic(), False
-    waiting = None if args.json else (lambda exc: print(f"nothing answers at {where} yet; still trying "
-                                                         f"(Ctrl-C stops)", flush=True))
+    waiting = None if args.json or screen else (lambda exc: print(f"nothing answers at {where} yet; still trying "
+                                                                   f"(Ctrl-C stops)", flush=True))
     with open_session(cfg, None, stop, waiting) as s:
         handlers = [  # a machine appears before anything it says: liveliness is read first
             ("alive", s.liveliness().declare_subscriber(f"microcmm/{who}/alive", history=True,
@@ -148,15 +164,15 @@ def run_monitor(args) -> None:
                             last_state[machine] = now if kind == "state" else last_state.get(machine, 0.0)
                             show(str(sample.key_expr).split("/")[-1] if kind == "event" else kind, machine, data)
                     sample = sub.try_recv()
-            if not seen and not said_none and not args.json and time.monotonic() - t0 > NO_MACHINE_S:
+            if screen is not None:
+                screen.tick()
+            elif not seen and not said_none and not args.json and time.monotonic() - t0 > NO_MACHINE_S:
                 print(f"no machine seen on {where} (is `microcmm daemon` running, and its link up?)", flush=True)
                 said_none = True
             if idle:
                 time.sleep(0.01)
         for _, sub in handlers:
             sub.undeclare()
-    sys.stdout.flush()
-    return None
 
 
 def _words(kind: str, payload: dict) -> str:

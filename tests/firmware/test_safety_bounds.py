@@ -51,7 +51,8 @@ def test_a_mebibyte_of_line_noise_never_stops_the_controller():
         for k in range(0, len(noise), 8192):
             link.port.write(noise[k:k + 8192])
             link.poll(0.001)  # heartbeats go on between the chunks (a restart would raise LinkError here)
-        last = link._nonce  # the controller has read all the noise once it answers this heartbeat
+        last = (link._nonce + 1) & 0xFFFF  # the next heartbeat goes out behind all the noise: once it is
+        # answered, the controller has read every byte (a command sent earlier would wait behind them)
         deadline = time.monotonic() + 60
         while not any(n >= last for n in replies) and time.monotonic() < deadline:
             link.poll(0.01)

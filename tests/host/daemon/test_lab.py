@@ -6,6 +6,7 @@ probed on all four at once, none lost or duplicated in the journals or on ``poin
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import threading
@@ -24,7 +25,8 @@ IDS = ("cmm-1", "cmm-2", "cmm-3", "cmm-4")
 # just above the tip's home pose (-159.15 mm): probed from below, a short way from homing
 SPHERE = {"kind": "sphere", "centre": [14.2382, -220.6743, -140.0], "radius": 10.0}
 BOTTOM, UP = [14.2382, -220.6743, -150.0], [0, 0, 1]
-PROBES = 6  # per machine
+# per machine; MICROCMM_LAB_PROBES=250 makes it the thousand-point run (about 20 minutes)
+PROBES = int(os.environ.get("MICROCMM_LAB_PROBES", "6"))
 
 
 def microcmm(*args, **kw):
@@ -92,7 +94,7 @@ def test_four_machines_probe_at_once_and_lose_nothing(lab):
     for t in threads:
         t.start()
     for t in threads:
-        t.join(timeout=300)
+        t.join(timeout=300 + 10 * PROBES)
     time.sleep(0.5)
     sub.undeclare()
     assert not errors, errors

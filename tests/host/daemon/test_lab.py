@@ -69,7 +69,11 @@ def test_a_second_daemon_with_a_taken_id_is_refused(lab):
     _, port, _, boards, tmp = lab
     d = microcmm("daemon", "--board", boards[0].url, "--id", IDS[0], "--connect", f"tcp/127.0.0.1:{port}",
                  "--journal", str(tmp / "twin.db"))
-    out, err = d.communicate(timeout=30)
+    try:
+        out, err = d.communicate(timeout=30)
+    finally:
+        if d.poll() is None:  # it was not refused: never leave it running
+            d.kill()
     assert d.returncode == 2 and "already" in err and IDS[0] in err, out + err
 
 

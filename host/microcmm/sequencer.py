@@ -196,6 +196,16 @@ class Sequencer:
             raise MotionError(f"homing did not finish within {bound:.0f} s: stopped") from None
         self._ended(done, "homing")
 
+    def jog(self, speed_mm_s, duration_ms: int) -> list[int]:
+        """Each motor at ``speed_mm_s`` (3,) mm/s for ``duration_ms``; the step counts after it."""
+        self._check_abort()
+        code = self.link.command("jog", speed=[int(round(v / self.micro)) for v in speed_mm_s],
+                                 duration_ms=duration_ms)
+        if code:
+            raise MotionError(f"jog refused: {cmmwire.ERRORS.get(code, code)}")
+        self._ended(self.link.wait_for("move_done", timeout=duration_ms / 1e3 + 2.0), "jog")
+        return list(self.link.fresh("state").steps)
+
     def _check_abort(self):
         if self.abort is not None and self.abort.is_set():
             raise MotionError("stopped by the operator")

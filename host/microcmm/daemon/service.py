@@ -417,11 +417,8 @@ class Daemon:
         return [round(float(v), 6) for v in P]
 
     def _on_stats(self, msg) -> None:  # the controller's loop and link figures with the host's link counters
-        self.pub_stats.put(json.dumps({"controller": msg.fields, "host": self.link_host_stats()}))
-
-    def link_host_stats(self) -> dict:
-        link = self.link
-        return link.proto.all_stats() if link is not None else {}
+        link = self.link  # None while the connection is still being set up
+        self.pub_stats.put(json.dumps({"controller": msg.fields, "host": link.proto.all_stats() if link else {}}))
 
     def _on_laser_batch(self, msg) -> None:  # raw 14-bit codes, frames of (a, b, c)
         if self.raw_lasers:
@@ -517,14 +514,9 @@ class Daemon:
         return {"position": self.position.words}
 
     def _do_jog(self, link: Link, action) -> dict:
-        a = action.args
-        steps_s = [int(round(v / self.machine.motor.microstep)) for v in a["speed_mm_s"]]
-        code = link.command("jog", speed=steps_s, duration_ms=a["duration_ms"])
-        if code:
-            raise MotionError(f"jog refused: {cmmwire.ERRORS.get(code, code)}")
-        seq = self._sequencer(link, abort=action.cancelled)
-        seq._ended(link.wait_for("move_done", timeout=a["duration_ms"] / 1e3 + 2.0), "jog")
-        return {"steps": list(link.fresh("state").steps)}
+        steps = self._sequencer(link, abort=action.cancelled).jog(action.args["speed_mm_s"],
+                                                                  action.args["duration_ms"])
+        return {"steps": steps}
 
     def _do_move(self, link: Link, action) -> dict:
         a = action.args

@@ -4,14 +4,21 @@ drops it to the REPL (only mpremote's interrupt does: tests/firmware/test_flash.
 
 from __future__ import annotations
 
+import json
+import os
 import random
+import subprocess
 import time
+from pathlib import Path
 
 from cmmwire.table import DONE_FAULT, FAULT_HOME, STATE_HOMED_A, STATE_HOMING, STATE_MOVING
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
+from microcmm.board.virtual import FIRMWARE, micropython
 from microcmm.link import Link
 from tests.firmware.conftest import configure, start
+
+HERE = Path(__file__).resolve().parent
 
 SPEED = 40_000  # steps/s, the motors' top speed
 
@@ -63,3 +70,24 @@ def test_a_mebibyte_of_line_noise_never_stops_the_controller():
         link.drain("stats")
         stats = link.wait_for("stats", timeout=5)
         assert stats.rx_errors > 100  # the noise was read, counted and skipped
+
+
+def test_a_serial_line_nobody_drains_has_no_room_and_never_blocks_the_loop(tmp_path):
+    """A starved relay once let the pty fill: the controller blocked in its write, stopped feeding
+    the watchdog and was reset. The sim board now reports no room and the frame is dropped."""
+    import pty
+    import tty
+
+    (tmp_path / "sim.json").write_text(json.dumps(sim_config(Machine.load())))
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    try:
+        r = subprocess.run([micropython(), str(HERE / "mp" / "sim_serial_full.py"), str(FIRMWARE),
+                            str(tmp_path / "sim.json")], stdin=slave, stdout=slave, stderr=subprocess.PIPE,
+                           text=True, timeout=30)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stderr.strip().splitlines()[-1])
+    assert out["written"] >= 4096 and out["room"] == 0, out

@@ -20,6 +20,7 @@ from ..console import Interrupt
 from .plant import Plant
 
 CHUNK = 512
+SERIAL_ROOM = 4096  # bytes a write may take when the pty reports room (POLLOUT): a frame is far smaller
 FEED_US = 50000
 
 
@@ -47,6 +48,8 @@ class SimBoard:
         self.max_penetration = self.last_pen
         self.poll = select.poll()
         self.poll.register(sys.stdin.buffer, select.POLLIN)
+        self.out_poll = select.poll()
+        self.out_poll.register(1, select.POLLOUT)
         self.stdin, self.stdout = sys.stdin.buffer, sys.stdout.buffer
         self.interrupt = Interrupt()
         self.truth = None
@@ -127,7 +130,9 @@ class SimBoard:
         self.stdout.write(data)
 
     def serial_room(self):
-        return 65536
+        # a pty nobody drains (a starved relay) would block the write, the loop and the watchdog
+        # feed: with no room the controller drops the frame (tx_dropped), as a UART with a full FIFO
+        return SERIAL_ROOM if self.out_poll.poll(0) else 0
 
     # motors ------------------------------------------------------------------
     def step_positions(self):

@@ -78,7 +78,7 @@ def test_a_second_daemon_with_a_taken_id_is_refused(lab):
 
 
 def test_four_machines_probe_at_once_and_lose_nothing(lab):
-    s, _, _, _, tmp = lab
+    s, _, _, boards, tmp = lab
     assert machines(s) == list(IDS)
     seen = {mid: [] for mid in IDS}
     sub = s.declare_subscriber("microcmm/*/points", lambda smp: seen[str(smp.key_expr).split("/")[1]].append(
@@ -101,7 +101,9 @@ def test_four_machines_probe_at_once_and_lose_nothing(lab):
         t.join(timeout=300 + 10 * PROBES)
     time.sleep(0.5)
     sub.undeclare()
-    assert not errors, errors
+    # a restart under starvation fails safe; say whose watchdog reset it
+    assert not errors, (errors, [f"{mid}: boots {b.boots}, watchdog resets {b.watchdog_resets}"
+                                 for mid, b in zip(IDS, boards, strict=True)])
     for mid in IDS:
         ids = [p["id"] for p in results[mid]]
         assert all(p["hit"] and abs(p["point_mm"][2] + 150.0) < 0.05 for p in results[mid]), results[mid]

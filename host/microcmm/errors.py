@@ -10,9 +10,10 @@ class MicroCMMError(Exception):
 class MachineFileError(MicroCMMError, ValueError):
     """A machine file is unreadable, incomplete or inconsistent."""
 
-    def __init__(self, source: str, field: str, reason: str):
+    def __init__(self, source: str, field: str | None, reason: str):
+        """``field`` None: the whole file (unreadable, not TOML)."""
         self.source, self.field, self.reason = source, field, reason
-        super().__init__(f"{source}: field '{field}': {reason}")
+        super().__init__(f"{source}: {reason}" if field is None else f"{source}: field '{field}': {reason}")
 
 
 class ReachError(MicroCMMError, ValueError):
@@ -25,3 +26,7 @@ class ReachError(MicroCMMError, ValueError):
 
 class ConvergenceError(MicroCMMError, ArithmeticError):
     """An iterative kinematic solution did not converge within its iteration limit."""
+
+
+class UnknownNameError(MicroCMMError, ValueError):
+    """A name (an estimator, a budget, a kind) that is not one of the known ones."""

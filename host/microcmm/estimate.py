@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import UnknownNameError
 from .uncertainty import ESTIMATORS, Pose, SourceVector, analytical
 from .uncertainty.report import calibration_covariance
 from .uncertainty.sources import zeros
@@ -30,9 +31,9 @@ def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget:
         with_covariance: bool = True):
     """``(P (..., 3) mm, cov (..., 3, 3) mm² or None)`` from readings ``(..., 3)`` mm."""
     if estimator not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+        raise UnknownNameError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
     if budget not in machine.budgets:
-        raise ValueError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
+        raise UnknownNameError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
     z, l, r = geometry_from_readings(machine, motor_mm, laser_mm)
     sv = SourceVector(machine.budgets[budget])
     f = ESTIMATORS[estimator]

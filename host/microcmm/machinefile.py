@@ -145,9 +145,9 @@ def read(path: Path) -> tuple[Table, bytes]:
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
-        raise MachineFileError(source, "-", f"cannot read: {exc.strerror}") from exc
+        raise MachineFileError(source, None, f"cannot read: {exc.strerror}") from exc
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise MachineFileError(source, "-", f"not valid TOML: {exc}") from exc
+        raise MachineFileError(source, None, f"not valid TOML: {exc}") from exc
     return Table(data, "", source), raw

@@ -11,6 +11,9 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import qmc
 
+from ..calibration.kinematic import tip_covariance
+from ..calibration.parameters import NAMES, Geometry, vector
+from ..errors import UnknownNameError
 from ..kinematics.reference_motor import singular_height
 from .analytical import analytical
 from .estimators import ESTIMATORS, pose_at
@@ -29,13 +32,13 @@ def estimator(name: str):
     try:
         return ESTIMATORS[name]
     except KeyError:
-        raise ValueError(f"unknown estimator {name!r} (known: {', '.join(ESTIMATORS)})") from None
+        raise UnknownNameError(f"unknown estimator {name!r} (known: {', '.join(ESTIMATORS)})") from None
 
 
 def sources(machine, budget: str) -> SourceVector:
     """The budget by name as a source vector, or a clear error listing the known ones."""
     if budget not in machine.budgets:
-        raise ValueError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
+        raise UnknownNameError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
     return SourceVector(machine.budgets[budget])
 
 
@@ -58,9 +61,6 @@ def calibration_covariance(machine, pose):
     The machine file of a kinematic calibration carries the 30 parameters' covariance; it
     propagates through the tips the machine reports from its readings (complex step).
     """
-    from ..calibration.kinematic import tip_covariance
-    from ..calibration.parameters import NAMES, Geometry, vector
-
     cal = machine.calibration
     if not cal or list(cal.get("parameters", [])) != list(NAMES):
         return None

@@ -128,3 +128,19 @@ def test_state_in_words():
                                 "tip_mm": [1.0, 2.0, 3.0]})
     assert words == "homed, moving, tip (1.0000, 2.0000, 3.0000) mm"
     assert "fault" in schema.state_words({"flags": table.STATE_FAULT, "homed": False})
+
+
+def test_a_daemons_first_tip_estimate_imports_nothing():
+    """An import on the link's path holds the GIL long enough to starve the heartbeats (a lazy
+    import of scipy.optimize inside the first estimate tripped a 5x board's 100 ms dead-man
+    once the CLI stopped importing everything at start): the daemon loads it all up front."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nimport microcmm.daemon.service\nfrom microcmm import Machine, estimate\n"
+            "m = Machine.load()\nbefore = set(sys.modules)\n"
+            "estimate.tip(m, [m.motor.home] * 3, [50.0] * 3)\n"
+            "print(sorted(set(sys.modules) - before))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout

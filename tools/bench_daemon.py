@@ -20,13 +20,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from microcmm import Machine, scene
+from microcmm import Machine, programs, scene
 from microcmm.board import VirtualBoard
 from microcmm.board.virtual import free_port
-from microcmm.cli.measure import DEMO_PROGRAM
 from microcmm.daemon import open_session, zenoh_config
 from microcmm.measure import load, measure
 from microcmm.measure.remote import DaemonProber
+
+DEMO_PROGRAM = programs.path("demo")
 
 
 def ask(s, key, payload=None):

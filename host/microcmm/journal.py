@@ -17,9 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import MicroCMMError
+
 SCHEMA = 1
 COLUMNS = ("id", "time_s", "machine_sha256", "estimator", "program", "feature", "trigger_tick", "steps",
            "laser", "x_mm", "y_mm", "z_mm", "cov_mm2", "extra")
+
+
+class JournalError(MicroCMMError, OSError):
+    """The journal file cannot be opened or is not a journal."""
 
 
 @dataclass
@@ -57,8 +63,11 @@ class Journal:
 
     def __init__(self, path):
         self.path = Path(path)
-        self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
-        self.db.execute("PRAGMA journal_mode=WAL")
+        try:
+            self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+            self.db.execute("PRAGMA journal_mode=WAL")
+        except sqlite3.Error as exc:  # a folder, an unwritable place, not a database
+            raise JournalError(f"{self.path}: cannot open the journal: {exc}") from None
         self.db.execute("PRAGMA synchronous=FULL")  # a committed point is on disk when record() returns
         self.db.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
         self.db.execute("""CREATE TABLE IF NOT EXISTS points (

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 from binascii import crc32
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,7 @@ from cmmwire.table import (
 
 from . import estimate
 from .errors import MicroCMMError
+from .link import Link
 
 # the soft limit stays this far inside the top of the travel: the controller's hard travel is in
 # steps, and a motor's scale error moves its end in mm (the bottom is the home sensor itself)
@@ -102,6 +104,18 @@ def ensure_homed(seq, home: bool) -> None:
     if not home:
         raise MotionError("the machine needs homing (its position is not known): run with --home")
     seq.home()
+
+
+@contextmanager
+def session(url: str, machine, budget: str = "prototype", deadman_ms: int = 500, home: bool = False):
+    """``with session(url, machine) as seq:`` a sequencer on the controller at ``url`` (a pyserial
+    URL): the link open, the controller configured (dead-man timeout ``deadman_ms`` in the board's
+    ms), homed (first homing it when ``home``; else an unhomed machine is refused); closed after."""
+    with Link(url) as link:
+        seq = Sequencer(link, machine, budget=budget)
+        seq.configure(deadman_ms=deadman_ms)
+        ensure_homed(seq, home)
+        yield seq
 
 
 STRATEGIES = ("coordinated", "sequential")

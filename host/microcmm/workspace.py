@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
+from .errors import ReachError
+
 AXES = "xyz"
 
 
@@ -115,23 +117,35 @@ def envelope_report(machine, n: int = 21) -> dict:
     g = np.linspace(0.0, 1.0, n)
     P = lo + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3) * (hi - lo)
     sol = machine.inverse(P, check=False)
-    z, l = sol
     ok = sol.reach.ok
-    sv = np.linalg.svd(machine.jacobian(z), compute_uv=False)
+    # the ranges are over the points the IPKM solves where the Jacobian exists (an unreachable
+    # point may have no solution, or a singular pose)
+    with np.errstate(all="ignore"):
+        J = machine.jacobian(np.nan_to_num(sol[0]))
+    solved = (np.isfinite(sol[0]).all(axis=-1) & np.isfinite(sol[1]).all(axis=-1)
+              & np.isfinite(J).all(axis=(-2, -1)))
+    if not solved.any():
+        raise ReachError(f"{machine.source}: no point of the work envelope is reachable "
+                         f"({lo.tolist()} … {hi.tolist()} mm)", ["envelope"])
+    n = len(P)
+    z, l, P = sol[0][solved], sol[1][solved], P[solved]
+    sv = np.linalg.svd(J[solved], compute_uv=False)
+    regular = sv[:, -1] > 0
     reading = machine.laser_reading(l)
     return {
         "bounds_mm": [lo.tolist(), hi.tolist()],
         "inside": bool(ok.all()),
-        "points": int(P.shape[0]),
+        "points": n,
+        "no_jacobian_points": int(n - regular.sum()),  # unsolved, or at a singular pose
         "unreachable_points": int((~ok).sum()),
         "motor_mm": [float(z.min()), float(z.max())],
         "leg_mm": [float(l.min()), float(l.max())],
         "laser_reading_mm": [float(reading.min()), float(reading.max())],
         "tilt_max_deg": float(np.degrees(machine.tilt(z, P).max())),
-        "joint_swing_max_deg": float(np.degrees(sol.reach.swing.max())),
+        "joint_swing_max_deg": float(np.degrees(sol.reach.swing[solved].max())),
         "jacobian_singular_values": [float(sv.min()), float(sv.max())],
-        "jacobian_condition_max": float((sv[:, 0] / sv[:, -1]).max()),
-        "ipkm_iterations_max": int(sol.reach.iterations.max()),
+        "jacobian_condition_max": float((sv[regular, 0] / sv[regular, -1]).max()) if regular.any() else None,
+        "ipkm_iterations_max": int(sol.reach.iterations[solved].max()),
     }
 
 

@@ -13,7 +13,9 @@ machine.WDT resets the chip. Ground truth, for tests only, comes from the plant'
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
 import pty
 import select
@@ -26,6 +28,8 @@ import threading
 import time
 import tty
 from pathlib import Path
+
+from ..errors import MicroCMMError
 
 ROOT = Path(__file__).resolve().parents[3]
 FIRMWARE = ROOT / "firmware"
@@ -72,6 +76,7 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     ``{"kind": "block", "lo", "hi"}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"}`` (mm).
     """
     m = machine
+    check_workpieces(workpieces)
     motor_scale = m.readings.motor_scale if motor_scale is None else motor_scale
     return {
         "machine": {"origin": m.origin.tolist(), "slope": m.slope.tolist(), "beta": m.beta.tolist(),
@@ -88,6 +93,34 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
         "probe": {"ball_diameter": m.probe.ball_diameter, "pretravel": 1e-3, "overtravel": m.probe.overtravel_z},
         "workpieces": list(workpieces), "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
     }
+
+
+WORKPIECES = {"sphere": {"centre": 3, "radius": 1}, "plane": {"point": 3, "normal": 3},
+              "block": {"lo": 3, "hi": 3}, "ring": {"centre": 3, "radius": 1, "z0": 1, "z1": 1}}
+
+
+class BoardError(MicroCMMError, RuntimeError):
+    """A virtual board cannot be set up or started (a bad workpiece, a port in use)."""
+
+
+def check_workpieces(workpieces, source: str = "workpieces") -> None:
+    """Refuse a workpiece the plant cannot hold, naming it (its index) and the field."""
+    if not isinstance(workpieces, (list, tuple)):
+        raise BoardError(f"{source}: a list of workpieces, got {type(workpieces).__name__}")
+    for k, w in enumerate(workpieces):
+        where = f"{source}[{k}]"
+        if not isinstance(w, dict) or w.get("kind") not in WORKPIECES:
+            raise BoardError(f"{where}: field 'kind': one of {', '.join(WORKPIECES)}, got "
+                             f"{w.get('kind') if isinstance(w, dict) else w!r}")
+        fields = WORKPIECES[w["kind"]]
+        for name in sorted(set(w) - set(fields) - {"kind"}):
+            raise BoardError(f"{where}: field '{name}': not a field of a {w['kind']} ({', '.join(fields)})")
+        for name, n in fields.items():
+            v = w.get(name)
+            values = v if n > 1 and isinstance(v, list) else [v]
+            if len(values) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                           and math.isfinite(x) for x in values):
+                raise BoardError(f"{where}: field '{name}': {n} finite number{'s' if n > 1 else ''} (mm), got {v!r}")
 
 
 def free_port() -> int:
@@ -124,6 +157,20 @@ class VirtualBoard:
         return f"socket://127.0.0.1:{self.port}"
 
     def start(self) -> VirtualBoard:
+        """Deploy, boot and wait for the controller; a board that fails to start leaves nothing behind."""
+        try:
+            self.server = socket.create_server(("127.0.0.1", self.port))
+        except OSError as exc:
+            self.watchdog.close()
+            self._remove_flash()
+            raise BoardError(f"cannot serve the board on 127.0.0.1:{self.port}: {exc.strerror}") from exc
+        try:
+            return self._start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start(self) -> VirtualBoard:
         self.flash.mkdir(parents=True, exist_ok=True)
         if self.deploy:
             for src, dst in firmware_files():
@@ -134,7 +181,6 @@ class VirtualBoard:
         self.master, slave = pty.openpty()
         tty.setraw(slave)
         self.slave = slave
-        self.server = socket.create_server(("127.0.0.1", self.port))
         self._boot()
         for fn in (self._relay, self._supervise):
             t = threading.Thread(target=fn, daemon=True)
@@ -273,11 +319,12 @@ class VirtualBoard:
             t.join(timeout=2)
         self.server.close()
         self.watchdog.close()
-        for fd in (self.master, self.slave):
-            try:
+        for fd in (getattr(self, "master", None), getattr(self, "slave", None)):
+            with contextlib.suppress(OSError, TypeError):
                 os.close(fd)
-            except OSError:
-                pass
+        self._remove_flash()
+
+    def _remove_flash(self):
         if self._own_flash:
             shutil.rmtree(self.flash, ignore_errors=True)
 

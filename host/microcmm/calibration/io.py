@@ -8,7 +8,7 @@ out of the way):
   ``pose,motor_a_mm,motor_b_mm,motor_c_mm,laser_a_mm,laser_b_mm,laser_c_mm,x_mm,y_mm,z_mm``
 - points along the legs (angles between legs): ``leg,x_mm,y_mm,z_mm``
 
-A malformed file is refused with its name, the line and the field. The output is a new
+A malformed file is refused with its name, the line and the field (``microcmm.csvtable``). The output is a new
 machine file: the base file's content with the identified values, a ``[readings]`` section
 (motor and laser scale and offset), and a ``[calibration]`` section with the parameters'
 covariance and the provenance (method, date, the inputs' SHA-256).
@@ -19,14 +19,14 @@ from __future__ import annotations
 import csv
 import datetime
 import hashlib
-import math
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import tomli_w
 
-from ..errors import MicroCMMError
+from .. import csvtable
+from ..csvtable import TableFileError
 
 BALLS = ("leg", "motor_mm", "swivel", "x_mm", "y_mm", "z_mm")
 POSES = ("pose", "motor_a_mm", "motor_b_mm", "motor_c_mm", "laser_a_mm", "laser_b_mm", "laser_c_mm", "x_mm", "y_mm",
@@ -34,47 +34,13 @@ POSES = ("pose", "motor_a_mm", "motor_b_mm", "motor_c_mm", "laser_a_mm", "laser_
 LEG_POINTS = ("leg", "x_mm", "y_mm", "z_mm")
 
 
-class CalibrationFileError(MicroCMMError, ValueError):
-    """A calibration input is unreadable or malformed (names the file, line and field)."""
-
-
 def sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def read_rows(path, columns) -> list[dict]:
-    """Rows of a CSV whose header has ``columns``; numbers checked, legs checked, errors named."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise CalibrationFileError(f"{path}: cannot read: {exc.strerror}") from exc
-    reader = csv.DictReader(text.splitlines())
-    missing = [c for c in columns if c not in (reader.fieldnames or [])]
-    if missing:
-        raise CalibrationFileError(f"{path}: header lacks {', '.join(missing)} (needs {','.join(columns)})")
-    rows = []
-    for line, row in enumerate(reader, start=2):
-        out = {}
-        for c in columns:
-            value = (row.get(c) or "").strip()
-            if c == "leg":
-                if value not in ("a", "b", "c"):
-                    raise CalibrationFileError(f"{path}:{line}: field 'leg': must be a, b or c, got {value!r}")
-                out[c] = "abc".index(value)
-            elif c in ("pose", "swivel"):
-                out[c] = value
-            else:
-                try:
-                    out[c] = float(value)
-                except ValueError:
-                    raise CalibrationFileError(f"{path}:{line}: field '{c}': not a number: {value!r}") from None
-                if not math.isfinite(out[c]):
-                    raise CalibrationFileError(f"{path}:{line}: field '{c}': not finite")
-        rows.append(out)
-    if not rows:
-        raise CalibrationFileError(f"{path}: no rows")
-    return rows
+    """Rows of a calibration CSV (``pose`` and ``swivel`` are names, ``leg`` is a, b or c)."""
+    return csvtable.read_rows(path, columns, text=("pose", "swivel"))
 
 
 def read_balls(path):
@@ -102,7 +68,7 @@ def read_leg_points(path):
         pts[r["leg"]].append([r["x_mm"], r["y_mm"], r["z_mm"]])
     for leg, p in pts.items():
         if len(p) < 3:
-            raise CalibrationFileError(f"{path}: leg {'abc'[leg]} has {len(p)} points, a line needs ≥ 3")
+            raise TableFileError(f"{path}: leg {'abc'[leg]} has {len(p)} points, a line needs ≥ 3")
     return [np.array(pts[k]) for k in range(3)]
 
 

@@ -1,46 +1,113 @@
 """The ``microcmm`` command line: one module per command group, each with ``register(sub)``.
 
 Every command that reports results takes ``--json`` and then prints one JSON document on
-stdout; errors go to stderr (or, with ``--json``, as ``{"error": ...}``) with exit status 2.
+stdout. A user's mistake (a bad argument, a refused input, a file that cannot be read) is one
+line on stderr (with ``--json``, ``{"error": ...}`` on stdout) and exit status 2; an internal
+error says that it is one, writes its traceback to a log file named on stderr, and exits 1.
+
+The CLI is thin: it parses, calls the library, renders. Group modules import only what
+building the parser needs; each command imports the library it calls when it runs (numpy,
+scipy, numba and zenoh take about a second to load), so ``--help`` and ``--version`` are quick.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
 
+from .. import __version__
 from ..errors import MicroCMMError
-from . import board, calibrate, control, daemon, errors, kinematics, measure, proto, workspace
+from . import board, calibrate, completion, control, daemon, kinematics, measure, proto, uncertainty, workspace
+from .args import Triple
 
-GROUPS = (kinematics, workspace, errors, calibrate, board, daemon, control, measure, proto)
+GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, control, measure, proto, completion)
 
 
-def main(argv=None) -> int:
-    """Entry point of the ``microcmm`` console script."""
-    parser = argparse.ArgumentParser(prog="microcmm", description=__doc__.splitlines()[0])
+class Formatter(argparse.HelpFormatter):
+    """A 3-vector shows as its metavar (``X Y Z``), not argparse's ``X [X ...]``."""
+
+    def _format_args(self, action, default_metavar):
+        if isinstance(action, Triple):
+            return action.metavar
+        return super()._format_args(action, default_metavar)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line (argparse prints the whole usage first)."""
+
+    def __init__(self, *args, **kw):
+        kw.setdefault("formatter_class", Formatter)
+        super().__init__(*args, **kw)
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> Parser:
+    """The whole command tree (quick: nothing heavy is imported)."""
+    parser = Parser(prog="microcmm", description="microcmm: control and metrology software for a tetrahedron "
+                    "parallel-kinematic micro-CMM. `microcmm COMMAND --help` says more.")
+    parser.add_argument("--version", action="version", version=f"microcmm {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for group in GROUPS:
         group.register(sub)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``microcmm`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
     try:
         result = args.run(args)
-    except MicroCMMError as exc:
+        if result is None:  # long-running commands (a board, a daemon) print as they go
+            return 0
         if getattr(args, "json", False):
-            print(json.dumps({"error": str(exc), "type": type(exc).__name__}))
+            print(json.dumps(result, indent=2))
         else:
-            print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if result is None:  # long-running commands (a board, a daemon) print as they go
+            args.render(result)
         return 0
+    except MicroCMMError as exc:
+        return _refused(args, str(exc), type(exc).__name__)
+    except OSError as exc:
+        return _refused(args, _os_words(exc), type(exc).__name__)
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # noqa: BLE001 - a bug: said as one, its traceback kept in a log
+        if os.environ.get("MICROCMM_TRACEBACK"):
+            raise
+        return _internal(args, exc)
+
+
+def _command(args) -> str:
+    """The command as typed, subcommand included (``calibrate pivots``)."""
+    return " ".join([args.command] + [v for k, v in vars(args).items() if k.endswith("_command") and v])
+
+
+def _refused(args, words: str, kind: str) -> int:
     if getattr(args, "json", False):
-        print(json.dumps(result, indent=2))
+        print(json.dumps({"error": words, "type": kind}))
     else:
-        args.render(result)
-    return 0
+        print(f"microcmm {_command(args)}: error: {words}", file=sys.stderr)
+    return 2
 
 
-def add_common(parser: argparse.ArgumentParser) -> None:
-    """Options every command has: the machine file and JSON output."""
-    parser.add_argument("--machine", metavar="FILE", help="machine file (default: the shipped prototype)")
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+def _os_words(exc: OSError) -> str:
+    """'PATH: reason' for a file the user named; the reason alone for anything else."""
+    reason = exc.strerror or str(exc)
+    return f"{exc.filename}: {reason}" if exc.filename else reason
+
+
+def _internal(args, exc: Exception) -> int:
+    log = Path(tempfile.gettempdir()) / f"microcmm-internal-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.log"
+    with open(log, "w") as f:
+        f.write(f"microcmm {__version__}: {' '.join(sys.argv)}\n")
+        traceback.print_exc(file=f)
+    print(f"microcmm {_command(args)}: internal error (a bug in microcmm, not in your input): "
+          f"{type(exc).__name__}: {exc}; the traceback is in {log} (MICROCMM_TRACEBACK=1 shows it)", file=sys.stderr)
+    return 1

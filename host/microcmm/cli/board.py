@@ -3,25 +3,21 @@
 from __future__ import annotations
 
 import json
-import signal
-import threading
 
-from ..board import VirtualBoard, sim_config
-from ..board.flash import flash
-from ..machine import Machine
+from .args import add_common, add_json, port, positive
 from .output import console
 
 
 def register(sub) -> None:
-    from . import add_common
-
     p = sub.add_parser("board", help="virtual boards")
     bsub = p.add_subparsers(dest="board_command", required=True, metavar="KIND")
     q = bsub.add_parser("sim", help="start a virtual board (the firmware on the unix port) and print its URL")
-    q.add_argument("--port", type=int, default=0, help="TCP port (default: a free one)")
-    q.add_argument("--time-scale", type=float, default=1.0, help="board time per real time (default 1)")
-    q.add_argument("--true-machine", help="machine file of the simulated machine (default: --machine)")
-    q.add_argument("--workpieces", help="JSON list of workpieces, e.g. "
+    q.add_argument("--port", type=port, help="TCP port of the board's serial line (default: a free one)")
+    q.add_argument("--truth-port", type=port, help="TCP port of the ground truth, for tests "
+                   "(default: --port + 1 with --port, else a free one)")
+    q.add_argument("--time-scale", type=positive, default=1.0, help="board time per real time (default 1)")
+    q.add_argument("--true-machine", metavar="FILE", help="machine file of the simulated machine (default: --machine)")
+    q.add_argument("--workpieces", type=workpieces, default=[], metavar="JSON", help="JSON list of workpieces, e.g. "
                    "'[{\"kind\": \"sphere\", \"centre\": [14.4, -217.7, -30], \"radius\": 10}]'")
     q.add_argument("--blank", action="store_true", help="start with an empty flash (to try microcmm flash)")
     add_common(q)
@@ -29,27 +25,47 @@ def register(sub) -> None:
 
     q = sub.add_parser("flash", help="deploy the firmware with mpremote to a board URL (/dev/ttyACM0, socket://…)")
     q.add_argument("url")
-    q.add_argument("--no-restart", action="store_true")
-    add_common(q)
+    q.add_argument("--no-restart", action="store_true", help="leave the board at its REPL after copying")
+    add_json(q)
     q.set_defaults(run=run_flash, render=render_flash)
 
 
+def workpieces(text: str) -> list:
+    """The --workpieces JSON, parsed (its fields are checked by the board's plant description)."""
+    import argparse
+
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON: {exc}") from None
+
+
 def run_sim(args) -> None:
+    import signal
+    import threading
+
+    from ..board import VirtualBoard, sim_config
+    from ..board.virtual import check_workpieces
+    from ..machine import Machine
+
+    check_workpieces(args.workpieces, "--workpieces")
     m = Machine.load(args.true_machine or args.machine)
-    work = json.loads(args.workpieces) if args.workpieces else []
+    truth = args.truth_port or (args.port + 1 if args.port else None)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    with VirtualBoard(sim_config(m, workpieces=work, time_scale=args.time_scale), port=args.port,
-                      deploy=not args.blank) as board:
+    with VirtualBoard(sim_config(m, workpieces=args.workpieces, time_scale=args.time_scale, truth_port=truth),
+                      port=args.port or 0, deploy=not args.blank) as board:
         info = {"url": board.url, "flash": str(board.flash), "truth_port": board.config["truth_port"]}
-        print(json.dumps(info) if args.json else f"virtual board at {board.url} (flash {board.flash}); "
-              "Ctrl-C to stop", flush=True)
+        print(json.dumps(info) if args.json else f"virtual board at {board.url} (flash {board.flash}, truth on "
+              f"port {info['truth_port']}); Ctrl-C to stop", flush=True)
         stop.wait()
     return None
 
 
 def run_flash(args) -> dict:
+    from ..board.flash import flash
+
     return flash(args.url, restart=not args.no_restart)
 
 

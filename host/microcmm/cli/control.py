@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 
+from .args import DEFAULT_ENDPOINT, add_json, add_zenoh, count, positive, triple
 from .output import console
 
 
@@ -11,9 +12,8 @@ def register(sub) -> None:
     def command(name, help_text, run):
         p = sub.add_parser(name, help=help_text)
         p.add_argument("machine_id", metavar="ID", help="machine id (as the daemon's --id)")
-        p.add_argument("--connect", action="append", help="zenoh endpoint (default tcp/127.0.0.1:7447)")
-        p.add_argument("--zenoh-config", help="a zenoh JSON5 configuration file, used as given")
-        p.add_argument("--json", action="store_true", help="print the result as JSON")
+        add_zenoh(p)
+        add_json(p)
         p.set_defaults(run=run, render=_render)
         return p
 
@@ -28,13 +28,13 @@ def register(sub) -> None:
     p.add_argument("--code", type=int, default=0, help="the fault code to clear (default 0: any)")
     p = command("move", "move the tip to X Y Z (mm) and wait for the result",
                 lambda a: _with(a, lambda c: c.move(a.target, a.tol, a.strategy)))
-    p.add_argument("target", nargs=3, type=float, metavar="MM", help="target tip x y z (mm)")
-    p.add_argument("--tol", type=float, default=0.005, help="tolerance (mm, default %(default)s)")
+    triple(p, "target", "X Y Z", "target tip x y z (mm)")
+    p.add_argument("--tol", type=positive, default=0.005, help="tolerance (mm, default %(default)s)")
     p.add_argument("--strategy", choices=("coordinated", "sequential"), default=None)
     p = command("jog", "run the motors at VA VB VC (mm/s) for --ms milliseconds",
                 lambda a: _with(a, lambda c: c.jog(a.speed, a.ms)))
-    p.add_argument("speed", nargs=3, type=float, metavar="MM_S", help="motor speeds a b c (mm/s)")
-    p.add_argument("--ms", type=int, default=200, help="duration (ms, default %(default)s)")
+    triple(p, "speed", "VA VB VC", "motor speeds a b c (mm/s)")
+    p.add_argument("--ms", type=count, default=200, help="duration (ms, default %(default)s)")
 
 
 def _with(args, call):
@@ -42,7 +42,7 @@ def _with(args, call):
     from ..daemon.client import DaemonClient
     from ..daemon.service import machine_key
 
-    cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else ["tcp/127.0.0.1:7447"]),
+    cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else [DEFAULT_ENDPOINT]),
                        config_file=args.zenoh_config)
     with open_session(cfg, wait_s=5.0) as s:
         with contextlib.closing(DaemonClient(s, machine_key(args.machine_id))) as client:

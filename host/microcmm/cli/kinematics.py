@@ -2,33 +2,30 @@
 
 from __future__ import annotations
 
-import numpy as np
-from rich.table import Table
-
-from ..machine import Machine
-from .output import console
+from .args import add_common, machine, triple
+from .output import console, table
 
 
 def register(sub) -> None:
-    from . import add_common
-
     p = sub.add_parser("machine", help="validate a machine file and show its parameters")
     add_common(p)
     p.set_defaults(run=run_machine, render=render_machine)
 
     p = sub.add_parser("forward", help="motor heights (mm) -> tip, leg lengths, laser readings")
-    p.add_argument("z", nargs=3, type=float, metavar=("ZA", "ZB", "ZC"))
+    triple(p, "z", "ZA ZB ZC", "motor heights a b c (mm)")
     add_common(p)
     p.set_defaults(run=run_forward, render=render_pose)
 
     p = sub.add_parser("inverse", help="tip (mm) -> motor heights (IPKM); refuses unreachable targets")
-    p.add_argument("P", nargs=3, type=float, metavar=("X", "Y", "Z"))
+    triple(p, "P", "X Y Z", "tip x y z (mm)")
     add_common(p)
     p.set_defaults(run=run_inverse, render=render_pose)
 
 
 def run_machine(args) -> dict:
-    m = Machine.load(args.machine)
+    import numpy as np
+
+    m = machine(args)
     deg = np.degrees
     return {
         "name": m.name, "description": m.description, "source": m.source, "sha256": m.sha256,
@@ -43,7 +40,9 @@ def run_machine(args) -> dict:
     }
 
 
-def _pose(m: Machine, z, P, l, reach) -> dict:
+def _pose(m, z, P, l, reach) -> dict:
+    import numpy as np
+
     return {
         "machine": m.name,
         "motor_mm": np.asarray(z).tolist(), "tip_mm": np.asarray(P).tolist(),
@@ -56,13 +55,13 @@ def _pose(m: Machine, z, P, l, reach) -> dict:
 
 
 def run_forward(args) -> dict:
-    m = Machine.load(args.machine)
+    m = machine(args)
     sol = m.forward(args.z, check=False)
     return _pose(m, args.z, sol[0], sol[1], sol.reach)
 
 
 def run_inverse(args) -> dict:
-    m = Machine.load(args.machine)
+    m = machine(args)
     sol = m.inverse(args.P)
     return _pose(m, sol[0], args.P, sol[1], sol.reach)
 
@@ -70,7 +69,7 @@ def run_inverse(args) -> dict:
 def render_machine(r: dict) -> None:
     c = console()
     c.print(f"[bold]{r['name']}[/bold] — {r['description']}\n{r['source']}  sha256 {r['sha256'][:16]}…")
-    t = Table("leg", "pivot origin (g, m) mm", "slope (h, n)", "dead distance mm", "angle to next °")
+    t = table("leg", "pivot origin (g, m) mm", "slope (h, n)", "dead distance mm", "angle to next °")
     for i, leg in enumerate("abc"):
         o, s = r["pivot_origin_mm"][i], r["pivot_slope"][i]
         t.add_row(leg, f"{o[0]:.4f}, {o[1]:.4f}", f"{s[0]:.4f}, {s[1]:.4f}",
@@ -85,7 +84,7 @@ def render_machine(r: dict) -> None:
 
 def render_pose(r: dict) -> None:
     c = console()
-    t = Table("leg", "motor mm", "leg mm", "laser mm", "joint swing °")
+    t = table("leg", "motor mm", "leg mm", "laser mm", "joint swing °")
     for i, leg in enumerate("abc"):
         t.add_row(leg, f"{r['motor_mm'][i]:.6f}", f"{r['leg_mm'][i]:.6f}",
                   f"{r['laser_reading_mm'][i]:.6f}", f"{r['joint_swing_deg'][i]:.3f}")

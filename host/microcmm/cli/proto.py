@@ -4,26 +4,23 @@ from __future__ import annotations
 
 import sys
 
-from rich.table import Table
-
 import cmmwire
 
 from ..errors import MicroCMMError
-from .output import console
+from .args import add_json
+from .output import console, table
 
 
 def register(sub) -> None:
-    from . import add_common
-
     p = sub.add_parser("proto", help="wire protocol tools")
     psub = p.add_subparsers(dest="proto_command", required=True, metavar="ACTION")
     d = psub.add_parser("decode", help="decode a captured byte stream (binary, or hex with --hex)")
     d.add_argument("file", nargs="?", default="-", help="capture file, '-' for standard input (default)")
     d.add_argument("--hex", action="store_true", help="the input is hex text (white space ignored)")
-    add_common(d)
+    add_json(d)
     d.set_defaults(run=run_decode, render=render_decode)
     i = psub.add_parser("info", help="protocol version, table hash and message table")
-    add_common(i)
+    add_json(i)
     i.set_defaults(run=run_info, render=render_info)
 
 
@@ -57,7 +54,7 @@ def _jsonable(fields: dict) -> dict:
 
 def render_decode(r: dict) -> None:
     c = console()
-    t = Table("#", "message", "seq", "fields")
+    t = table("#", "message", "seq", "fields")
     for k, m in enumerate(r["messages"]):
         t.add_row(str(k), f"{m['name']} (0x{m['id']:02x})", str(m["seq"]),
                   ", ".join(f"{k}={v}" for k, v in m["fields"].items()))
@@ -78,7 +75,7 @@ def run_info(args) -> dict:
 def render_info(r: dict) -> None:
     c = console()
     c.print(f"protocol v{r['protocol_version']}, table hash {r['table_hash']}")
-    t = Table("id", "message", "direction", "delivery", "fields")
+    t = table("id", "message", "direction", "delivery", "fields")
     for m in r["messages"]:
         t.add_row(f"0x{m['id']:02x}", m["name"], m["direction"], m["delivery"],
                   ", ".join(f"{f['name']}:{f['type']}" for f in m["fields"]))

@@ -2,26 +2,25 @@
 
 from __future__ import annotations
 
-from rich.table import Table
-
-from .. import workspace
-from ..machine import Machine
-from .output import console
+from .args import add_common, folder, machine
+from .output import console, table
 
 
 def register(sub) -> None:
-    from . import add_common
-
     p = sub.add_parser("workspace", help="workspace summary: envelope check, cubes, face margins, plots")
     add_common(p)
-    p.add_argument("--out", default="out/workspace", help="folder for the PNG plots (default %(default)s)")
-    p.add_argument("--no-plots", action="store_true", help="do not write the plots")
+    figures = p.add_mutually_exclusive_group()
+    figures.add_argument("--out", default="out/workspace", type=folder, help="folder for the PNG plots (default "
+                         "%(default)s)")
+    figures.add_argument("--no-plots", action="store_true", help="do not write the plots")
     p.add_argument("--no-optimise", action="store_true", help="skip the search for the largest cube")
     p.set_defaults(run=run, render=render)
 
 
 def run(args) -> dict:
-    m = Machine.load(args.machine)
+    from .. import workspace
+
+    m = machine(args)
     result = workspace.summary(m, optimise=not args.no_optimise)
     result["plots"] = [] if args.no_plots else workspace.plot(m, args.out)
     return result
@@ -39,7 +38,7 @@ def render(r: dict) -> None:
         f"[red]NOT inside: {e['unreachable_points']} of {e['points']} points unreachable[/red]"
     lo, hi = (_v(b, "{:.1f}") for b in e["bounds_mm"])
     c.print(f"work envelope {lo} … {hi} mm: {verdict}")
-    t = Table("over the envelope", "min", "max")
+    t = table("over the envelope", "min", "max")
     t.add_row("motor height mm", f"{e['motor_mm'][0]:.2f}", f"{e['motor_mm'][1]:.2f}")
     t.add_row("leg length mm", f"{e['leg_mm'][0]:.2f}", f"{e['leg_mm'][1]:.2f}")
     t.add_row("laser reading mm", f"{e['laser_reading_mm'][0]:.2f}", f"{e['laser_reading_mm'][1]:.2f}")
@@ -47,9 +46,10 @@ def render(r: dict) -> None:
     t.add_row("joint swing °", "", f"{e['joint_swing_max_deg']:.2f}")
     sv = e["jacobian_singular_values"]
     t.add_row("∂P/∂z singular values", f"{sv[0]:.3f}", f"{sv[1]:.3f}")
-    t.add_row("∂P/∂z condition number", "", f"{e['jacobian_condition_max']:.2f}")
+    t.add_row("∂P/∂z condition number", "", "singular" if e["jacobian_condition_max"] is None
+              else f"{e['jacobian_condition_max']:.2f}")
     c.print(t)
-    t = Table("envelope face", "margin mm", "bounded by")
+    t = table("envelope face", "margin mm", "bounded by")
     for face, v in r["face_margins"].items():
         t.add_row(face, f"{v['margin_mm']:.2f}", ", ".join(v["bounded_by"]))
     c.print(t)

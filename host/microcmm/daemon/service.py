@@ -40,7 +40,7 @@ import zenoh
 import cmmwire
 
 from .. import __version__, estimate
-from ..errors import MicroCMMError, ReachError
+from ..errors import MicroCMMError, ReachError, UnknownNameError
 from ..estimate import geometry_from_readings
 from ..journal import Journal, Point, probed_point
 from ..link import Link, LinkError
@@ -99,7 +99,7 @@ def machine_key(name: str) -> str:
     """A machine id safe as one zenoh key chunk (no '/', '*', '$', '?', '#', spaces)."""
     key = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-")
     if not key:
-        raise ValueError(f"machine id {name!r} has no usable characters")
+        raise UnknownNameError(f"machine id {name!r} has no usable characters")
     return key
 
 
@@ -107,17 +107,29 @@ def zenoh_config(listen=None, connect=None, config_file=None, mode: str | None =
     """Safe defaults: multicast scouting and gossip off, explicit endpoints only; a session that
     only connects is a client (through a router it then sees every machine's liveliness and
     queryables: a peer behind a router does not get other peers' liveliness), one that listens a
-    peer, and a router when asked."""
-    cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    peer, and a router when asked. A file or an endpoint zenoh refuses raises :class:`NoZenoh`."""
+    try:
+        cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise NoZenoh(f"{config_file}: not a zenoh configuration: {zenoh_reason(exc)}") from None
     if not config_file:
         cfg.insert_json5("mode", json.dumps(mode or ("client" if connect and not listen else "peer")))
         cfg.insert_json5("scouting/multicast/enabled", "false")
         cfg.insert_json5("scouting/gossip/enabled", "false")
-    if listen:
-        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if connect:
-        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    for key, endpoints in (("listen", listen), ("connect", connect)):
+        if endpoints:
+            try:
+                cfg.insert_json5(f"{key}/endpoints", json.dumps(list(endpoints)))
+            except zenoh.ZError as exc:
+                raise NoZenoh(f"--{key} {' '.join(endpoints)}: {zenoh_reason(exc)}") from None
     return cfg
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """zenoh's error text without its source locations (`` at /…/file.rs:61.``) and wrappers."""
+    text = re.sub(r"\s+at /\S+?\.rs:\d+\.?", "", str(exc))
+    text = re.sub(r'^Json5Err\(Message \{ msg: "(.*?)(?:", location.*)?$', r"\1", text)
+    return text.strip().rstrip(".")
 
 
 class NoZenoh(MicroCMMError, ConnectionError):
@@ -135,8 +147,10 @@ def open_session(cfg: zenoh.Config, wait_s: float | None = 15.0, stop: threading
         try:
             return zenoh.open(cfg)
         except zenoh.ZError as exc:
+            if "listener" in str(exc):  # a --listen endpoint that cannot be bound: waiting will not help
+                raise NoZenoh(f"zenoh: {zenoh_reason(exc)}") from None
             if (wait_s is not None and time.monotonic() - t0 > wait_s) or (stop is not None and stop.is_set()):
-                raise NoZenoh(f"zenoh: {exc}") from None
+                raise NoZenoh(f"zenoh: {zenoh_reason(exc)}") from None
             if waiting is not None and not told:
                 waiting(exc)
                 told = True
@@ -177,34 +191,42 @@ class Daemon:
             print(f"{time.strftime('%H:%M:%S')} {self.id}: {text}", file=sys.stderr, flush=True)
 
     # ------------------------------------------------------------- zenoh side
-    def run(self, stop: threading.Event | None = None) -> None:
-        """Serve until ``stop`` is set (the caller turns SIGINT/SIGTERM into it)."""
+    def run(self, stop: threading.Event | None = None, ready=None) -> None:
+        """Serve until ``stop`` is set (the caller turns SIGINT/SIGTERM into it); ``ready()`` is
+        called once the machine id is held and every key is declared."""
         stop = stop or self.stop
-        with open_session(self.cfg, None, stop, lambda exc: self.say(f"waiting for zenoh: {exc}")) as session:
-            self.session = session
-            self.token = None
-            self._claim_id(session)
-            drop = zenoh.CongestionControl.DROP
-            self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state", congestion_control=drop)
-            self.pub_stats = session.declare_publisher(f"{self.prefix}/telemetry/stats", congestion_control=drop)
-            self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser", congestion_control=drop)
-            queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info)]
-            self.journal = Journal(self.journal_path) if self.journal_path else None
-            queryables.append(session.declare_queryable(f"{self.prefix}/points/history", self._on_history))
-            for verb in ("status", "where", "stop", "clear_fault", *ACTIONS):
-                queryables.append(session.declare_queryable(schema.command_key(self.id, verb),
-                                                            lambda q, v=verb: self._on_command(q, v)))
-            worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
-            worker.start()
-            stop.wait()
-            worker.join(timeout=2)
-            for q in queryables:
-                q.undeclare()
-            self.claim.undeclare()
-            if self.token is not None:
-                self.token.undeclare()
+        self.journal = Journal(self.journal_path) if self.journal_path else None  # an unusable one: before zenoh
+        try:
+            with open_session(self.cfg, None, stop, lambda exc: self.say(f"waiting for zenoh: {exc}")) as session:
+                self._serve_session(session, stop, ready)
+        finally:
             if self.journal is not None:
                 self.journal.close()
+
+    def _serve_session(self, session, stop: threading.Event, ready) -> None:
+        self.session = session
+        self.token = None
+        self._claim_id(session)
+        drop = zenoh.CongestionControl.DROP
+        self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state", congestion_control=drop)
+        self.pub_stats = session.declare_publisher(f"{self.prefix}/telemetry/stats", congestion_control=drop)
+        self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser", congestion_control=drop)
+        queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info),
+                      session.declare_queryable(f"{self.prefix}/points/history", self._on_history)]
+        for verb in ("status", "where", "stop", "clear_fault", *ACTIONS):
+            queryables.append(session.declare_queryable(schema.command_key(self.id, verb),
+                                                        lambda q, v=verb: self._on_command(q, v)))
+        worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
+        worker.start()
+        if ready is not None:
+            ready()
+        stop.wait()
+        worker.join(timeout=2)
+        for q in queryables:
+            q.undeclare()
+        self.claim.undeclare()
+        if self.token is not None:
+            self.token.undeclare()
 
     def _claim_id(self, session) -> None:
         """Hold ``<prefix>/daemon`` (a liveliness token) for as long as this daemon runs; refuse to

@@ -32,6 +32,14 @@ def _normal_sigma(feature, result) -> np.ndarray:
     return np.sqrt(np.einsum("ni,nij,nj->n", n, result.covs, n))
 
 
+def n_points(program) -> int:
+    """How many points :func:`run` probes: each sphere once, each length's features every repeat."""
+    by_name = {f.name: f for f in program.features}
+    spheres = sum(len(f.points) for f in program.features if f.kind == "sphere")
+    return spheres + program.acceptance.length_repeats * sum(len(by_name[n].points) for d in program.derived
+                                                             for n in d.features)
+
+
 def run(program, prober, ball_r: float, on_point=None) -> dict:
     """Probe the program's spheres once and its lengths ``length_repeats`` times; the verdicts."""
     acc = program.acceptance

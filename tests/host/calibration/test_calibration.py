@@ -8,6 +8,7 @@ import pytest
 from microcmm import Machine
 from microcmm.calibration import identify, io, kinematic, model, planning, simulate
 from microcmm.calibration.parameters import NAMES, Geometry, apply, vector
+from microcmm.csvtable import TableFileError
 
 
 @pytest.fixture(scope="module")
@@ -114,8 +115,8 @@ def test_files_round_trip_and_bad_input_is_named(machine, truth, planned, tmp_pa
     assert m2.calibration["covariance"].shape == (30, 30)
     bad = tmp_path / "bad.csv"
     bad.write_text(f.read_text().replace(f"{obs.r_read[2, 1]:.9g}", "oops", 1))
-    with pytest.raises(io.CalibrationFileError, match=r"bad.csv:4: field 'laser_b_mm': not a number"):
+    with pytest.raises(TableFileError, match=r"bad.csv:4: field 'laser_b_mm': not a number"):
         io.read_poses(bad)
     (tmp_path / "hdr.csv").write_text("pose,x_mm\n1,2\n")
-    with pytest.raises(io.CalibrationFileError, match="header lacks motor_a_mm"):
+    with pytest.raises(TableFileError, match="header lacks motor_a_mm"):
         io.read_poses(tmp_path / "hdr.csv")

@@ -150,11 +150,11 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
     assert points and abs(points[0]["point_mm"][2] + 20.0) < 0.05
     history = ask(s, "microcmm/lab-1/points/history")
     assert history[-1]["id"] == points[0]["id"]  # the published point is the journaled one
-    from microcmm.cli.daemon import _missed_points
+    from microcmm.daemon.watch import missed_points
 
     pid = points[0]["id"]  # a monitor that saw pid - 1 and then pid + 1 fetches pid from the journal
-    assert [p["id"] for p in _missed_points(s, "lab-1", pid - 1, pid + 1)] == [pid]
-    assert _missed_points(s, "lab-1", pid, pid + 1) == []
+    assert [p["id"] for p in missed_points(s, "lab-1", pid - 1, pid + 1)] == [pid]
+    assert missed_points(s, "lab-1", pid, pid + 1) == []
     from microcmm.journal import Journal
 
     with Journal(tmp_journal) as j:

@@ -33,7 +33,9 @@ def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
     12 points on the sphere, one length twice). The virtual board keeps the prototype's 14-bit
     lasers and 1 µm pre-travel, so its errors stay at micrometres, far above the design budget's
     tenths of a micrometre (the closing note of issue 8 has the figures)."""
-    from microcmm.cli.measure import ISO_PROGRAM
+    from microcmm.programs import path
+
+    ISO_PROGRAM = path("iso10360")
 
     text = ISO_PROGRAM.read_text().replace('strategy = "iso10360-5"', 'strategy = "hemisphere"\npoints = 12')
     text = text.replace("length_repeats = 3", "length_repeats = 2").replace("mpe_probing_mm = 0.05",

@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from microcmm import Machine
-from microcmm.cli.measure import DEMO_PROGRAM
+from microcmm import Machine, programs
 from microcmm.measure import ProgramError, load, strategy
 from microcmm.measure.run import around, path_is_clear
+
+DEMO_PROGRAM = programs.path("demo")
 
 GOOD = DEMO_PROGRAM.read_text()
 

@@ -2,123 +2,106 @@
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
+from .args import add_common, count, folder, machine, triple
+from .output import console, table
 
-import numpy as np
-from rich.table import Table
-
-from ..errors import MicroCMMError
-from ..machine import Machine
-from ..uncertainty import ESTIMATORS, report
-from .output import console
+# the estimators' names, for the parser without loading the error model (a test keeps them equal to
+# microcmm.uncertainty.ESTIMATORS)
+ESTIMATOR_NAMES = ("fused", "trilateration", "reference_a", "reference_b", "reference_c")
 
 
 def register(sub) -> None:
-    from . import add_common
-
     p = sub.add_parser("errors", help="error model: AM and MC at points, Table 8, error maps, contributions")
     esub = p.add_subparsers(dest="errors_command", required=True, metavar="REPORT")
 
-    def common(q, estimator=True):
+    def common(q, estimator=True, plots=True):
         add_common(q)
         q.add_argument("--budget", default="prototype", help="budget in the machine file (default %(default)s)")
         if estimator:
-            q.add_argument("--estimator", default="trilateration", choices=list(ESTIMATORS))
-        q.add_argument("--out", default="out/errors", help="folder for PNG figures (default %(default)s)")
-        q.add_argument("--no-plots", action="store_true")
+            q.add_argument("--estimator", default="trilateration", choices=ESTIMATOR_NAMES)
+        figures = q.add_mutually_exclusive_group() if plots == "optional" else q
+        if plots:
+            figures.add_argument("--out", default="out/errors", type=folder,
+                                 help="folder for PNG figures (default %(default)s)")
+        if plots == "optional":
+            figures.add_argument("--no-plots", action="store_true", help="write no figures")
 
     q = esub.add_parser("point", help="AM and MC side by side at one point (mm)")
-    q.add_argument("P", nargs=3, type=float, metavar=("X", "Y", "Z"))
-    q.add_argument("--n", type=int, default=20_000, help="Monte-Carlo draws (default %(default)s)")
-    q.add_argument("--adaptive", action="store_true", help="JCGM 101 adaptive Monte-Carlo instead of a fixed n")
-    common(q)
+    triple(q, "P", "X Y Z", "the point x y z (mm)")
+    draws = q.add_mutually_exclusive_group()
+    draws.add_argument("--n", type=count, default=20_000, help="Monte-Carlo draws (default %(default)s)")
+    draws.add_argument("--adaptive", action="store_true", help="JCGM 101 adaptive Monte-Carlo instead of a fixed n")
+    common(q, plots="optional")
     q.set_defaults(run=run_point, render=render_points)
 
     q = esub.add_parser("points", help="AM and MC at every point of a CSV file (columns x_mm, y_mm, z_mm)")
     q.add_argument("file")
-    q.add_argument("--n", type=int, default=20_000)
-    common(q)
+    q.add_argument("--n", type=count, default=20_000, help="Monte-Carlo draws (default %(default)s)")
+    common(q, plots=False)
     q.set_defaults(run=run_points, render=render_points)
 
     q = esub.add_parser("agreement", help="AM against MC at points spread over the envelope (Table C-3)")
-    q.add_argument("--points", type=int, default=30)
-    q.add_argument("--n", type=int, default=20_000)
-    common(q)
+    q.add_argument("--points", type=count, default=30, help="points over the envelope (default %(default)s)")
+    q.add_argument("--n", type=count, default=20_000, help="Monte-Carlo draws (default %(default)s)")
+    common(q, plots="optional")
     q.set_defaults(run=run_agreement, render=render_agreement)
 
     q = esub.add_parser("table8", help="prototype against design budget, the thesis's Table 8 beside")
     add_common(q)
-    q.add_argument("--estimator", default="trilateration", choices=list(ESTIMATORS))
+    q.add_argument("--estimator", default="trilateration", choices=ESTIMATOR_NAMES)
     q.set_defaults(run=run_table8, render=render_table8)
 
     q = esub.add_parser("map", help="error maps over the envelope for each estimator (PNG slices)")
-    q.add_argument("--grid", type=int, default=41, help="points per side of a slice (default %(default)s)")
+    q.add_argument("--grid", type=count, default=41, help="points per side of a slice (default %(default)s)")
     common(q, estimator=False)
     q.set_defaults(run=run_map, render=render_map)
 
     q = esub.add_parser("contributions", help="each source's share of the variance (thesis Fig. 59)")
-    q.add_argument("--at", nargs=3, type=float, metavar=("X", "Y", "Z"), help="point (default: envelope centre)")
-    common(q)
+    triple(q, "--at", "X Y Z", "the point x y z (mm; default: the envelope centre)")
+    common(q, plots="optional")
     q.set_defaults(run=run_contributions, render=render_contributions)
 
 
-def _guard(fn):
-    """Turn a bad budget, estimator or point into a clear error naming it."""
-    def run(args):
-        try:
-            return fn(args)
-        except ValueError as exc:
-            raise MicroCMMError(str(exc)) from exc
-    return run
+def _machine_and_report(args):
+    """The machine file and the error model's report module (loaded when a command runs)."""
+    from ..uncertainty import report
+
+    return machine(args), report
 
 
-def _plots(args) -> Path | None:
-    if args.no_plots:
+def _plots(args):
+    """The figures' folder, or None with --no-plots."""
+    from pathlib import Path
+
+    if getattr(args, "no_plots", False):
         return None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     return out
 
 
-@_guard
 def run_point(args) -> dict:
-    m = Machine.load(args.machine)
+    m, report = _machine_and_report(args)
     r = report.point(m, args.P, args.budget, args.estimator, args.n, args.adaptive)
     mc = r.pop("_mc")
     out = _plots(args)
+    where = ", ".join(f"{v:.2f}" for v in args.P)
     r["plots"] = [] if out is None else [report.plot_histograms(
-        mc, out / "histograms.png", f"MC at {np.round(args.P, 2).tolist()} mm, {args.estimator}, {args.budget}")]
+        mc, out / "histograms.png", f"MC at [{where}] mm, {args.estimator}, {args.budget}")]
     return {"points": [r]}
 
 
-def read_points(path: str) -> np.ndarray:
-    """Points (mm) from a CSV with a header naming x_mm, y_mm, z_mm; errors name the line and field."""
-    try:
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as exc:
-        raise MicroCMMError(f"{path}: cannot read: {exc.strerror}") from exc
-    out = []
-    for line, row in enumerate(rows, start=2):
-        try:
-            out.append([float(row[k]) for k in ("x_mm", "y_mm", "z_mm")])
-        except KeyError as exc:
-            raise MicroCMMError(f"{path}: header needs x_mm, y_mm, z_mm (missing {exc.args[0]})") from None
-        except (TypeError, ValueError):
-            raise MicroCMMError(f"{path}:{line}: not a number: {row}") from None
-    if not out:
-        raise MicroCMMError(f"{path}: no points")
-    return np.array(out)
-
-
-@_guard
 def run_points(args) -> dict:
-    m = Machine.load(args.machine)
-    pts = read_points(args.file)
+    from ..csvtable import read_points
+    from ..errors import MicroCMMError
+
+    m, report = _machine_and_report(args)
     rows = []
-    for P in pts:
-        r = report.point(m, P, args.budget, args.estimator, args.n)
+    for line, P in enumerate(read_points(args.file), start=2):
+        try:
+            r = report.point(m, P, args.budget, args.estimator, args.n)
+        except MicroCMMError as exc:
+            raise MicroCMMError(f"{args.file}:{line}: {exc}") from exc
         r.pop("_mc")
         rows.append(r)
     return {"points": rows}
@@ -126,7 +109,7 @@ def run_points(args) -> dict:
 
 def render_points(r: dict) -> None:
     c = console()
-    t = Table("point mm", "estimator", "AM σ x y z µm", "MC σ x y z µm", "AM 3σ vol µm", "MC 3σ vol µm", "agree")
+    t = table("point mm", "estimator", "AM σ x y z µm", "MC σ x y z µm", "AM 3σ vol µm", "MC 3σ vol µm", "agree")
     for p in r["points"]:
         t.add_row(", ".join(f"{v:.2f}" for v in p["point_mm"]), p["estimator"],
                   " ".join(f"{v:.3f}" for v in p["am_sigma_um"]), " ".join(f"{v:.3f}" for v in p["mc_sigma_um"]),
@@ -147,9 +130,8 @@ def render_points(r: dict) -> None:
         c.print(f"wrote {path}")
 
 
-@_guard
 def run_agreement(args) -> dict:
-    m = Machine.load(args.machine)
+    m, report = _machine_and_report(args)
     r = report.agreement(m, args.budget, args.estimator, args.points, args.n)
     out = _plots(args)
     r["plots"] = [] if out is None else [report.plot_agreement(r, out / f"agreement_{args.estimator}.png")]
@@ -158,7 +140,7 @@ def run_agreement(args) -> dict:
 
 def render_agreement(r: dict) -> None:
     c = console()
-    t = Table("#", "point mm", "AM 3σ vol µm", "MC 3σ vol µm", "σ ratio AM/MC x y z", "agree")
+    t = table("#", "point mm", "AM 3σ vol µm", "MC 3σ vol µm", "σ ratio AM/MC x y z", "agree")
     for k, p in enumerate(r["points"], start=1):
         t.add_row(str(k), ", ".join(f"{v:.1f}" for v in p["point_mm"]), f"{p['am_3sigma_vol_um']:.1f}",
                   f"{p['mc_3sigma_vol_um']:.1f}", " ".join(f"{v:.3f}" for v in p["ratio"]),
@@ -170,14 +152,14 @@ def render_agreement(r: dict) -> None:
         c.print(f"wrote {path}")
 
 
-@_guard
 def run_table8(args) -> dict:
-    return report.table8(Machine.load(args.machine), args.estimator)
+    m, report = _machine_and_report(args)
+    return report.table8(m, args.estimator)
 
 
 def render_table8(r: dict) -> None:
     c = console()
-    t = Table("budget", "", "σx µm", "σy µm", "σz µm", "σ vol µm", "e vol = 3σ vol µm")
+    t = table("budget", "", "σx µm", "σy µm", "σz µm", "σ vol µm", "e vol = 3σ vol µm")
     for budget, row in r["rows"].items():
         t.add_row(budget, "ours", *(f"{v:.3f}" for v in row["ours_um"]))
         t.add_row("", "thesis", *(f"{v:.3f}" for v in row["thesis_um"]))
@@ -186,15 +168,14 @@ def render_table8(r: dict) -> None:
     c.print(f"at the envelope centre {', '.join(f'{v:.2f}' for v in r['point_mm'])} mm, {r['estimator']}. {r['why']}")
 
 
-@_guard
 def run_map(args) -> dict:
-    m = Machine.load(args.machine)
-    return report.error_map(m, args.out, args.budget, tuple(ESTIMATORS), n=args.grid)
+    m, report = _machine_and_report(args)
+    return report.error_map(m, args.out, args.budget, ESTIMATOR_NAMES, n=args.grid)
 
 
 def render_map(r: dict) -> None:
     c = console()
-    t = Table("estimator", "min 3σ vol µm", "median µm", "max µm")
+    t = table("estimator", "min 3σ vol µm", "median µm", "max µm")
     for est, v in r["estimators"].items():
         t.add_row(est, f"{v['min_um']:.1f}", f"{v['median_um']:.1f}", f"{v['max_um']:.3g}")
     c.print(t)
@@ -203,9 +184,8 @@ def render_map(r: dict) -> None:
         c.print(f"wrote {path}")
 
 
-@_guard
 def run_contributions(args) -> dict:
-    m = Machine.load(args.machine)
+    m, report = _machine_and_report(args)
     r = report.contributions(m, args.budget, args.estimator, args.at)
     out = _plots(args)
     r["plots"] = [] if out is None else [report.plot_contributions(r, out / f"contributions_{args.estimator}.png")]
@@ -214,7 +194,7 @@ def run_contributions(args) -> dict:
 
 def render_contributions(r: dict) -> None:
     c = console()
-    t = Table("source", "share at the point %", "share over the envelope %")
+    t = table("source", "share at the point %", "share over the envelope %")
     for k, v in r["at_point"].items():
         t.add_row(k, f"{100 * v:.2f}", f"{100 * r['over_envelope'][k]:.2f}")
     c.print(t)

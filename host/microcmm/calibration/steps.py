@@ -1,0 +1,162 @@
+"""The calibration steps as a lab runs them: read the input file, identify, and (given ``out``)
+write the calibrated machine file with its record (values, covariance, provenance).
+
+Each step returns a JSON-ready dict (what the CLI prints); an input the identification cannot
+use is refused with the file's name (:class:`~microcmm.errors.MicroCMMError`).
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MicroCMMError
+from ..machine import Readings
+from . import identify, io, kinematic, planning, simulate
+from .parameters import NAMES, UNITS, apply, vector
+
+PIVOT_FIELDS = ("g", "m", "h", "n", "motor_offset", "motor_scale")
+UM = 1e3
+
+
+@contextmanager
+def _named(path):
+    """An input the identification refuses (ValueError, ArithmeticError) is named by its file."""
+    try:
+        yield
+    except MicroCMMError:
+        raise
+    except (ValueError, ArithmeticError) as exc:
+        raise MicroCMMError(f"{path}: {exc}") from exc
+
+
+def diagonal_record(names, values, sigma) -> dict:
+    """A calibration record of independent parameters: values and a diagonal covariance."""
+    return {"parameters": list(names), "units": [UNITS[NAMES.index(n)] for n in names],
+            "values": [float(v) for v in values], "covariance": np.diag(np.square(sigma)).tolist()}
+
+
+def pivots(machine, path, out=None) -> dict:
+    """Pivot paths and motor offset/scale from master-CMM ball centres (thesis 6.2.2)."""
+    data = io.read_balls(path)
+    if sorted(data) != [0, 1, 2]:
+        raise MicroCMMError(f"{path}: needs ball centres for legs a, b and c")
+    paths = {}
+    for leg, (motor, balls) in data.items():
+        with _named(f"{path}: leg {'abc'[leg]}"):
+            paths[leg] = identify.pivot_path(motor, balls, machine.motor.home)
+    result = {"legs": {"abc"[leg]: {"g_mm": pp.g, "h": pp.h, "m_mm": pp.m, "n": pp.n, "sigma": pp.sigma,
+                                    "residual_sigma_mm": list(pp.residual_sigma), "motor_offset_mm": pp.motor_offset,
+                                    "motor_scale": pp.motor_scale, "motor_sigma": pp.motor_sigma}
+                       for leg, pp in sorted(paths.items())}}
+    if out:
+        o = np.array([[paths[k].g, paths[k].m, 0.0] for k in range(3)])
+        s = np.array([[paths[k].h, paths[k].n, 1.0] for k in range(3)])
+        rd = Readings(tuple(paths[k].motor_scale for k in range(3)), tuple(paths[k].motor_offset for k in range(3)),
+                      machine.readings.laser_scale, machine.readings.laser_offset)
+        new = machine.copy_with(origin=o, slope=s, readings=rd)
+        names = [f"{p} {'abc'[k]}" for p in PIVOT_FIELDS for k in range(3)]
+        values = [getattr(paths[k], p) for p in PIVOT_FIELDS for k in range(3)]
+        sigma = [paths[k].sigma[p] if p in paths[k].sigma else paths[k].motor_sigma[p]
+                 for p in PIVOT_FIELDS for k in range(3)]
+        result["written"] = io.write_machine(new, out, "pivot paths from ball centres (thesis 6.2.2)", [path],
+                                             diagonal_record(names, values, sigma))
+    return result
+
+
+def dead_distances(machine, path, out=None) -> dict:
+    """Dead distances from reference tips and their laser readings (thesis 6.2.4)."""
+    _, _, r_read, P = io.read_poses(path)
+    with _named(path):
+        res = identify.dead_distances(machine, P, r_read)
+    result = {"dead_distance_mm": res["dead_distance"].tolist(), "sigma_single_mm": res["sigma_single"].tolist(),
+              "sigma_mean_mm": res["sigma_mean"].tolist(), "poses": len(P)}
+    if out:
+        new = machine.copy_with(dead_distance=res["dead_distance"])
+        result["written"] = io.write_machine(new, out, "dead distances from reference tips (thesis 6.2.4)", [path],
+                                             diagonal_record([f"dead_distance {k}" for k in "abc"],
+                                                             res["dead_distance"], res["sigma_mean"]))
+    return result
+
+
+def angles(machine, path, out=None) -> dict:
+    """Angles between the legs from points measured along them (thesis 6.2.3)."""
+    legs = io.read_leg_points(path)
+    with _named(path):
+        res = identify.leg_angles(legs)
+    result = {"angles_deg": np.degrees(res["beta"]).tolist(), "sigma_deg": np.degrees(res["sigma"]).tolist()}
+    if out:
+        new = machine.copy_with(beta=res["beta"])
+        result["written"] = io.write_machine(new, out, "angles between legs from line fits (thesis 6.2.3)", [path],
+                                             diagonal_record([f"beta {k}" for k in ("ab", "bc", "ca")],
+                                                             res["beta"], res["sigma"]))
+    return result
+
+
+def _rms_um(residuals) -> dict:
+    return {"motor": float(np.sqrt(np.mean(residuals[:, :3] ** 2)) * UM),
+            "laser": float(np.sqrt(np.mean(residuals[:, 3:] ** 2)) * UM)}
+
+
+def kinematic_fit(machine, path, sigma_motor=None, sigma_laser=None, sigma_ref=None, out=None) -> dict:
+    """Every parameter at once (Levenberg–Marquardt) from reference poses; reading noise σ in mm
+    (None: the simulated machine's, :data:`simulate.NOISE`)."""
+    noise = {"motor": sigma_motor, "laser": sigma_laser, "ref": sigma_ref}
+    noise = {k: simulate.NOISE[k] if v is None else v for k, v in noise.items()}
+    ids, z, r_read, P = io.read_poses(path)
+    with _named(path):
+        obs = kinematic.Observations(z, r_read, P, noise["motor"], noise["laser"], noise["ref"], ids)
+        cal = kinematic.calibrate(machine, obs)
+    result = {
+        "poses": obs.n, "chi2_per_dof": cal.chi2_dof, "condition": cal.condition,
+        "noise_mm": noise,
+        "residual_rms_before_um": _rms_um(cal.residuals_before), "residual_rms_after_um": _rms_um(cal.residuals_after),
+        "parameters": [{"name": NAMES[k], "unit": UNITS[k], "before": float(cal.theta0[k]),
+                        "after": float(cal.theta[k]), "sigma": float(s)}
+                       for k, s in zip(cal.keep, cal.sigma, strict=True)],
+        "not_identifiable": cal.not_identifiable(),
+        "max_abs_correlation": float(np.max(np.abs(cal.correlations - np.eye(len(cal.keep))))),
+    }
+    if out:
+        result["written"] = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration "
+                                             "(Levenberg–Marquardt)", [path], {
+            "parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
+            "covariance": cal.full_covariance().tolist(), "not_identifiable": cal.not_identifiable(),
+            "chi2_per_dof": cal.chi2_dof, "sigma_motor_mm": noise["motor"], "sigma_laser_mm": noise["laser"],
+            "sigma_ref_mm": noise["ref"]})
+    return result
+
+
+def plan(machine, poses: int, out=None) -> dict:
+    """Reference poses that identify every parameter, with the accuracy they would give."""
+    pl = planning.plan(machine, poses)
+    result = {"poses_mm": pl["poses_mm"].tolist(), "identifiable": pl["keep"],
+              "not_identifiable": pl["not_identifiable"], "indices": pl["indices"], "predicted": pl["predicted"]}
+    if out:
+        io.write_rows(out, ("x_mm", "y_mm", "z_mm"), pl["poses_mm"].tolist())
+        result["written"] = str(out)
+    return result
+
+
+def synthetic_inputs(machine, out, seed: int = 0) -> dict:
+    """Every step's input from a perturbed 'true' machine (seeded), written into the folder ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    theta = simulate.true_theta(machine, seed)
+    io.write_machine(apply(machine, theta), out / "true_machine.toml", "synthetic true machine", [])
+    balls = simulate.ball_centres(machine, theta, np.linspace(180, 420, 6), seed=seed + 1)
+    io.write_rows(out / "balls.csv", io.BALLS, [["abc"[leg], float(mz), s, *map(float, b)]
+                                                for leg, (mzs, bs) in balls.items()
+                                                for mz, bb in zip(mzs, bs, strict=True)
+                                                for s, b in enumerate(bb)])
+    legs = simulate.leg_points(machine, theta, machine.envelope_centre, seed=seed + 2)
+    io.write_rows(out / "legs.csv", io.LEG_POINTS, [["abc"[k], *map(float, p)] for k in range(3) for p in legs[k]])
+    for name, P in (("tips.csv", planning.candidates(machine, 10, seed=seed + 3)),
+                    ("poses.csv", planning.plan(machine, 30)["poses_mm"])):
+        obs, _ = simulate.observe(machine, theta, P, seed=seed + 4)
+        io.write_poses(out / name, [str(k) for k in range(obs.n)], obs.z_read, obs.r_read, obs.P_ref)
+    return {"folder": str(out), "files": sorted(p.name for p in out.iterdir()),
+            "true_parameters": dict(zip(NAMES, theta.tolist(), strict=True)),
+            "nominal_parameters": dict(zip(NAMES, vector(machine).tolist(), strict=True))}

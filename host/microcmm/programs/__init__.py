@@ -1,0 +1,17 @@
+"""Measurement programs shipped with microcmm (TOML; see ``host/docs/measuring.md``):
+``demo`` (the main job's sphere and gauge block) and ``iso10360`` (the virtual board's
+acceptance test). ``path(name)`` finds them wherever the package is installed."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+NAMES = ("demo", "iso10360")
+
+
+def path(name: str) -> Path:
+    """The shipped program ``name`` (one of :data:`NAMES`)."""
+    if name not in NAMES:
+        raise KeyError(f"no shipped program {name!r} (shipped: {', '.join(NAMES)})")
+    return Path(str(resources.files(__name__) / f"{name}.toml"))

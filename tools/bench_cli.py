@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""Start-up time of the command line: how long ``microcmm --help``, ``--version``, ``proto info``
+and ``machine`` take from exec to exit, for this tree and (``--before REV``) for an earlier
+commit's ``host/`` and ``protocol/``, run alternately in one session so the machine's load is
+shared.
+
+    .venv/bin/python tools/bench_cli.py [--before REV] [--runs 7] [--json]
+
+Each figure is the median wall time of ``--runs`` runs (seconds), output discarded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+COMMANDS = (["--help"], ["--version"], ["proto", "info"], ["machine"])
+
+
+def tree_at(rev: str, into: Path) -> Path:
+    """``host/`` and ``protocol/`` of commit ``rev``, unpacked into ``into``."""
+    archive = into / "tree.tar"
+    with open(archive, "wb") as f:
+        subprocess.run(["git", "-C", str(ROOT), "archive", rev, "host", "protocol"], stdout=f, check=True)
+    with tarfile.open(archive) as t:
+        t.extractall(into, filter="data")
+    return into
+
+
+def once(tree: Path, argv) -> float:
+    env = dict(os.environ, PYTHONPATH=f"{tree / 'host'}{os.pathsep}{tree / 'protocol'}")
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "microcmm", *argv], env=env, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir())
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise SystemExit(f"microcmm {' '.join(argv)} failed in {tree}: {r.stderr.strip()[-300:]}")
+    return dt
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", help="an earlier commit to compare with (e.g. 158a918)")
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = {"now": ROOT}
+        if args.before:
+            trees[args.before] = tree_at(args.before, Path(tmp))
+        times = {name: {" ".join(c): [] for c in COMMANDS} for name in trees}
+        for _ in range(args.runs):
+            for c in COMMANDS:
+                for name, tree in trees.items():  # alternated: both see the same load
+                    times[name][" ".join(c)].append(once(tree, c))
+    result = {name: {c: statistics.median(v) for c, v in per.items()} for name, per in times.items()}
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    names = list(result)
+    print(f"microcmm start-up, median of {args.runs} runs (s)")
+    print(f"{'command':<14}" + "".join(f"{n:>12}" for n in names) + ("   ratio" if len(names) == 2 else ""))
+    for c in result["now"]:
+        row = [result[n][c] for n in names]
+        ratio = f"   {row[1] / row[0]:.1f}x" if len(row) == 2 else ""
+        print(f"{c:<14}" + "".join(f"{v:>12.3f}" for v in row) + ratio)
+
+
+if __name__ == "__main__":
+    main()

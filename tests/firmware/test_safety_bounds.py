@@ -91,3 +91,27 @@ def test_a_serial_line_nobody_drains_has_no_room_and_never_blocks_the_loop(tmp_p
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stderr.strip().splitlines()[-1])
     assert out["written"] >= 4096 and out["room"] == 0, out
+
+
+def test_a_long_tick_latches_the_crossing_and_places_its_frames(tmp_path):
+    """A starved board's loop once ran a tick of about a second: its latch held the steps of the
+    tick's end and its frames the machine after the jump, and two points of the thousand-point
+    lab run came out 0.6 and 1.0 mm high. The sim board now behaves as the hardware does: the IRQ
+    latches the counts of the crossing, the lasers measure at their own instants (lengths
+    interpolated along the tick's move: no kinematics per frame, so a late tick costs no more)."""
+    m = Machine.load()
+    home = m.forward([m.motor.home] * 3, check=False)[0]
+    plane = {"kind": "plane", "point": [0.0, 0.0, float(home[2]) + 3.0], "normal": [0.0, 0.0, -1.0]}
+    cfg = sim_config(m, workpieces=[plane], laser_noise=0.0, lag_frames=0)
+    (tmp_path / "sim.json").write_text(json.dumps(cfg))
+    r = subprocess.run([micropython(), str(HERE / "mp" / "sim_long_tick.py"), str(FIRMWARE),
+                        str(tmp_path / "sim.json")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["penetration_now"] > 0.5  # the tick's end is far past the surface (a second at 1 mm/s)
+    assert abs(out["pen_at_latch"] - out["pretravel"]) < 2e-3, out["pen_at_latch"]  # mm: the crossing
+    tick, steps, frame = out["latch"]
+    assert 1000 < tick < 1000 + 1000000
+    assert out["frames"] >= 750 and out["code_spread"] > 5  # a second at 750 Hz, the lasers moving
+    assert out["wrong"] <= 1, out["wrong"]  # each frame where the machine was at its tick (± a code, 6 µm)
+    assert out["latch_frame_tick"] <= tick < out["next_frame_tick"]  # the latch names its frame

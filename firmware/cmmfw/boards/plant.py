@@ -138,6 +138,12 @@ class Plant:
                 self.steps[axis] = targets[axis]
         self.update()
 
+    def place(self, steps):
+        """The machine as it was at these step counts on the way of the last move (the motors'
+        directions kept): where a tick's probe trigger happened."""
+        self.steps = list(steps)
+        self.update()
+
     # the rigid tetrahedron ---------------------------------------------------
     def pivots(self):
         out = []
@@ -196,9 +202,10 @@ class Plant:
         self.p = p
 
     # lasers -----------------------------------------------------------------
-    def laser_codes(self):
-        """Raw codes of the three lasers for one frame, from the lengths `lag` frames ago."""
-        self.history.append(list(self.l))
+    def laser_codes(self, legs=None):
+        """Raw codes of the three lasers for one frame, from the lengths `lag` frames ago; this
+        frame's lengths are ``legs`` (mm) where given (a frame inside a tick), else the legs now."""
+        self.history.append(list(self.l) if legs is None else legs)
         if len(self.history) > self.lag + 1:
             self.history.pop(0)
         l = self.history[0]

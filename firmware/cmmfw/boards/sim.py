@@ -20,6 +20,7 @@ from ..console import Interrupt
 from .plant import Plant
 
 CHUNK = 512
+LINEAR_STEPS = 1000  # steps (0.1 mm) in one tick: the trigger's crossing is interpolated linearly below
 SERIAL_ROOM = 4096  # bytes a write may take when the pty reports room (POLLOUT): a frame is far smaller
 FEED_US = 50000
 
@@ -44,6 +45,7 @@ class SimBoard:
         self.frame = 0
         self.latched = None
         self.last_tick = 0
+        self.span = (0, None, 0, None)  # the last tick's (tick, leg lengths mm) at its start and its end
         self.last_pen = self.plant.penetration()
         self.max_penetration = self.last_pen
         self.poll = select.poll()
@@ -139,18 +141,38 @@ class SimBoard:
         return list(self.plant.steps)
 
     def set_steps(self, targets):
-        """Apply the tick's steps; a trigger edge on the way is stamped at its interpolated instant."""
+        """Apply the tick's steps; a trigger edge on the way is latched at its interpolated instant,
+        with the step counts of that instant (an IRQ's), however long the tick was."""
         before, now = self.last_pen, self.ticks_us()
+        start, legs = list(self.plant.steps), list(self.plant.l)
         self.plant.move(targets)
         pen = self.plant.penetration()
         if pen > self.max_penetration:
             self.max_penetration = pen
         if self.latched is None and pen >= self.plant.pretravel > before:
-            # the trigger edge happened inside this tick: the IRQ stamps the crossing itself
             f = (self.plant.pretravel - before) / (pen - before)
+            if max(abs(targets[k] - start[k]) for k in range(3)) > LINEAR_STEPS:
+                f = self._crossing(start, targets)  # a long tick: the penetration is not linear in it
             tick = self.last_tick + int((now - self.last_tick) * f)
-            self.latched = (tick, list(targets), self.frame - 1)
+            # the newest frame at that instant (frames up to now are made after this tick's steps)
+            late = (tick - self.next_frame_tick) // self.laser_period_us + 1 if tick >= self.next_frame_tick else 0
+            self.latched = (tick, _between(start, targets, f), self.frame - 1 + late)
+        self.span = (self.last_tick, legs, now, list(self.plant.l))
         self.last_pen, self.last_tick = pen, now
+
+    def _crossing(self, start, targets):
+        """The share of this tick's steps at which the probe's pretravel was reached (bisection on
+        the plant: a linear guess is off by about a µm per mm moved in the tick)."""
+        p, lo, hi = self.plant, 0.0, 1.0
+        for _ in range(16):
+            mid = (lo + hi) / 2
+            p.place(_between(start, targets, mid))
+            if p.penetration() >= p.pretravel:
+                hi = mid
+            else:
+                lo = mid
+        p.place(targets)
+        return hi
 
     def hold(self):
         pass  # steps are applied at once here: nothing in flight to abort
@@ -167,10 +189,20 @@ class SimBoard:
 
     # lasers ------------------------------------------------------------------
     def laser_frames(self):
+        """Frames up to now, each measuring the legs at its own tick: a frame inside the last tick
+        gets the lengths interpolated along the tick's move (a loop that ran late, a starved
+        process, jumps far in one tick; the sensors do not wait for it)."""
         now = self.ticks_us()
         out = []
+        t0, l0, t1, l1 = self.span
+        moved = l0 is not None and l0 != l1
         while self.next_frame_tick <= now:
-            out.append((self.frame, self.next_frame_tick, self.plant.laser_codes()))
+            t = self.next_frame_tick
+            legs = None
+            if moved and t0 <= t < t1:
+                f = (t - t0) / (t1 - t0)
+                legs = [l0[k] + (l1[k] - l0[k]) * f for k in range(3)]
+            out.append((self.frame, t, self.plant.laser_codes(legs)))
             self.frame += 1
             self.next_frame_tick += self.laser_period_us
         return out
@@ -206,3 +238,8 @@ class SimBoard:
 def load():
     with open("sim.json") as f:
         return SimBoard(json.load(f))
+
+
+def _between(a, b, f):
+    """Step counts a fraction ``f`` of the way from ``a`` to ``b``."""
+    return [a[k] + int(round((b[k] - a[k]) * f)) for k in range(3)]

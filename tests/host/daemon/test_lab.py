@@ -106,7 +106,8 @@ def test_four_machines_probe_at_once_and_lose_nothing(lab):
                                  for mid, b in zip(IDS, boards, strict=True)])
     for mid in IDS:
         ids = [p["id"] for p in results[mid]]
-        assert all(p["hit"] and abs(p["point_mm"][2] + 150.0) < 0.05 for p in results[mid]), results[mid]
+        wrong = [p for p in results[mid] if not (p["hit"] and abs(p["point_mm"][2] + 150.0) < 0.05)]
+        assert not wrong, (mid, wrong)
         with Journal(tmp / f"{mid}.db") as j:
             assert [p.id for p in j.points()] == ids, mid  # each in its own journal, once, in order
         assert seen[mid] == ids, (mid, seen[mid], ids)  # and on points, once each

@@ -27,6 +27,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_firmware.py
 	$(BIN)/python tools/bench_daemon.py
 	$(BIN)/python tools/bench_lab.py
+	$(BIN)/python tools/bench_cli.py --before 158a918
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

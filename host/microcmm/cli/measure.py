@@ -108,7 +108,7 @@ def run_measure(args) -> dict:
             s = stack.enter_context(open_session(zenoh_config(connect=args.connect or [DEFAULT_ENDPOINT]), wait_s=5))
             prober = DaemonProber(s, args.daemon, program.name)
             stack.callback(prober.close)
-            if args.home:
+            if args.home and prober.ask("status")["ok"].get("position") != "homed":
                 prober.home()
         with bar:
             res = measure(program, prober, m.probe.ball_diameter / 2, on_point,

@@ -36,14 +36,17 @@ def tree_at(rev: str, into: Path) -> Path:
     return into
 
 
-def once(tree: Path, argv) -> float:
+def once(tree: Path, argv) -> float | None:
+    """Seconds from exec to exit; None where that tree has no such command (--version before it existed)."""
     env = dict(os.environ, PYTHONPATH=f"{tree / 'host'}{os.pathsep}{tree / 'protocol'}")
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "microcmm", *argv], env=env, stdout=subprocess.DEVNULL,
                        stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir())
     dt = time.perf_counter() - t0
     if r.returncode != 0:
-        raise SystemExit(f"microcmm {' '.join(argv)} failed in {tree}: {r.stderr.strip()[-300:]}")
+        if tree == ROOT:
+            raise SystemExit(f"microcmm {' '.join(argv)} failed: {r.stderr.strip()[-300:]}")
+        return None
     return dt
 
 
@@ -62,7 +65,8 @@ def main() -> None:
             for c in COMMANDS:
                 for name, tree in trees.items():  # alternated: both see the same load
                     times[name][" ".join(c)].append(once(tree, c))
-    result = {name: {c: statistics.median(v) for c, v in per.items()} for name, per in times.items()}
+    result = {name: {c: None if None in v else statistics.median(v) for c, v in per.items()}
+              for name, per in times.items()}
     if args.json:
         print(json.dumps(result, indent=2))
         return
@@ -71,8 +75,8 @@ def main() -> None:
     print(f"{'command':<14}" + "".join(f"{n:>12}" for n in names) + ("   ratio" if len(names) == 2 else ""))
     for c in result["now"]:
         row = [result[n][c] for n in names]
-        ratio = f"   {row[1] / row[0]:.1f}x" if len(row) == 2 else ""
-        print(f"{c:<14}" + "".join(f"{v:>12.3f}" for v in row) + ratio)
+        ratio = f"   {row[1] / row[0]:.1f}x" if len(row) == 2 and None not in row else ""
+        print(f"{c:<14}" + "".join("           —" if v is None else f"{v:>12.3f}" for v in row) + ratio)
 
 
 if __name__ == "__main__":

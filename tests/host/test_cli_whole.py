@@ -7,6 +7,7 @@ load none of the heavy libraries."""
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import shutil
 import socket
@@ -312,3 +313,14 @@ def test_the_parsers_names_are_the_librarys():
     assert measure.DEMO_TIME_SCALE == demo.TIME_SCALE
     assert (calibrate.BALLS, calibrate.POSES, calibrate.LEG_POINTS) == tuple(
         ",".join(c) for c in (io.BALLS, io.POSES, io.LEG_POINTS))
+
+
+def test_an_envelope_larger_than_the_workspace_is_reported_not_a_crash(tmp_path, capsys):
+    """`microcmm machine` accepts a 1000 mm envelope; `workspace` died in 'SVD did not converge'."""
+    text = (ROOT / "host" / "microcmm" / "machines" / "prototype.toml").read_text()
+    big = tmp_path / "big.toml"
+    big.write_text(re.sub(r"(?m)^size_mm = .*$", "size_mm = 1000.0", text))
+    rc, out, err = run(["workspace", "--machine", str(big), "--no-plots", "--no-optimise", "--json"], capsys)
+    assert rc == 0, err
+    e = json.loads(out)["envelope"]
+    assert not e["inside"] and 0 < e["unreachable_points"] <= e["points"], e

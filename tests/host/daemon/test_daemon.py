@@ -40,9 +40,14 @@ def rig(tmp_journal):
 
 
 def spawn_daemon(url, port, journal, machine_id="lab-1", *extra):
-    """``microcmm daemon`` for the board at ``url``, listening on ``port``, once it printed its banner."""
+    """``microcmm daemon`` for the board at ``url``, listening on ``port``, once it printed its banner.
+
+    The boards here run at 5x: a dead-man of 2.5 s of board time is the 500 ms of a real machine
+    (the CLI's default of 500 board ms would be 100 ms of real silence, which a loaded host's
+    scheduler alone can exceed: three tests failed so under load)."""
     d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", url, "--id", machine_id,
-                          "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(journal), *extra],
+                          "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(journal), "--deadman-ms", "2500",
+                          *extra],
                          stdout=subprocess.PIPE, text=True)
     assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
     return d

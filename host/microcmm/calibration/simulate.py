@@ -14,7 +14,7 @@ from .kinematic import Observations
 from .model import predict_readings
 from .parameters import GROUPS, SIZE, vector
 
-# half-widths of the uniform perturbation of each parameter group (prototype budget, MACHINE.md 5, 8)
+# half-widths of the uniform perturbation of each parameter group (the prototype budget's sizes)
 PERTURBATION = {"g": 0.05, "m": 0.05, "h": 50e-3 / 300, "n": 50e-3 / 300, "beta": np.radians(0.05),
                 "dead_distance": 0.11, "motor_offset": 0.25, "motor_scale": 90e-3 / 300,
                 "laser_scale": 200e-3 / 100, "laser_offset": 0.05}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 from .args import add_common, add_json, port, positive
@@ -32,8 +33,6 @@ def register(sub) -> None:
 
 def workpieces(text: str) -> list:
     """The --workpieces JSON, parsed (its fields are checked by the board's plant description)."""
-    import argparse
-
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -63,10 +63,8 @@ def _progress(quiet: bool, total: int):
     """A progress bar on stderr and the runner's per-point callback that advances it."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from .output import console as make_console
-
     bar = Progress(TextColumn("{task.description:<24}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                   console=make_console(stderr=True), disable=quiet)
+                   console=console(stderr=True), disable=quiet)
     task = bar.add_task("measuring", total=total)
     return bar, lambda feature, m: bar.update(task, advance=1, description=feature.name + ("" if m.hit else " MISS"))
 

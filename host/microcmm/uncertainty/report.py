@@ -155,7 +155,8 @@ def table8(machine, est="trilateration") -> dict:
 TABLE8_WHY = (
     "Ours is the AM of the trilateration estimator at the envelope centre, each uniform source with the variance "
     "ε²/3 of its draws in ±ε (as the thesis's Monte-Carlo drew them). x agrees within 1 %, y and z are about 10 % "
-    "higher here; we attribute that to the geometry (this machine's dead distances are 90 mm longer, MACHINE.md 9, "
+    "higher here; we attribute that to the geometry (this machine's dead distances are 90 mm longer than the "
+    "thesis's, so its lasers read 18–55 mm, "
     "and the thesis's point (0,0,0) is in its own frame) — an attribution, not a rerun of the thesis's code. The "
     "reference-motor method is singular at this very point (all three pivots level), so the thesis's figures can "
     "only be those of trilateration with all three pivot heights given.")

@@ -138,7 +138,7 @@ class Machine:
 
     def __init__(self, *, name, description, origin, slope, beta, dead_distance, leg_min,
                  leg_max, motor, laser, probe, swing_limit, envelope_size, budgets,
-                 readings=Readings(), calibration=None, source="<memory>", sha256=""):
+                 readings=Readings(), calibration=None, ipp_origin=None, source="<memory>", sha256=""):
         self.name, self.description = name, description
         self.origin = np.asarray(origin, dtype=float)  # (3, 3): (g_i, m_i, 0)
         self.slope = np.asarray(slope, dtype=float)  # (3, 3): (h_i, n_i, 1)
@@ -152,14 +152,15 @@ class Machine:
         self.budgets: dict[str, Budget] = budgets
         self.readings: Readings = readings
         self.calibration: dict | None = calibration  # identified parameters, covariance, provenance
+        self.ipp_origin = None if ipp_origin is None else np.asarray(ipp_origin, dtype=float)  # (3,) mm or None
         self.source, self.sha256 = source, sha256
 
     def copy_with(self, **changes) -> Machine:
         """A new machine with some description fields replaced (e.g. identified parameters)."""
         args = {name: getattr(self, name) for name in (
             "name", "description", "origin", "slope", "beta", "dead_distance", "leg_min", "leg_max", "motor",
-            "laser", "probe", "swing_limit", "envelope_size", "budgets", "readings", "calibration", "source",
-            "sha256")}
+            "laser", "probe", "swing_limit", "envelope_size", "budgets", "readings", "calibration", "ipp_origin",
+            "source", "sha256")}
         args.update(changes)
         return Machine(**args)
 
@@ -304,6 +305,12 @@ class Machine:
         c, h = self.envelope_centre, self.envelope_size / 2
         return c - h, c + h
 
+    @property
+    def ipp_origin_mm(self):
+        """Origin ``(3,)`` mm (machine coordinates) of the I++ DME MachineCsy: the machine file's
+        ``[envelope] ipp_origin_mm``, else the envelope's minimum corner."""
+        return self.envelope_bounds[0] if self.ipp_origin is None else self.ipp_origin.copy()
+
     def leg_directions(self, z, P):
         """Unit vectors tip→pivot ``(..., 3, 3)`` for motor heights ``z`` and tips ``P``."""
         u = self.pivots(z) - np.asarray(P)[..., None, :]
@@ -393,6 +400,8 @@ def _parse(root: machinefile.Table) -> dict:
         envelope_size=env.quantity("size", "length", positive=True),
         budgets=_budgets(root.table("budget")),
     )
+    if any(key.startswith("ipp_origin_") for key in env.data):
+        args["ipp_origin"] = env.quantities("ipp_origin", "length")
     if "readings" in root.data:
         rd = root.table("readings")
         args["readings"] = Readings(

@@ -108,14 +108,17 @@ class DaemonClient:
         return self.action("move", args, wait)
 
     def probe(self, point_mm, direction, prepos_mm: float = 3.0, overtravel_mm: float = 2.0, feature: str = "",
-              program: str = "", strategy: str | None = None, wait: bool = True):
-        """Probe the surface point ``point_mm`` along ``direction`` (into it); result: hit and the
-        journaled point (point_mm, cov_mm2, id, ...)."""
+              program: str = "", strategy: str | None = None, wait: bool = True, speed_mm_s: float | None = None):
+        """Probe the surface point ``point_mm`` along ``direction`` (into it), the slow move at
+        ``speed_mm_s`` (default: the daemon's); result: hit and the journaled point (point_mm: the
+        contact point on the surface, cov_mm2, id, ...)."""
         args = {"point_mm": [float(v) for v in point_mm], "direction": [float(v) for v in direction],
                 "prepos_mm": float(prepos_mm), "overtravel_mm": float(overtravel_mm), "feature": feature,
                 "program": program}
         if strategy:
             args["strategy"] = strategy
+        if speed_mm_s is not None:
+            args["speed_mm_s"] = float(speed_mm_s)
         return self.action("probe", args, wait)
 
     def action(self, verb: str, args: dict, wait: bool = True):

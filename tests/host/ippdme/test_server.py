@@ -1,0 +1,201 @@
+"""The I++ DME server on the virtual board, through its daemon, over real TCP and zenoh: the NIST
+suite's command files replayed (reply shapes against its .res files), a bore measured as a lab's
+CMM software would, and bad clients (a second one, one that vanishes mid-move)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import sqlite3
+import time
+
+import numpy as np
+import pytest
+
+from microcmm import Machine
+from microcmm.board import VirtualBoard, sim_config
+from microcmm.board.virtual import free_port
+from microcmm.fit import fit_circle
+from microcmm.ippdme import grammar
+from microcmm.ippdme.client import Client
+from microcmm.ippdme.prg import read_entries
+from tests.host.daemon.test_daemon import spawn_daemon
+from tests.host.ippdme import rig
+
+pytestmark = pytest.mark.skipif(not rig.SHARED.is_dir(), reason=f"no NIST I++ files at {rig.SHARED} "
+                                "(../shared is the developers' material, not in a user's clone)")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ipp")
+    path = rig.machine_file(tmp)
+    m = Machine.load(path)
+    cfg = sim_config(m, workpieces=rig.workpieces(m, rig.programs()), laser_noise=0.001, time_scale=5.0)
+    zport, iport = free_port(), free_port()
+    journal = tmp / "lab-1.db"
+    with VirtualBoard(cfg) as board:
+        d = spawn_daemon(board.url, zport, journal, "lab-1", "--quiet", "--machine", str(path))
+        s = rig.spawn_ippd("lab-1", zport, iport, path)
+        try:
+            yield {"machine": m, "port": iport, "board": board, "journal": journal, "ippd": s}
+        finally:
+            s.kill()
+            d.kill()
+
+
+# ---------------------------------------------------------------- the NIST files
+def shapes(lines, tag):
+    """(kind, item names) of each reply of transaction ``tag``, in order (E0000 lines aside)."""
+    out = []
+    for line in lines:
+        try:
+            r = grammar.parse_response(line)
+        except grammar.SyntaxFault as exc:  # only a .res can hold such a line: ours are checked by the client
+            if line.startswith(tag):
+                out.append(("unparsable", (str(exc),)))
+            continue
+        if r.tag == tag:
+            out.append((r.kind, tuple(sorted(grammar.item_names(r)))))
+    return out
+
+
+def explain(name, cmd, ours, want, erred_before):
+    """Why a transaction's replies differ from the .res, or None when the difference is unexplained."""
+    ours_errors = {n for k, items in ours if k == "!" for n in items}
+    command = cmd[6:]
+    if command.startswith("OnMoveReportE") and ours[:len(want)] == want and all(k == "#" for k, _ in ours[len(want):]):
+        return "the daemon's first report (# after its %, a multiple-shot event, §6.2.4)"
+    if not want:
+        return "defect: the .res has no reply for this tag"
+    if any(k == "unparsable" for k, _ in want):
+        return "defect: the .res reply breaks the grammar of §6.1.4.2"
+    if "Error 0514" in ours_errors and erred_before:
+        return "after an earlier error the server is in its error state (0514 until ClearAllErrors)"
+    if "Error 0501" in ours_errors:
+        return "unsupported command (0501): " + command.split("(")[0]
+    if "Error 0509" in ours_errors and "R()" in command:
+        return "R(): this CartCMM has no rotary table (0509)"
+    if "Error 2505" in ours_errors:
+        return "the stylus is fixed: a head angle other than 0 (2505)"
+    if "Error 0506" in ours_errors and "CollisionVolume" in command:
+        return "Tool.CollisionVolume is not described for this stylus (0506)"
+    if "Error 1502" in ours_errors and "BaseTool" in command:
+        return "ChangeTool(\"BaseTool\") is an error by the spec's table (§6.3.2.14)"
+    if "Error 0504" in ours_errors and [s for s in ours if s != ("!", ("Error 0504",))] == want:
+        return "a value outside Min…Max: clamped with warning 0504 (§6.3.6)"
+    if "Error 1006" in ours_errors and name == "PtMeas.prg":
+        return "no surface can sit at this nominal point: the file's own moves pass through it (1006)"
+    if command.startswith("SetProp") and [x for x in want if x != ("!", ("Error 0504",))] == ours:
+        return "inside this machine's Min…Max (the .res server had other limits): no warning"
+    if "Error 1008" in ours_errors and "GoTo" in command:
+        return "the target is outside this machine's 100 mm cube (1008)"
+    if command.startswith(("EnumProp", "EnumAllProp")) and {k for k, _ in ours} <= {"&", "#", "%"}:
+        return "the .res lists another server's properties"
+    if command.startswith("GetXtdErrStatus"):
+        return "GetXtdErrStatus lists this server's status and its latched errors (§6.3.2.10)"
+    if command.startswith("StopAllDaemons") and "Error 0512" in ours_errors:
+        return "StopAllDaemons with no daemon: warning 0512 (§6.3.1.4)"
+    if command.startswith("GetErrorInfo") or command.startswith("GetMachineClass"):
+        return "the .res answers with another server's form"
+    return None
+
+
+def test_the_nist_command_files_replay_with_the_reply_shapes_of_their_res_files(server, capsys):
+    table, unexplained = [], []
+    with Client("127.0.0.1", server["port"], timeout_s=120) as c:
+        for prg in rig.programs():
+            commands = read_entries(prg)
+            exchanges = c.replay(commands, linger_s=0.05)
+            res = prg.with_suffix(".res")
+            want_lines = [x for x in read_entries(res) if not x.startswith("E0000")] if res.exists() else []
+            got_lines = [x for ex in exchanges for x in ex.lines]
+            assert not c.faults, f"{prg.name}: replies that break the grammar: {c.faults}"
+            match, reasons, erred = 0, {}, False
+            for ex in exchanges:
+                tag = ex.command[:5]
+                ours, want = shapes(got_lines, tag), shapes(want_lines, tag)
+                if ours == want:
+                    match += 1
+                    continue
+                why = explain(prg.name, ex.command, ours, want, erred)
+                erred = erred or any(k == "!" and items[0] not in ("Error 0504", "Error 0512") for k, items in ours)
+                if why is None:
+                    unexplained.append(f"{prg.name} {ex.command!r}: ours {ours}, .res {want}")
+                    why = "UNEXPLAINED"
+                reasons[why] = reasons.get(why, 0) + 1
+            table.append((prg.name, len(commands), match, reasons))
+    with capsys.disabled():
+        print("\nI++ replay: file | commands | same shape | why the others differ")
+        for name, n, match, reasons in table:
+            print(f"  {name} | {n} | {match} | " + "; ".join(f"{k} ×{v}" for k, v in reasons.items()))
+    assert not unexplained, "\n".join(unexplained)
+
+
+# ---------------------------------------------------------------- a lab's session
+def test_a_bore_measured_by_eight_ptmeas_lies_on_the_ring(server):
+    m, ring = server["machine"], rig.RING
+    cx, cy = ring["centre"]
+    z = (ring["z0"] + ring["z1"]) / 2
+    lines = ["StartSession()", "Home()", 'ChangeTool("Probe1")', "SetProp(Tool.PtMeasPar.Approach(2))",
+             "SetProp(Tool.PtMeasPar.Search(2))", "OnPtMeasReport(X(), Y(), Z(), IJK(), ER())",
+             f"GoTo(X({cx}), Y({cy}), Z({z - 30}))", f"GoTo(X({cx}), Y({cy}), Z({z}))"]
+    for k in range(8):
+        a = 2 * np.pi * k / 8
+        lines.append(f"PtMeas(X({cx + ring['radius'] * np.cos(a):.4f}), Y({cy + ring['radius'] * np.sin(a):.4f}), "
+                     f"Z({z}), IJK({-np.cos(a):.6f}, {-np.sin(a):.6f}, 0))")
+    lines += [f"GoTo(X({cx}), Y({cy}), Z({z - 30}))", "EndSession()"]
+    with Client("127.0.0.1", server["port"], timeout_s=120) as c:
+        exchanges = c.replay([f"{10 * (i + 1):05d} {text}" for i, text in enumerate(lines)])
+    points, ijk = [], []
+    for ex in exchanges:
+        replies = [grammar.parse_response(x) for x in ex.lines]
+        assert not [r for r in replies if r.kind == "!"], f"{ex.command}: {ex.lines}"
+        if ex.command[6:].startswith("PtMeas("):
+            data = [r for r in replies if r.kind == "#"]
+            assert len(data) == 1, f"{ex.command}: {ex.lines}"
+            data = data[0]
+            v = {it.name: it.args for it in data.items}
+            assert v["ER"] == (m.probe.ball_diameter / 2,)
+            points.append([v["X"][0], v["Y"][0], v["Z"][0]])
+            ijk.append(v["IJK"])
+    P = np.array(points)  # ball centres, I++ mm: on a circle of the ring's radius less the ball's
+    r = np.hypot(P[:, 0] - cx, P[:, 1] - cy)
+    assert np.abs(r - (ring["radius"] - m.probe.ball_diameter / 2)).max() < 0.010, r
+    assert np.allclose(P[:, 2], z, atol=0.010) and np.allclose(np.linalg.norm(ijk, axis=1), 1.0)
+    with sqlite3.connect(server["journal"]) as db:
+        rows = db.execute("SELECT x_mm, y_mm, z_mm, cov_mm2 FROM points WHERE program = 'ippdme' "
+                          "ORDER BY id DESC LIMIT 8").fetchall()
+    assert len(rows) == 8  # every I++ point is in the daemon's journal like any other, with its covariance
+    Q = np.array([row[:3] for row in rows])
+    cov = np.array([np.array(json.loads(row[3])).reshape(3, 3) for row in rows])
+    fit = fit_circle(Q, cov)
+    sigma_r = float(np.sqrt(fit.cov[fit.cov_names.index("radius"), fit.cov_names.index("radius")]))
+    err = fit.params["radius"] - ring["radius"]  # the surface points against the ring the plant carries
+    assert abs(err) <= 2 * sigma_r and abs(err) < 0.010, (err, sigma_r)
+
+
+# ---------------------------------------------------------------- bad clients
+def test_a_second_client_is_refused_and_a_vanished_client_stops_the_machine(server):
+    board, port = server["board"], server["port"]
+    with Client("127.0.0.1", port) as c:
+        for line in ("00001 StartSession()", "00002 Home()", "00003 GoTo(X(0), Y(0), Z(0))"):
+            assert c.transact(line).lines[-1].endswith("%")
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as other:  # one client at a time
+            f = other.makefile("rb")
+            assert f.readline() == b'E0000 ! Error(3, 0008, "Connect", "Protocol error")\r\n'
+            assert f.readline() == b""  # and closed
+        c.sock.sendall(b"00004 GoTo(X(0), Y(0), Z(40))\r\n")  # a 40 mm move: about 13 s at 3 mm/s
+        assert c.lines(5.0) == ["00004 &"]
+        time.sleep(1.0)
+    time.sleep(1.0)  # the client is gone mid-move: the server sees it within 0.2 s and stops the machine
+    before = board.truth()["steps"]
+    time.sleep(2.0)
+    after = board.truth()["steps"]
+    assert before == after, f"the machine kept moving without its client: {before} -> {after}"
+    with Client("127.0.0.1", port) as c:  # and the server listens again
+        assert c.transact("00001 StartSession()").lines == ["00001 &", "00001 %"]
+        ex = c.transact("00002 Get(X(), Y(), Z())")
+        z = grammar.parse_response(ex.lines[1]).items[2].args[0]
+        assert 0 < z < 30, ex.lines  # stopped part of the way
+        assert c.transact("09999 EndSession()").lines[-1] == "09999 %"

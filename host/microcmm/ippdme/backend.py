@@ -1,6 +1,6 @@
 """The machine behind the I++ server: a daemon, through its client library (``DaemonClient``).
 
-Runs the core's jobs (home, where, goto, ptmeas) as daemon actions, so every point measured over
+Runs the core's jobs (home, where, goto, ptmeas, clear) as daemon actions, so every point measured over
 I++ is in the daemon's journal like any other (program ``ippdme``, feature the I++ tag), and turns
 the daemon's refusals and failures into I++ errors. Telemetry (the open-loop tip, homed) and
 faults come back through ``on_state`` / ``on_event`` callbacks.
@@ -63,6 +63,11 @@ class DaemonBackend:
             return getattr(self, f"_{job.kind}")(job)
         except DaemonError as exc:
             raise ipp_error(exc, job.method, job.kind) from None
+
+    def _clear(self, job) -> dict:
+        if self.c.status().get("fault"):
+            self.c.clear_fault()
+        return {}
 
     def _where(self, job) -> dict:
         return {"tip_mm": self.c.where()["tip_mm"]}

@@ -39,11 +39,15 @@ FAST = ("AbortE", "GetErrStatusE", "GetPropE", "OnMoveReportE")
 WHILE_ERRED = ("ClearAllErrors", "GetErrStatusE", "GetXtdErrStatus", "StartSession", "EndSession", "AbortE")
 DEFAULT_REPORT = (Prop("X"), Prop("Y"), Prop("Z"))
 MIN_REPORT_S = 0.1  # OnMoveReportE: at most 10 reports a second
+# a line the grammar refuses -> its I++ error; an over-long line is 0000 "Buffer full", raised to
+# severity 2 here because its transaction is lost
+SYNTAX_ERRORS = {"character": 7, "length": 0, "tag": 1, "space": 2, "syntax": 8}
 
 
 @dataclass
 class Job:
-    """One machine action for the shell: ``kind`` home, where, goto or ptmeas; machine mm."""
+    """One machine action for the shell: ``kind`` home, where, goto, ptmeas or clear (a latched
+    controller fault); machine mm."""
     kind: str
     tag: str
     method: str
@@ -118,7 +122,7 @@ class Core:
         while True:
             i = self._inbuf.find(b"\r\n")
             if i < 0:
-                if len(self._inbuf) > grammar.MAX_LINE:
+                if len(self._inbuf) > grammar.MAX_LINE + 1:  # its CR may be here, its LF still on the way
                     if not self._discarding:
                         self._error_line(bytes(self._inbuf[:5]).decode("latin-1"), IppError(
                             0, "receive", f"a line over {grammar.MAX_LINE} characters", severity=2))
@@ -149,7 +153,7 @@ class Core:
         self._send(tag, "!", (err.error(),))
         if err.severity >= 2 and err.code not in (6, 514):  # those two follow from an error already latched
             self.errors.append(err.error())
-            self._abort_pending(err.method)
+            self._abort_pending()
 
     def _error_line(self, tag_text: str, err: IppError) -> None:
         """A line refused before it became a transaction: on its own tag if it has one (``& ! %``),
@@ -163,7 +167,7 @@ class Core:
         self._error(tag, err)
         self._send(tag, "%")
 
-    def _abort_pending(self, method: str) -> None:
+    def _abort_pending(self) -> None:
         while self.queue:
             cmd = self.queue.popleft()
             self._send(cmd.tag, "!", (IppError(6, cmd.name).error(),))
@@ -185,9 +189,9 @@ class Core:
         try:
             cmd = grammar.parse_command(line)
         except SyntaxFault as exc:
-            code = 7 if "ASCII" in exc.why else 1 if exc.column == 0 and "tag" in exc.why else \
-                2 if "position 6" in exc.why else 0 if "characters (at most" in exc.why else 8
-            self._error_line(line[:5], IppError(code, _method_name(line), exc.why,
+            code = SYNTAX_ERRORS[exc.kind]
+            method = "receive" if exc.kind in ("length", "character") else _method_name(line)
+            self._error_line(line[:5], IppError(code, method, exc.why,
                                                 severity=2 if code == 0 else None))
             return
         if cmd.tag in self._open_tags():
@@ -350,11 +354,12 @@ class Core:
     def _do_ClearAllErrors(self, cmd):
         _no_args(cmd)
         self.errors, self.aborted = [], False
+        return Job("clear", cmd.tag, cmd.name)  # and a fault latched in the controller
 
     def _do_AbortE(self, cmd):
         _no_args(cmd)
         self.aborted = True
-        self._abort_pending(cmd.name)
+        self._abort_pending()
         if self.job is not None:
             self._stop = True
             self.abort_tag = cmd.tag  # its % after the running job's
@@ -706,7 +711,6 @@ def _enum_lines(tree: dict, deep: bool, prefix: str = "") -> list:
 
 def _method_name(line: str) -> str:
     """The method a refused line meant (for the error's F3), best effort."""
-    body = line[6:]
-    name = "".join(ch for ch in body.split("(", 1)[0] if ch.isascii() and ch.isalnum())
-    return name or "receive"
+    name = "".join(ch for ch in line[6:].split("(", 1)[0] if ch.isascii() and ch.isalnum())
+    return name if 0 < len(name) <= 64 else "receive"
 

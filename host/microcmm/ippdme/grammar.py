@@ -22,10 +22,11 @@ MAX_DIGITS = 16  # in one Number
 
 
 class SyntaxFault(ValueError):
-    """A line breaks the grammar; ``column`` (0-based) and what was wrong."""
+    """A line breaks the grammar; ``column`` (0-based), what was wrong, and which rule: ``kind``
+    one of character, length, tag, space (position 6), syntax."""
 
-    def __init__(self, why: str, column: int):
-        self.why, self.column = why, column
+    def __init__(self, why: str, column: int, kind: str = "syntax"):
+        self.why, self.column, self.kind = why, column, kind
         super().__init__(f"column {column + 1}: {why}")
 
 
@@ -88,16 +89,16 @@ def check_tag(tag: str) -> str:
         return tag
     if len(tag) == 5 and tag[0] == "E" and tag[1:].isdigit() and tag[1:].isascii() and tag != "E0000":
         return tag
-    raise SyntaxFault(f"{tag!r} is not a tag (00001…99999 or E0001…E9999)", 0)
+    raise SyntaxFault(f"{tag!r} is not a tag (00001…99999 or E0001…E9999)", 0, "tag")
 
 
 def check_line(line: str) -> None:
     """SyntaxFault for a character the protocol forbids (ASCII 32…126 only) or an over-long line."""
     if len(line) > MAX_LINE:
-        raise SyntaxFault(f"line of {len(line)} characters (at most {MAX_LINE})", MAX_LINE)
+        raise SyntaxFault(f"line of {len(line)} characters (at most {MAX_LINE})", MAX_LINE, "length")
     for i, ch in enumerate(line):
         if not " " <= ch <= "~":
-            raise SyntaxFault(f"character {ord(ch)} is not printable ASCII", i)
+            raise SyntaxFault(f"character {ord(ch)} is not printable ASCII", i, "character")
 
 
 # ------------------------------------------------------------------ parsing
@@ -197,13 +198,20 @@ class _Scanner:
         self.expect(")")
         return tuple(out)
 
-    def argument(self):
-        """Argument :== String | Number | Property | ETag | BasicName."""
+    def scalar(self):
+        """A String or a Number if one starts here, else None."""
         ch = self.peek()
         if ch == '"':
             return self.string()
-        if ch in "+-." or (ch.isdigit() and ch.isascii()):
+        if ch and (ch in "+-." or (ch.isdigit() and ch.isascii())):
             return self.number()
+        return None
+
+    def argument(self):
+        """Argument :== String | Number | Property | ETag | BasicName."""
+        value = self.scalar()
+        if value is not None:
+            return value
         start = self.i
         name = self.name()
         save = self.i
@@ -221,11 +229,9 @@ class _Scanner:
 
     def datum(self):
         """A data item of a response: Number, String, or Name(arguments) (a property or a method)."""
-        ch = self.peek()
-        if ch == '"':
-            return self.string()
-        if ch in "+-." or (ch.isdigit() and ch.isascii()):
-            return self.number()
+        value = self.scalar()
+        if value is not None:
+            return value
         name = self.name()
         args = self.arglist(self.argument)
         if all(isinstance(a, float) for a in args):
@@ -242,7 +248,7 @@ def parse_command(line: str) -> Command:
     check_line(line)
     tag = check_tag(line[:5])
     if len(line) < 6 or line[5] != " ":
-        raise SyntaxFault("no space at position 6", 5)
+        raise SyntaxFault("no space at position 6", 5, "space")
     sc = _Scanner(line, 6)
     name = sc.name()
     if "." in name:
@@ -319,8 +325,8 @@ def number(v: float) -> str:
         raise ValueError(f"{v} cannot be written as an I++ Number")
     text = repr(v)
     text = text[:-2] if text.endswith(".0") else text
-    if sum(ch.isdigit() for ch in text.split("e")[0]) > MAX_DIGITS:
-        text = f"{v:.15g}"
+    if sum(ch.isdigit() for ch in text.split("e")[0]) > MAX_DIGITS:  # leading zeros count too
+        text = f"{v:.14e}"
     return "0" if text == "-0" else text
 
 

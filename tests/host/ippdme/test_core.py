@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from microcmm import Machine
@@ -58,7 +58,11 @@ def test_abort_stops_the_machine_aborts_everything_pending_and_waits_for_clear_a
     assert c.data_to_send().decode().splitlines() == [
         '00002 ! Error(2, 0006, "GoTo", "Transaction aborted (Use ClearAllErrors to Continue)")', "00002 %", "E0004 %"]
     assert send(c, "00005 Get(X())")[1] == '00005 ! Error(2, 0514, "Get", "Use ClearAllErrors to continue")'
-    assert send(c, "00006 ClearAllErrors()") == ["00006 &", "00006 %"]
+    assert send(c, "00006 ClearAllErrors()") == ["00006 &"]
+    clear = c.next_job()
+    assert clear.kind == "clear"  # the controller's latched fault too
+    c.job_done(clear, {})
+    assert c.data_to_send() == b"00006 %\r\n"
     send(c, "00007 Get(X())")
     assert c.next_job().kind == "where"
 
@@ -94,6 +98,8 @@ def test_a_target_outside_the_envelope_is_refused_before_any_job():
     assert out[1] == '00002 ! Error(3, 1008, "GoTo", "Target position out of machine volume")'
     assert c.next_job() is None
     send(c, "00003 ClearAllErrors()")
+    c.job_done(c.next_job(), {})
+    c.data_to_send()
     assert send(c, "00004 GoTo(Tool.A(45))")[1].startswith("00004 ! Error(2, 2505,")
 
 
@@ -153,7 +159,9 @@ def test_theta_outside_its_range_is_error_1007():
     assert info.value.code == 1007
 
 
+@settings(deadline=None)  # a loaded CI host is slow, not wrong
 @given(st.floats(-1e6, 1e6, allow_nan=False))
+@example(0.0041385145137898885)  # 17 significant digits after two zeros: 19 digits as written by repr
 def test_numbers_are_written_so_that_they_read_back(v):
     line = grammar.format_response(grammar.Response("00001", "#", (grammar.Prop("X", (v,)),)))
     assert abs(grammar.parse_response(line).items[0].args[0] - v) <= 5e-7 * max(1.0, abs(v))

@@ -133,7 +133,7 @@ def test_the_nist_command_files_replay_with_the_reply_shapes_of_their_res_files(
 
 
 # ---------------------------------------------------------------- a lab's session
-def test_a_bore_measured_by_eight_ptmeas_lies_on_the_ring(server):
+def test_a_bore_measured_by_eight_ptmeas_lies_on_the_ring(server, capsys):
     m, ring = server["machine"], rig.RING
     cx, cy = ring["centre"]
     z = (ring["z0"] + ring["z1"]) / 2
@@ -160,8 +160,8 @@ def test_a_bore_measured_by_eight_ptmeas_lies_on_the_ring(server):
             points.append([v["X"][0], v["Y"][0], v["Z"][0]])
             ijk.append(v["IJK"])
     P = np.array(points)  # ball centres, I++ mm: on a circle of the ring's radius less the ball's
-    r = np.hypot(P[:, 0] - cx, P[:, 1] - cy)
-    assert np.abs(r - (ring["radius"] - m.probe.ball_diameter / 2)).max() < 0.010, r
+    dev = np.hypot(P[:, 0] - cx, P[:, 1] - cy) - (ring["radius"] - m.probe.ball_diameter / 2)
+    assert np.abs(dev).max() < 0.010, dev
     assert np.allclose(P[:, 2], z, atol=0.010) and np.allclose(np.linalg.norm(ijk, axis=1), 1.0)
     with sqlite3.connect(server["journal"]) as db:
         rows = db.execute("SELECT x_mm, y_mm, z_mm, cov_mm2 FROM points WHERE program = 'ippdme' "
@@ -172,6 +172,9 @@ def test_a_bore_measured_by_eight_ptmeas_lies_on_the_ring(server):
     fit = fit_circle(Q, cov)
     sigma_r = float(np.sqrt(fit.cov[fit.cov_names.index("radius"), fit.cov_names.index("radius")]))
     err = fit.params["radius"] - ring["radius"]  # the surface points against the ring the plant carries
+    with capsys.disabled():
+        print(f"\nI++ bore: ball centres off the true circle by at most {1e3 * np.abs(dev).max():.2f} µm; "
+              f"fitted diameter error {2e3 * err:+.2f} µm, stated U(k=2) {4e3 * sigma_r:.1f} µm")
     assert abs(err) <= 2 * sigma_r and abs(err) < 0.010, (err, sigma_r)
 
 
@@ -198,4 +201,53 @@ def test_a_second_client_is_refused_and_a_vanished_client_stops_the_machine(serv
         ex = c.transact("00002 Get(X(), Y(), Z())")
         z = grammar.parse_response(ex.lines[1]).items[2].args[0]
         assert 0 < z < 30, ex.lines  # stopped part of the way
+        assert c.transact("09999 EndSession()").lines[-1] == "09999 %"
+
+
+def test_bad_bytes_over_tcp_get_their_errors_and_the_server_serves_on(server):
+    with Client("127.0.0.1", server["port"]) as c:
+        assert c.transact("00001 Get(X())").lines[1] == '00001 ! Error(3, 0008, "Get", "Protocol error")'
+        assert c.transact("00002 StartSession()").lines == ["00002 &", "00002 %"]
+        c.sock.sendall(b"00003 Get(\x80\x00X())\r\n")
+        assert c.lines(5.0)[1].startswith("00003 ! Error(3, 0007,")
+        c.sock.sendall(b"00004 " + b"X" * 70_000 + b"\r\n")  # over the 65536 limit
+        out = []
+        while len(out) < 3:
+            out += c.lines(5.0)
+        assert out[1] == '00004 ! Error(2, 0000, "receive", "Buffer full")', out
+        assert c.transact("00005 ClearAllErrors()").lines == ["00005 &", "00005 %"]
+        assert c.transact("00006 Fly(X(3))").lines[1] == '00006 ! Error(3, 0501, "Fly", "Unsupported command")'
+        assert c.transact("00007 ClearAllErrors()").lines[-1] == "00007 %"
+        assert c.transact("09999 EndSession()").lines[-1] == "09999 %"
+        assert not c.faults
+
+
+def test_move_reports_flow_at_most_ten_a_second_during_a_goto(server):
+    with Client("127.0.0.1", server["port"]) as c:
+        for line in ("00001 StartSession()", "00002 Home()", "00003 GoTo(X(0), Y(0), Z(0))",
+                     "E0004 OnMoveReportE(Time(0.1), Dis(0.1), X(), Y(), Z())"):
+            assert c.transact(line).lines[-1].endswith("%"), line
+        ex = c.transact("00005 GoTo(X(0), Y(0), Z(10))")
+        reports = [grammar.parse_response(x) for x in ex.lines if x.startswith("E0004 #")]
+        assert c.transact("00006 StopDaemon(E0004)").lines[-1] == "00006 %"
+        zs = [r.items[2].args[0] for r in reports]
+        assert 5 <= len(reports) <= 10 * ex.seconds + 2, (len(reports), ex.seconds)
+        assert all(b >= a - 0.01 for a, b in zip(zs, zs[1:], strict=False)) and zs[-1] > 5, zs
+        late = c.lines(0.5)
+        assert not [x for x in late if x.startswith("E0004")]  # none after StopDaemon completed
+        assert c.transact("09999 EndSession()").lines[-1] == "09999 %"
+
+
+def test_a_collision_is_an_unsolicited_error_and_clear_all_errors_recovers(server):
+    cx, cy = rig.RING["centre"]
+    with Client("127.0.0.1", server["port"]) as c:
+        for line in ("00001 StartSession()", "00002 Home()", f"00003 GoTo(X({cx}), Y({cy}), Z(20))"):
+            assert c.transact(line).lines[-1].endswith("%"), line
+        lines = c.transact(f"00004 GoTo(X({cx}), Y({cy + 15}), Z(45))").lines  # through the ring's wall
+        lines += c.lines(2.0)  # the fault's event and the move's end come by two zenoh keys: either first
+        assert any(x.startswith('E0000 ! Error(3, 1000, "HealthCheck"') for x in lines), lines
+        assert any(x.startswith("00004 ! Error(2, 1011") for x in lines), lines
+        assert c.transact("00005 GetErrStatusE()").lines[1] == "00005 # ErrStatus(1)"
+        assert c.transact("00006 ClearAllErrors()").lines == ["00006 &", "00006 %"]  # the fault too
+        assert c.transact(f"00007 GoTo(X({cx}), Y({cy}), Z(20))").lines == ["00007 &", "00007 %"]
         assert c.transact("09999 EndSession()").lines[-1] == "09999 %"

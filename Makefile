@@ -28,6 +28,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_daemon.py
 	$(BIN)/python tools/bench_lab.py
 	$(BIN)/python tools/bench_cli.py --before 158a918
+	$(BIN)/python tools/bench_ipp.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

@@ -52,8 +52,8 @@ def session(port, user=None, password=None, mode="peer"):
 
 
 def observe(port, user=None, password=None, mode="peer"):
-    """What a session logged in as ``user`` gets: state samples in 1 s, a status reply, a stop reply,
-    liveliness."""
+    """What a session logged in as ``user`` gets: state samples in the 1 s from the first, a status
+    reply, a stop reply, liveliness."""
     with session(port, user, password, mode) as s:
         got = []
         deadline = time.monotonic() + 10
@@ -61,9 +61,15 @@ def observe(port, user=None, password=None, mode="peer"):
             if user is None or password.startswith("wrong"):
                 break
             time.sleep(0.2)
-        sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(1))
+        sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(time.monotonic()))
+        # count one second from the first sample: through a router the subscription takes a while to
+        # reach the daemon, longer on a loaded host (6 in the first second once, on 2 busy cores)
+        first = time.monotonic() + 3.0
+        while not got and time.monotonic() < first:
+            time.sleep(0.05)
         time.sleep(1.0)
         sub.undeclare()
+        got = [t for t in got if t <= got[0] + 1.0] if got else []
         status = [r.ok is not None for r in s.get("microcmm/lab-1/cmd/status", timeout=2)]
         stop = [json.loads(r.ok.payload.to_string()) for r in s.get("microcmm/lab-1/cmd/stop", payload="{}",
                                                                       timeout=2) if r.ok is not None]

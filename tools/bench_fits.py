@@ -12,7 +12,9 @@ import time
 
 import numpy as np
 
-from microcmm.fit import FITS
+from microcmm.fit import FITS, fit_cone
+
+KINDS = {**FITS, "cone": fit_cone}  # the cone is fitted before programs can name it
 
 
 def samples(kind: str, n: int, rng) -> np.ndarray:
@@ -25,6 +27,7 @@ def samples(kind: str, n: int, rng) -> np.ndarray:
         "circle": np.stack((8 * np.cos(a), 8 * np.sin(a), np.zeros(n)), -1),
         "sphere": 8 * rng.normal(size=(n, 3)) / np.linalg.norm(rng.normal(size=(n, 3)), axis=1, keepdims=True),
         "cylinder": np.stack((8 * np.cos(a), 8 * np.sin(a), t), -1),
+        "cone": np.stack(((15 + t) * np.tan(0.4) * np.cos(a), (15 + t) * np.tan(0.4) * np.sin(a), t), -1),
     }
     P = shapes[kind]
     if kind == "sphere":
@@ -40,7 +43,7 @@ def main() -> None:
     rng = np.random.default_rng(1)
     cov = np.broadcast_to(np.eye(3) * 4e-6, (args.n, 3, 3))
     out = {}
-    for kind, fit in FITS.items():
+    for kind, fit in KINDS.items():
         P = samples(kind, args.n, rng)
         best = np.inf
         for _ in range(5):

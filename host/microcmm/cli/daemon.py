@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import threading
 import time
 
 from .args import DEFAULT_ENDPOINT, add_machine, add_zenoh, count, endpoint, machine, positive
@@ -67,9 +68,29 @@ def run_daemon(args) -> None:
                     raw_lasers=args.raw_lasers, strategy=args.strategy, verbose=not args.quiet)
     daemon.configure = not args.no_configure
     stop = _stop_on_signals()
+    threading.Thread(target=_exit_if_stalled, args=(stop,), daemon=True, name="shutdown").start()
     daemon.run(stop, ready=lambda: print(json.dumps({"machine": daemon.id, "prefix": daemon.prefix,
                                                      "board": args.board}), flush=True))
     return None
+
+
+SHUTDOWN_S = 1.0
+
+
+def _exit_if_stalled(stop) -> None:
+    """Once stopping, exit within SHUTDOWN_S whatever hangs (a zenoh close towards a peer that
+    vanished was seen to take over 5 s once, on a loaded host): every point is committed to the
+    journal as it comes and the controller's dead-man stops the machine, so nothing is lost. The
+    threads' stacks go to stderr, so that the stall can be found."""
+    import faulthandler
+    import os
+
+    stop.wait()
+    time.sleep(SHUTDOWN_S)
+    print(f"microcmm daemon: shutdown took over {SHUTDOWN_S:g} s; stacks follow, exiting", file=sys.stderr,
+          flush=True)
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    os._exit(0)
 
 
 def run_router(args) -> None:

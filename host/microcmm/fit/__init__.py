@@ -7,6 +7,7 @@ alone it is biased on partial features.
 """
 
 from .circle import fit_circle
+from .cone import fit_cone
 from .cylinder import fit_cylinder
 from .feature import Fit, UnderConstrained
 from .line import fit_line
@@ -14,8 +15,9 @@ from .plane import fit_plane
 from .point import fit_point
 from .sphere import fit_sphere
 
+# the kinds a measurement program may name; the cone is fitted, not yet measured (no strategy yet)
 FITS = {"point": fit_point, "line": fit_line, "plane": fit_plane, "circle": fit_circle, "sphere": fit_sphere,
         "cylinder": fit_cylinder}
 
-__all__ = ["FITS", "Fit", "UnderConstrained", "fit_circle", "fit_cylinder", "fit_line", "fit_plane", "fit_point",
-           "fit_sphere"]
+__all__ = ["FITS", "Fit", "UnderConstrained", "fit_circle", "fit_cone", "fit_cylinder", "fit_line", "fit_plane",
+           "fit_point", "fit_sphere"]

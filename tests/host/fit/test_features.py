@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from microcmm.fit import FITS, UnderConstrained, fit_circle, fit_cylinder, fit_point
+from microcmm.fit import FITS, UnderConstrained, fit_circle, fit_cone, fit_cylinder, fit_point
 from tests.host.fit.test_nist import load
 
 
@@ -112,3 +112,59 @@ def test_point_is_the_mean_with_its_covariance():
     with pytest.raises(UnderConstrained):
         fit_point(pts[:1])
     assert set(FITS) == {"point", "line", "plane", "circle", "sphere", "cylinder"}
+
+
+def cone_points(rng, n, apex, axis, half_angle, t_range, noise, arc=2 * np.pi):
+    """Points on the cone of ``apex``, unit ``axis`` (widening along it), ``half_angle`` (rad), at
+    axial distances ``t_range`` from the apex; normal noise ``noise`` mm along the surface normal."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    a = rng.uniform(0, arc, n)
+    t = rng.uniform(*t_range, n)
+    radial = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
+    P = apex + t[:, None] * axis + (t * np.tan(half_angle))[:, None] * radial
+    normal = np.cos(half_angle) * radial - np.sin(half_angle) * axis
+    return P + rng.normal(0, noise, n)[:, None] * normal
+
+
+@pytest.mark.parametrize("half_angle_deg", [5.0, 30.0, 60.0])  # near a cylinder, a countersink, near a plane
+def test_cone_recovers_a_known_cone_and_agrees_with_an_independent_minimiser(half_angle_deg):
+    rng = np.random.default_rng(10)
+    apex, axis, psi = np.array([4.0, -3.0, 12.0]), np.array([0.3, 0.2, -1.0]), np.radians(half_angle_deg)
+    exact = fit_cone(cone_points(rng, 200, apex, axis, psi, (5.0, 15.0), 0.0))
+    d = axis / np.linalg.norm(axis)
+    assert exact.params["half_angle"] == pytest.approx(psi, abs=1e-10)
+    np.testing.assert_allclose(exact.params["apex"], apex, atol=1e-9)
+    np.testing.assert_allclose(exact.params["direction"], d, atol=1e-12)  # widening along the axis given
+    assert exact.rms < 1e-10
+    P = cone_points(rng, 300, apex, axis, psi, (5.0, 15.0), 0.01, arc=np.pi)
+    f = fit_cone(P)
+
+    def res(x):  # another parameterisation: apex anywhere, axis by two angles, the half-angle
+        th, ph, ax, ay, az, a = x
+        u = np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+        v = P - [ax, ay, az]
+        t = v @ u
+        rho = np.linalg.norm(v - t[:, None] * u, axis=1)
+        return rho * np.cos(a) - t * np.sin(a)
+
+    u0 = f.params["direction"]
+    start = [np.arccos(u0[2]) + 0.01, np.arctan2(u0[1], u0[0]) - 0.01, *(f.params["apex"] + 0.05),
+             f.params["half_angle"] * 0.98]
+    ref = least_squares(res, start, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert ref.x[5] == pytest.approx(f.params["half_angle"], abs=1e-8)
+    assert np.sum(ref.fun ** 2) == pytest.approx(np.sum(f.residuals ** 2), rel=1e-8)
+
+
+def test_cone_covariance_matches_the_scatter():
+    rng = np.random.default_rng(11)
+    sigma, psi = 0.005, np.radians(20)
+    base = cone_points(np.random.default_rng(12), 80, np.zeros(3), [0, 0, 1], psi, (4.0, 12.0), 0.0)
+    fits = [fit_cone(base + rng.normal(0, sigma, base.shape), cov=np.eye(3) * sigma**2) for _ in range(300)]
+    angle = np.array([f.params["half_angle"] for f in fits])
+    k = fits[0].cov_names.index("half_angle")
+    assert np.std(angle) == pytest.approx(np.sqrt(fits[0].cov[k, k]), rel=0.15)
+    with pytest.raises(UnderConstrained, match="at least 7"):
+        fit_cone(base[:6])

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from microcmm.fit import UnderConstrained, fit_line, fit_plane, fit_sphere
+from microcmm.fit import UnderConstrained, fit_cone, fit_line, fit_plane, fit_sphere
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "nist-l2"
 
@@ -44,6 +44,18 @@ def test_line3d():
     np.testing.assert_allclose(d, ref[3:6], atol=1e-12)
     offset = f.params["point"] - ref[:3]
     assert np.linalg.norm(offset - (offset @ d) * d) < 1e-10  # distance between the lines
+
+
+def test_cone():
+    """Axis point (the centroid's foot), direction, orthogonal distance to the surface, apex angle."""
+    pts, ref = load("Cone", "con17")
+    f = fit_cone(pts)
+    d = f.params["direction"] * np.sign(f.params["direction"] @ ref[3:6])
+    np.testing.assert_allclose(d, ref[3:6], atol=1e-12)
+    offset = f.params["point"] - ref[:3]
+    assert np.linalg.norm(offset) < 1e-10  # both the centroid's foot on the axis
+    assert f.params["distance"] == pytest.approx(ref[6], abs=1e-10)
+    assert f.params["apex_angle_deg"] == pytest.approx(ref[7], abs=1e-10)
 
 
 def test_sphere_on_a_cap_beats_the_algebraic_fit():

@@ -68,12 +68,12 @@ def explain(name, cmd, ours, want, erred_before):
         return "the daemon's first report (# after its %, a multiple-shot event, §6.2.4)"
     if not want:
         return "defect: the .res has no reply for this tag"
-    if any(k == "unparsable" for k, _ in want):
-        return "defect: the .res reply breaks the grammar of §6.1.4.2"
     if "Error 0514" in ours_errors and erred_before:
         return "after an earlier error the server is in its error state (0514 until ClearAllErrors)"
     if "Error 0501" in ours_errors:
         return "unsupported command (0501): " + command.split("(")[0]
+    if any(k == "unparsable" for k, _ in want):
+        return "defect: the .res reply breaks the grammar of §6.1.4.2"
     if "Error 0509" in ours_errors and "R()" in command:
         return "R(): this CartCMM has no rotary table (0509)"
     if "Error 2505" in ours_errors:

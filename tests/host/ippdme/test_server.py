@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import socket
 import sqlite3
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -130,6 +132,18 @@ def test_the_nist_command_files_replay_with_the_reply_shapes_of_their_res_files(
         for name, n, match, reasons in table:
             print(f"  {name} | {n} | {match} | " + "; ".join(f"{k} ×{v}" for k, v in reasons.items()))
     assert not unexplained, "\n".join(unexplained)
+
+
+def test_the_command_line_replays_a_file_and_writes_its_res(server, tmp_path):
+    out = tmp_path / "GetDMEVersion.res"
+    r = subprocess.run([sys.executable, "-m", "microcmm", "ipp", str(rig.SHARED / "GetDMEVersion.prg"), "--server",
+                        f"127.0.0.1:{server['port']}", "--out", str(out), "--json"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout)
+    assert result["commands"] == 3 and result["errors"] == 0 and not result["grammar_faults"], result
+    lines = read_entries(out)
+    assert lines == ["00001 &", "00001 %", "00010 &", '00010 # DMEVersion("1.4")', "00010 %", "09999 &", "09999 %"]
 
 
 # ---------------------------------------------------------------- a lab's session

@@ -16,10 +16,11 @@ from .cylinder import _seed as cylinder_seed
 from .feature import (
     Fit,
     UnderConstrained,
+    about_axis,
     as_points,
+    best_of_seeds,
     normal_variance,
     parameter_covariance,
-    perpendicular_frame,
     principal_axes,
 )
 
@@ -29,12 +30,7 @@ SEED_ITER = 8
 
 def _residuals(Q, x0, d, psi, s):
     """Orthogonal distances ``(n,)`` to the cone, their unit directions ``(n, 3)`` and the Jacobian ``(n, 6)``."""
-    e1, e2 = perpendicular_frame(d)
-    v = Q - x0
-    t = v @ d
-    w = v - t[:, None] * d
-    rho = np.sqrt(np.sum(w * w, axis=1))
-    u = w / rho[:, None]
+    t, rho, u, (e1, e2) = about_axis(Q, x0, d)
     a1, a2 = u @ e1, u @ e2
     c, sn = np.cos(psi), np.sin(psi)
     e = rho * c - t * sn - s
@@ -48,9 +44,7 @@ def _seed(Q, d):
     """From the direction ``d``: the axis of the points' projection, then ``rho = b + t tan(psi)``."""
     x0, d, _ = cylinder_seed(Q, d)
     x0 = x0 - (x0 @ d) * d
-    v = Q - x0
-    t = v @ d
-    rho = np.linalg.norm(v - t[:, None] * d, axis=1)
+    t, rho, _, _ = about_axis(Q, x0, d)
     m, b = np.polyfit(t, rho, 1)
     psi = np.arctan(m)
     return x0, d, psi, b * np.cos(psi)
@@ -84,11 +78,9 @@ def fit_cone(points, cov=None, tol: float = 1e-13) -> Fit:
     P = as_points(points, 7, "cone")
     centroid, axes = principal_axes(P)
     Q = P - centroid
-    trials = [_iterate(Q, *_seed(Q, d0.copy()), tol, SEED_ITER) for d0 in axes]
-    x0, d, psi, s, done = min(trials, key=lambda t: _sum_sq(Q, *t[:4]))
-    if not done:
-        x0, d, psi, s, done = _iterate(Q, x0, d, psi, s, tol, MAX_ITER)
-    if not done or not 0 < abs(psi) < np.pi / 2:
+    x0, d, psi, s = best_of_seeds([_seed(Q, d0.copy()) for d0 in axes], lambda p, n: _iterate(Q, *p, tol, n),
+                                  lambda p: _sum_sq(Q, *p), "cone", SEED_ITER, MAX_ITER)
+    if not 0 < abs(psi) < np.pi / 2:
         raise UnderConstrained("the cone fit did not converge: the points do not determine a cone")
     if psi < 0:  # the same cone, widening the other way
         d, psi = -d, -psi

@@ -12,8 +12,9 @@ import numpy as np
 
 from .feature import (
     Fit,
-    UnderConstrained,
+    about_axis,
     as_points,
+    best_of_seeds,
     normal_variance,
     parameter_covariance,
     perpendicular_frame,
@@ -27,12 +28,7 @@ SEED_ITER = 6
 
 def _axis_residuals(Q, x0, d):
     """Distances to the axis through ``x0`` along ``d``, their unit directions, the Jacobian ``(n, 5)``."""
-    e1, e2 = perpendicular_frame(d)
-    v = Q - x0
-    t = v @ d
-    w = v - t[:, None] * d
-    rho = np.sqrt(np.sum(w * w, axis=1))
-    u = w / rho[:, None]
+    t, rho, u, (e1, e2) = about_axis(Q, x0, d)
     a1, a2 = u @ e1, u @ e2
     J = np.column_stack((-a1, -a2, -t * a1, -t * a2, -np.ones(len(Q))))
     return rho, u, J, (e1, e2)
@@ -74,12 +70,8 @@ def fit_cylinder(points, cov=None, tol: float = 1e-13) -> Fit:
     shift, axes = principal_axes(P)
     Q = P - shift
     # a few steps from each principal direction, then the best one to convergence
-    trials = [_iterate(Q, *_seed(Q, d0.copy()), tol, SEED_ITER) for d0 in axes]
-    x0, d, R, done = min(trials, key=lambda t: _sum_sq(Q, *t[:3]))
-    if not done:
-        x0, d, R, done = _iterate(Q, x0, d, R, tol, MAX_ITER)
-    if not done:
-        raise UnderConstrained("the cylinder fit did not converge: the points do not determine a cylinder")
+    x0, d, R = best_of_seeds([_seed(Q, d0.copy()) for d0 in axes], lambda p, n: _iterate(Q, *p, tol, n),
+                             lambda p: _sum_sq(Q, *p), "cylinder", SEED_ITER, MAX_ITER)
     rho, u, J, frame = _axis_residuals(Q, x0, d)
     res = rho - R
     C, cond = parameter_covariance(J, res, normal_variance(cov, u))

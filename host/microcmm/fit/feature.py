@@ -111,3 +111,26 @@ def perpendicular_frame(d):
     e1 = np.cross(d, a)
     e1 /= np.linalg.norm(e1)
     return e1, np.cross(d, e1)
+
+
+def about_axis(Q, x0, d):
+    """Points ``(n, 3)`` about the axis through ``x0`` along the unit ``d``: axial positions ``t (n,)``,
+    radial distances ``rho (n,)`` mm, unit radial directions ``(n, 3)`` and the frame ``(e1, e2)``."""
+    v = Q - x0
+    t = v @ d
+    w = v - t[:, None] * d
+    rho = np.sqrt(np.sum(w * w, axis=1))
+    return t, rho, w / rho[:, None], perpendicular_frame(d)
+
+
+def best_of_seeds(starts, iterate, sum_sq, kind: str, seed_iter: int, max_iter: int) -> tuple:
+    """A few Gauss–Newton steps from each start, then the best (least ``sum_sq``) to convergence.
+
+    ``iterate(params, n)`` returns ``(*params, converged)``. UnderConstrained if it does not converge."""
+    trials = [iterate(p, seed_iter) for p in starts]
+    *params, done = min(trials, key=lambda t: sum_sq(t[:-1]))
+    if not done:
+        *params, done = iterate(params, max_iter)
+    if not done:
+        raise UnderConstrained(f"the {kind} fit did not converge: the points do not determine a {kind}")
+    return tuple(params)

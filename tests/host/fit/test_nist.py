@@ -20,6 +20,13 @@ def load(kind: str, name: str):
     return pts, ref
 
 
+def same_sense(v, ref):
+    """``v`` turned to the reference's sense (NIST's directions have arbitrary sign), checked equal to it."""
+    v = v * np.sign(v @ ref)
+    np.testing.assert_allclose(v, ref, atol=1e-12)
+    return v
+
+
 @pytest.mark.parametrize("name", ["sph5", "sph14", "sph20"])
 def test_sphere(name):
     pts, ref = load("Sphere", name)
@@ -32,16 +39,14 @@ def test_sphere(name):
 def test_plane(name):
     pts, ref = load("Plane", name)
     f = fit_plane(pts)
-    n = f.params["normal"] * np.sign(f.params["normal"] @ ref[3:6])
-    np.testing.assert_allclose(n, ref[3:6], atol=1e-12)
+    n = same_sense(f.params["normal"], ref[3:6])
     assert abs((f.params["point"] - ref[:3]) @ n) < 1e-11
 
 
 def test_line3d():
     pts, ref = load("Line3d", "lin3")
     f = fit_line(pts)
-    d = f.params["direction"] * np.sign(f.params["direction"] @ ref[3:6])
-    np.testing.assert_allclose(d, ref[3:6], atol=1e-12)
+    d = same_sense(f.params["direction"], ref[3:6])
     offset = f.params["point"] - ref[:3]
     assert np.linalg.norm(offset - (offset @ d) * d) < 1e-10  # distance between the lines
 
@@ -50,8 +55,7 @@ def test_cone():
     """Axis point (the centroid's foot), direction, orthogonal distance to the surface, apex angle."""
     pts, ref = load("Cone", "con17")
     f = fit_cone(pts)
-    d = f.params["direction"] * np.sign(f.params["direction"] @ ref[3:6])
-    np.testing.assert_allclose(d, ref[3:6], atol=1e-12)
+    same_sense(f.params["direction"], ref[3:6])
     offset = f.params["point"] - ref[:3]
     assert np.linalg.norm(offset) < 1e-10  # both the centroid's foot on the axis
     assert f.params["distance"] == pytest.approx(ref[6], abs=1e-10)

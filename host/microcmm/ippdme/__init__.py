@@ -35,7 +35,7 @@ def serve(machine_id: str, machine, zenoh_cfg, host: str = "127.0.0.1", port: in
         if info.get("machine_sha256") != machine.sha256:
             say and say(f"warning: the daemon of {machine_id} runs another machine file "
                         f"({info.get('machine_sha256', '?')[:12]}…, here {machine.sha256[:12]}…)")
-        core = Core(machine, machine.ipp_origin_mm)
+        core = Core(machine)
         server = Server(core, DaemonBackend(client, machine.probe.ball_diameter / 2), host, port, say)
         if ready is not None:
             ready(server.address)

@@ -73,8 +73,7 @@ class DaemonBackend:
         return {"tip_mm": self.c.where()["tip_mm"]}
 
     def _home(self, job) -> dict:
-        if self.c.status().get("fault"):  # homing is how an operator brings a faulted machine back
-            self.c.clear_fault()
+        self._clear(job)  # homing is how an operator brings a faulted machine back
         self.c.home()
         return self._where(job)
 

@@ -33,11 +33,11 @@ from .tools import PROBE, SUBS, VISIBLE, toolset
 AXES = ("X", "Y", "Z")
 ANGLES = ("Tool.A", "Tool.B", "Tool.C")  # a fixed stylus: always 0 deg
 GET_ITEMS = AXES + ANGLES
-REPORT_ITEMS = GET_ITEMS + ("IJK", "ER", "Q")
-SCAN_ITEMS = REPORT_ITEMS
+REPORT_ITEMS = GET_ITEMS + ("IJK", "ER", "Q")  # OnPtMeasReport's and OnScanReport's
 FAST = ("AbortE", "GetErrStatusE", "GetPropE", "OnMoveReportE")
 WHILE_ERRED = ("ClearAllErrors", "GetErrStatusE", "GetXtdErrStatus", "StartSession", "EndSession", "AbortE")
-DEFAULT_REPORT = (Prop("X"), Prop("Y"), Prop("Z"))
+DEFAULT_REPORT = (Prop("X"), Prop("Y"), Prop("Z"))  # StartSession's OnPtMeasReport and OnScanReport
+DEFAULT_SCAN_REPORT = DEFAULT_REPORT + (Prop("Q"),)
 MIN_REPORT_S = 0.1  # OnMoveReportE: at most 10 reports a second
 # a line the grammar refuses -> its I++ error; an over-long line is 0000 "Buffer full", raised to
 # severity 2 here because its transaction is lost
@@ -76,18 +76,15 @@ class Core:
     """One server: its tools, frames and properties outlive a connection (§9.4); its session,
     queue and daemons do not."""
 
-    def __init__(self, machine, origin_mm=None, travel_speed: float = 3.0, probe_speed: float = 1.0):
-        lo, hi = machine.envelope_bounds
-        self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-        self.frames = Frames(self.lo if origin_mm is None else origin_mm)
+    def __init__(self, machine, travel_speed: float = 3.0, probe_speed: float = 1.0):
+        self.lo, self.hi = machine.envelope_bounds
+        self.frames = Frames(machine.ipp_origin_mm)
         self.tools = toolset(machine, travel_speed, probe_speed)
         self.tool = self.tools[PROBE]
         self.found = None  # FindTool's pointer; None is UnDefTool
         self.homed = False
         self.tip: np.ndarray | None = None  # last known ball centre, machine mm
         self.nominal: np.ndarray | None = None  # last commanded position, machine mm (no drift, §6.3.2.12)
-        self._inbuf = bytearray()
-        self._discarding = False
         self.out: list[str] = []
         self.connection_made()
 
@@ -101,11 +98,10 @@ class Core:
         self.aborted = False
         self.abort_tag: str | None = None
         self.daemons: dict[str, MoveDaemon] = {}
-        self.report = DEFAULT_REPORT
-        self.scan_report = DEFAULT_REPORT + (Prop("Q"),)
+        self.report, self.scan_report = DEFAULT_REPORT, DEFAULT_SCAN_REPORT
         self.user_enabled = False
         self._stop = False
-        self._inbuf.clear()
+        self._inbuf = bytearray()
         self._discarding = False
 
     def connection_lost(self) -> None:
@@ -344,7 +340,7 @@ class Core:
             raise IppError(8, cmd.name, "a session is already active")
         self.session, self.errors, self.aborted = True, [], False
         self.daemons.clear()
-        self.report, self.scan_report = DEFAULT_REPORT, DEFAULT_REPORT + (Prop("Q"),)
+        self.report, self.scan_report = DEFAULT_REPORT, DEFAULT_SCAN_REPORT
 
     def _do_EndSession(self, cmd):
         _no_args(cmd)
@@ -521,7 +517,7 @@ class Core:
         self.report = self._check_items(cmd.args, REPORT_ITEMS, cmd.name, 510)
 
     def _do_OnScanReport(self, cmd):
-        self.scan_report = self._check_items(cmd.args, SCAN_ITEMS, cmd.name, 510)
+        self.scan_report = self._check_items(cmd.args, REPORT_ITEMS, cmd.name, 510)
 
     def _do_GetMachineClass(self, cmd):
         _no_args(cmd)

@@ -13,8 +13,10 @@ from __future__ import annotations
 import socket
 import threading
 
+from . import grammar
 from .core import Core
 from .errors import IppError
+from .grammar import Response
 
 DEFAULT_PORT = 1294
 
@@ -60,8 +62,9 @@ class Server:
     def _refuse(self, conn: socket.socket, peer) -> None:
         self.say(f"client {peer[0]}:{peer[1]} refused: another client is connected")
         err = IppError(8, "Connect", "another client is connected: one client at a time")
+        line = grammar.format_response(Response("E0000", "!", (err.error(),)))
         try:
-            conn.sendall(b'E0000 ! Error(%d, 0008, "Connect", "Protocol error")\r\n' % err.severity)
+            conn.sendall(line.encode("ascii") + b"\r\n")
         except OSError:
             pass
         conn.close()

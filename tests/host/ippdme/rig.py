@@ -48,7 +48,7 @@ def sites(machine: Machine, files) -> list[list[float]]:
     A site that a travel move of the files would pass through (the ball would strike it outside
     a probing move: a fault) is left out: that PtMeas finds no surface (1006). PtMeas.prg is a
     syntax file, not a physical program: its later points lie on its own earlier paths."""
-    core = Core(machine, machine.ipp_origin_mm)
+    core = Core(machine)
     ball = machine.probe.ball_diameter / 2
     home = machine.forward(np.full(3, machine.motor.home))[0]
     tip, candidates, travel = home, [], []

@@ -21,7 +21,7 @@ nist = pytest.mark.skipif(not SHARED.is_dir(), reason=f"no NIST I++ files at {SH
 
 
 def core():
-    c = Core(M, M.ipp_origin_mm)
+    c = Core(M)
     c.homed, c.tip = True, M.envelope_centre
     return c
 

@@ -20,12 +20,13 @@ from microcmm.board.virtual import free_port
 from microcmm.fit import fit_circle
 from microcmm.ippdme import grammar
 from microcmm.ippdme.client import Client
-from microcmm.ippdme.prg import read_entries
+from microcmm.ippdme.prg import read_entries, write_entries
 from tests.host.daemon.test_daemon import spawn_daemon
 from tests.host.ippdme import rig
 
-pytestmark = pytest.mark.skipif(not rig.SHARED.is_dir(), reason=f"no NIST I++ files at {rig.SHARED} "
-                                "(../shared is the developers' material, not in a user's clone)")
+# only the replay needs NIST's files; the rest of the module runs in any clone
+nist = pytest.mark.skipif(not rig.SHARED.is_dir(), reason=f"no NIST I++ files at {rig.SHARED} "
+                          "(../shared is the developers' material, not in a user's clone)")
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +104,7 @@ def explain(name, cmd, ours, want, erred_before):
     return None
 
 
+@nist
 def test_the_nist_command_files_replay_with_the_reply_shapes_of_their_res_files(server, capsys):
     table, unexplained = [], []
     with Client("127.0.0.1", server["port"], timeout_s=120) as c:
@@ -135,8 +137,9 @@ def test_the_nist_command_files_replay_with_the_reply_shapes_of_their_res_files(
 
 
 def test_the_command_line_replays_a_file_and_writes_its_res(server, tmp_path):
-    out = tmp_path / "GetDMEVersion.res"
-    r = subprocess.run([sys.executable, "-m", "microcmm", "ipp", str(rig.SHARED / "GetDMEVersion.prg"), "--server",
+    prg, out = tmp_path / "GetDMEVersion.prg", tmp_path / "GetDMEVersion.res"
+    write_entries(prg, ["00001 StartSession()", "00010 GetDMEVersion()", "09999 EndSession()"])  # NIST's file
+    r = subprocess.run([sys.executable, "-m", "microcmm", "ipp", str(prg), "--server",
                         f"127.0.0.1:{server['port']}", "--out", str(out), "--json"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr

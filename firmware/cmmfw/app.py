@@ -276,9 +276,14 @@ class Controller:
             return
         if self.jog is not None:
             speed, t0, dur, origin = self.jog
-            t = min(now - t0, dur)
+            # the loop's tick was read before the jog message set t0: clamp, or a jog upwards from
+            # the bottom of the travel (where homing leaves the carriages) starts below it
+            t = max(0, min(now - t0, dur))
             target = [origin[i] + speed[i] * t // 1000000 for i in range(3)]
-            if any(not self.limits.travel_min[i] <= target[i] <= self.limits.travel_max[i] for i in range(3)):
+            lo, hi = self.limits.travel_min, self.limits.travel_max
+            # only a motor moving further out faults: homing leaves a carriage at (or, on a built
+            # machine, just past) the end of its travel, and the jog off it must run
+            if any((target[i] < lo[i] and speed[i] < 0) or (target[i] > hi[i] and speed[i] > 0) for i in range(3)):
                 self.stop_all(DONE_FAULT)
                 self.latch(FAULT_LIMIT, 0, "jog reached a soft limit")
                 return

@@ -167,3 +167,29 @@ def test_the_clock_model_follows_the_controller(fast_board):
             t, u = lk.clock.host_time(st.tick)
             gaps.append(time.monotonic() - t)
         assert 0 <= np.median(gaps) < 0.01 and u < 0.005
+
+
+def test_a_jog_leaves_the_end_of_travel_it_stands_on_and_stops_at_the_one_it_runs_into(link):
+    """Homing leaves the carriages at the bottom of their travel: the jog up from there must run,
+    and a jog down past it must stop with a soft-limit fault."""
+    goto(link, [0.0, 0.0, 0.0])
+    pos = link.fresh("state").steps
+    lo = [pos[0], -int(150 * MM), -int(150 * MM)]
+    code = link.command("configure", deadman_ms=500, state_period_ms=10, laser_batch=25, laser_period_us=1333,
+                        travel_min=lo, travel_max=[int(150 * MM)] * 3, speed_max=[int(4 * MM)] * 3,
+                        accel_max=[int(20 * MM)] * 3)
+    assert code == 0, cmmwire.ERRORS[code]
+    try:
+        assert link.command("jog", speed=[int(1 * MM), 0, 0], duration_ms=300) == 0
+        done = link.wait_for("move_done", timeout=3)
+        assert done.reason == DONE_COMPLETE, done
+        up = link.fresh("state").steps[0]
+        assert up - pos[0] == pytest.approx(0.3 * MM, rel=0.02)
+        assert link.command("jog", speed=[-int(1 * MM), 0, 0], duration_ms=2000) == 0
+        done = link.wait_for("move_done", timeout=5)
+        assert done.reason == DONE_FAULT, done
+        assert pos[0] - 0.01 * MM <= link.fresh("state").steps[0] < up  # stopped at the limit, not past it
+        assert link.fresh("state").flags & STATE_FAULT
+    finally:
+        link.command("clear_fault", code=0)
+        configure(link)

@@ -101,6 +101,11 @@ class Journal:
         args = (since_id,) + ((program,) if program is not None else ())
         return [self._point(row) for row in self.db.execute(q, args)]
 
+    def point(self, point_id: int) -> Point | None:
+        """The point with this id, or None."""
+        row = self.db.execute("SELECT * FROM points WHERE id = ?", (point_id,)).fetchone()
+        return None if row is None else self._point(row)
+
     @staticmethod
     def _point(row) -> Point:
         (pid, t, sha, est, prog, feat, tick, steps, laser, x, y, z, cov, extra) = row

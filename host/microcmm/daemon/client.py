@@ -83,8 +83,18 @@ class DaemonClient:
         return json.loads(replies[0].ok.payload.to_string())
 
     def where(self) -> dict:
-        """The tip now, as the machine measures it: ``{"tip_mm": [3], "cov_mm2": [[3]*3]}``."""
+        """The tip now, as the machine measures it: ``{"tip_mm": [3], "cov_mm2": [[3]*3], "motors_mm":
+        [3], "lasers_mm": [3], "estimator"}`` (the motor heights and laser legs it came from, mm)."""
         return self.ask("where")["ok"]
+
+    def record(self, feature: str = "", program: str = "manual") -> dict:
+        """Journal the tip as measured now as a point (``where``'s fields and the point's ``id``);
+        it is published on ``points`` too, after the journal has it."""
+        return self.ask("record", {"feature": feature, "program": program})["ok"]
+
+    def point(self, point_id: int) -> dict:
+        """One journaled point with its raw readings (``steps``, ``laser`` codes, ``extra``)."""
+        return self.ask("point", {"id": point_id})["ok"]
 
     def stop(self) -> dict:
         """Stop now (the controller decelerates and flushes; the running action ends as failed)."""

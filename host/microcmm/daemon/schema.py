@@ -141,6 +141,8 @@ def command_schemas(max_speed_mm_s: float, overtravel_mm: float, travel_mm: floa
     speed = Number(1e-3, max_speed_mm_s, "mm/s", optional=True)
     return {
         "status": {}, "where": {}, "info": {}, "stop": {},
+        "record": {"feature": Text(), "program": Text(default="manual")},
+        "point": {"id": Number(1, 2**62, "(journal id)", integer=True)},
         "clear_fault": {"code": Number(0, 255, "(FAULT_* code, 0 = all)", default=0, integer=True)},
         "home": {},
         "jog": {"speed_mm_s": Vector("mm/s per motor", bound=max_speed_mm_s),
@@ -197,8 +199,8 @@ FLAG_WORDS = (("STATE_FAULT", "fault"), ("STATE_ESTOP", "e-stop"), ("STATE_HOMIN
               ("STATE_MOVING", "moving"), ("STATE_ARMED", "probe armed"), ("STATE_TRIGGERED", "triggered"))
 
 
-def state_words(state: dict) -> str:
-    """A telemetry/state sample as a person reads it: "homed, moving, tip (x, y, z) mm"."""
+def flag_words(state: dict) -> list[str]:
+    """A telemetry/state sample's flags as words: ["homed", "moving", ...]."""
     from cmmwire import table
 
     flags = state["flags"]
@@ -206,6 +208,12 @@ def state_words(state: dict) -> str:
     words += [w for name, w in FLAG_WORDS if flags & getattr(table, name)]
     if not flags & table.STATE_CONFIGURED:
         words.append("not configured")
+    return words
+
+
+def state_words(state: dict) -> str:
+    """A telemetry/state sample as a person reads it: "homed, moving, tip (x, y, z) mm"."""
+    words = flag_words(state)
     if state.get("tip_mm") is not None:
         words.append("tip (" + ", ".join(f"{v:.4f}" for v in state["tip_mm"]) + ") mm")
     return ", ".join(words)

@@ -9,7 +9,7 @@ Keys, under ``microcmm/<machine-id>/``:
   enabled (``raw_lasers``), DROP too; ``telemetry/stats``: the controller's stats message
   (loop timing, link counters) beside the host link's counters (frames rejected, lost, resent);
 - ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
-- ``cmd/<verb>`` (queryables): status, where, stop, clear_fault, home, jog, move, probe — each
+- ``cmd/<verb>`` (queryables): status, where, record, point, stop, clear_fault, home, jog, move, probe — each
   replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": text, "code": ...}``
   (codes: bad_payload with its ``field``, busy, not_homed, unreachable, link_down, timeout,
   refused); the actions home, jog, move and probe reply ``{"accepted": n}`` once checked (their
@@ -65,7 +65,7 @@ class MachineIdTaken(MicroCMMError, RuntimeError):
 
 @dataclass
 class Request:
-    """A quick command (clear_fault, where) for the link thread; withdrawn if not taken in time."""
+    """A quick command (clear_fault, where, record) for the link thread; withdrawn if not taken in time."""
 
     verb: str
     args: dict
@@ -213,7 +213,7 @@ class Daemon:
         self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser", congestion_control=drop)
         queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info),
                       session.declare_queryable(f"{self.prefix}/points/history", self._on_history)]
-        for verb in ("status", "where", "stop", "clear_fault", *ACTIONS):
+        for verb in ("status", "where", "record", "point", "stop", "clear_fault", *ACTIONS):
             queryables.append(session.declare_queryable(schema.command_key(self.id, verb),
                                                         lambda q, v=verb: self._on_command(q, v)))
         worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
@@ -247,7 +247,7 @@ class Daemon:
     @staticmethod
     def _point_json(p: Point) -> dict:
         return {"id": p.id, "time_s": p.time_s, "point_mm": list(p.P), "cov_mm2": list(p.cov),
-                "estimator": p.estimator, "feature": p.feature, "trigger_tick": p.trigger_tick}
+                "estimator": p.estimator, "program": p.program, "feature": p.feature, "trigger_tick": p.trigger_tick}
 
     def _on_info(self, query) -> None:
         with self.lock:
@@ -271,6 +271,12 @@ class Daemon:
         if verb == "status":  # from the snapshot: always, even while an action runs
             with self.lock:
                 return {"ok": dict(self.snapshot)}
+        if verb == "point":  # from the journal: a point's raw readings, link or no link
+            p = self.journal.point(args["id"]) if self.journal is not None else None
+            if p is None:
+                return refusal("refused", f"no point {args['id']} in this daemon's journal")
+            return {"ok": {**self._point_json(p), "steps": list(p.steps),
+                           "laser": list(p.laser), "extra": p.extra}}
         link = self.link
         if not self.link_state.up or link is None:
             return refusal("link_down", "the controller is not connected")
@@ -429,7 +435,16 @@ class Daemon:
         if self.state_hz > 0 and self._tokens >= 1.0:
             self._tokens -= 1.0
             state["tip_mm"] = self._open_loop_tip(msg.steps) if self.position.known else None
+            state["time_s"] = self._wall_time(msg.tick)
             self.pub_state.put(json.dumps(state))
+
+    def _wall_time(self, tick: int) -> float:
+        """The sample's controller tick as wall-clock time (s since the epoch, the clock model's
+        estimate; the receive time until the model is fitted): a screen's latency is measured from it."""
+        clock = self.link.clock if self.link is not None else None
+        now_mono, now_wall = time.monotonic(), time.time()
+        t = clock.host_time(tick)[0] if clock is not None and clock.ready else now_mono
+        return round(now_wall - now_mono + t, 6)
 
     def _open_loop_tip(self, steps) -> list[float] | None:
         """The tip (mm) from the step counts alone (the machine file's kinematics): what a screen
@@ -477,9 +492,8 @@ class Daemon:
         if not req.take():
             return  # withdrawn by its asker: it was reported as not sent
         try:
-            if req.verb == "where":  # the tip as the machine measures it now (mm, mm²)
-                P, cov = self._sequencer(link).where()
-                req.reply.update({"ok": {"tip_mm": P.tolist(), "cov_mm2": cov.tolist()}})
+            if req.verb in ("where", "record"):
+                req.reply.update({"ok": self._where(link, req)})
             else:
                 code = link.command("clear_fault", code=req.args["code"])
                 if code == 0:
@@ -493,6 +507,25 @@ class Daemon:
                 raise
         finally:
             req.done.set()
+
+    def _where(self, link: Link, req: Request) -> dict:
+        """The tip as the machine measures it now (mm, mm²) with the readings it came from (motor
+        heights and laser legs, mm); ``record`` also journals it as a point (the operator's "record
+        the last reading") and publishes it on ``points`` after the journal has it."""
+        seq = self._sequencer(link)
+        z, r = seq.read()
+        P, cov = estimate.tip(self.machine, z, r, seq.estimator, seq.budget)
+        out = {"tip_mm": P.tolist(), "cov_mm2": cov.tolist(), "motors_mm": z.tolist(), "lasers_mm": r.tolist(),
+               "estimator": seq.estimator}
+        if req.verb == "record":
+            steps = tuple(link.fresh("state").steps)
+            p = Point(tuple(P), tuple(cov.ravel()), seq.estimator, self.machine.sha256, steps=steps,
+                      program=req.args["program"], feature=req.args["feature"], extra={"lasers_mm": r.tolist()})
+            if self.journal is not None:
+                self.journal.record(p)
+            out.update(self._point_json(p), hit=True)
+            self.session.put(f"{self.prefix}/points", json.dumps(out))
+        return out
 
     def _report(self, action, state: str, **extra) -> None:
         self._publish_event("action", {"action": action.n, "verb": action.verb, "state": state, **extra})

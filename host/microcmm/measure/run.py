@@ -159,8 +159,9 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
         return FeatureResult(feature, P, C, missed, None, str(exc)), here
 
 
-def measure(program, prober, ball_r: float, on_point=None, error_model=None) -> Results:
-    """Run ``program`` on ``prober``; ``on_point(feature, Measured)`` after each approach (progress).
+def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_feature=None) -> Results:
+    """Run ``program`` on ``prober``; ``on_point(feature, Measured)`` after each approach (progress),
+    ``on_feature(FeatureResult)`` after each feature's fit (its rows can be shown as they come).
 
     ``error_model``: ``(machine, estimator, budget)`` the points were computed with; with it every
     U also covers the budget's errors as shared by all points (see :func:`evaluate`).
@@ -170,6 +171,8 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None) -> 
     for f in program.features:
         r, here = probe_feature(prober, program, f, here, ball_r, on_point)
         out.append(r)
+        if on_feature:
+            on_feature(r)
     return evaluate(program, out, error_model)
 
 

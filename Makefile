@@ -29,6 +29,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_lab.py
 	$(BIN)/python tools/bench_cli.py --before 158a918
 	$(BIN)/python tools/bench_ipp.py
+	$(BIN)/python tools/bench_web.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .hypothesis

@@ -23,10 +23,23 @@ from pathlib import Path
 
 from .. import __version__
 from ..errors import MicroCMMError
-from . import board, calibrate, completion, control, daemon, ipp, kinematics, measure, proto, uncertainty, workspace
+from . import (
+    board,
+    calibrate,
+    completion,
+    control,
+    daemon,
+    ipp,
+    kinematics,
+    measure,
+    proto,
+    uncertainty,
+    web,
+    workspace,
+)
 from .args import Triple
 
-GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, ipp, control, measure, proto, completion)
+GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, ipp, web, control, measure, proto, completion)
 
 
 class Formatter(argparse.HelpFormatter):

@@ -52,6 +52,17 @@ def port(text: str) -> int:
     return value
 
 
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:1294`` for IPv6) -> (host, port); port 0: any free port."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT (e.g. 127.0.0.1:1294)")
+    return host.strip("[]"), int(port)
+
+
 def endpoint(text: str) -> str:
     """A zenoh endpoint such as tcp/127.0.0.1:7447."""
     if not ENDPOINT.match(text) or (":" in text and int(text.rsplit(":", 1)[1].split("?")[0] or 0) > 65535):

@@ -2,22 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
-from .args import DEFAULT_ENDPOINT, add_json, add_machine, add_zenoh, machine
+from .args import DEFAULT_ENDPOINT, LOOPBACK, add_json, add_machine, add_zenoh, address, machine
 from .output import console, table
-
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
-
-
-def address(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` (``[::1]:1294`` for IPv6) -> (host, port)."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT (e.g. 127.0.0.1:1294)")
-    return host.strip("[]"), int(port)
 
 
 def register(sub) -> None:

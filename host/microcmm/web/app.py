@@ -100,7 +100,7 @@ def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
     async def machines(request):
         if role_of(request) is None:
             return denied()
-        return JSONResponse(hub._machines_msg()["machines"])
+        return JSONResponse(hub.machines_msg()["machines"])
 
     async def points_csv(request):
         if role_of(request) is None:
@@ -144,10 +144,19 @@ def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
                  "motor": {"travel_min": hub.machine.motor.travel_min, "travel_max": hub.machine.motor.travel_max}}
         await ws.send_text(json.dumps({"batch": [hello, *first]}))
         pump = asyncio.create_task(_pump(ws, p))
+        running: set[asyncio.Task] = set()  # held here: the loop keeps only weak references to tasks
         try:
             while True:
-                text = await ws.receive_text()
-                asyncio.create_task(_command(ws, p, text, role))
+                msg = await ws.receive()
+                if msg["type"] == "websocket.disconnect":
+                    break
+                if msg.get("text") is None:
+                    p.offer({"t": "reply", "req": None, "error": "a command is a JSON text message, not binary",
+                             "code": "bad_json"})
+                    continue
+                task = asyncio.create_task(_command(p, msg["text"], role))
+                running.add(task)
+                task.add_done_callback(running.discard)
         except WebSocketDisconnect:
             pass
         finally:
@@ -155,18 +164,21 @@ def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
             pump.cancel()
 
     async def _pump(ws: WebSocket, p: Page):
-        while True:
-            await p.wake.wait()
-            p.wake.clear()
-            if p.overflow:
-                await ws.close(4429, "too slow: reconnect for a fresh snapshot")
-                return
-            batch = p.take()
-            if batch:
-                await ws.send_text(json.dumps({"batch": batch}))
-            await asyncio.sleep(FRAME_S)
+        try:
+            while True:
+                await p.wake.wait()
+                p.wake.clear()
+                if p.overflow:
+                    await ws.close(4429, "too slow: reconnect for a fresh snapshot")
+                    return
+                batch = p.take()
+                if batch:
+                    await ws.send_text(json.dumps({"batch": batch}))
+                await asyncio.sleep(FRAME_S)
+        except (WebSocketDisconnect, RuntimeError):
+            return  # the page went while a batch was on its way: the receive loop ends it
 
-    async def _command(ws: WebSocket, p: Page, text: str, role: str):
+    async def _command(p: Page, text: str, role: str):
         req = None
         try:
             msg = commands.parse(text)

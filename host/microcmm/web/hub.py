@@ -1,7 +1,9 @@
 """The web server's view of the network: every machine's daemon on zenoh, as one stream of messages.
 
 One zenoh session watches ``microcmm/*``: the daemons' liveliness tokens (``daemon``: the daemon
-runs; ``alive``: it holds a live controller link), telemetry, events and points. ``Hub`` keeps
+runs; ``alive``: it holds a live controller link), telemetry, events and points. Zenoh's callbacks
+only decode and hand on; every query to a daemon (status, the lasers' tip, points missed under
+congestion) runs on the hub's own worker thread, never inside a callback. ``Hub`` keeps
 what a page joining late needs (each machine's latest state, its recent points and events) and
 calls every listener with JSON-ready messages ``{"t": kind, "machine": id, ...}`` from zenoh's
 threads; the listener coalesces and paces them (``app.Page``). Commands go through one
@@ -15,6 +17,7 @@ is marked so at once (the page greys its commands).
 from __future__ import annotations
 
 import json
+import queue
 import threading
 import time
 from collections import deque
@@ -61,11 +64,12 @@ class Hub:
     display, and the IPKM's verdict on a destination before anything is sent."""
 
     def __init__(self, session: zenoh.Session, machine):
-        self.s, self.machine = session, machine
+        self.session, self.machine = session, machine
         self.lock = threading.Lock()
         self.machines: dict[str, Watched] = {}
         self.listeners: list = []
         self.stopping = threading.Event()
+        self.tasks: queue.Queue = queue.Queue()  # (function, args) for the worker, from zenoh's callbacks
         root = "microcmm/*"
         live = session.liveliness()
         self.subs = [
@@ -77,8 +81,8 @@ class Hub:
             session.declare_subscriber(f"{root}/events/*", self._on_event),
             session.declare_subscriber(f"{root}/points", self._on_point),
         ]
-        self.poller = threading.Thread(target=self._poll, name="web-where", daemon=True)
-        self.poller.start()
+        self.worker = threading.Thread(target=self._work, name="web-hub", daemon=True)
+        self.worker.start()
 
     # -------------------------------------------------------------- listeners
     def listen(self, callback) -> list[dict]:
@@ -94,7 +98,7 @@ class Hub:
                 self.listeners.remove(callback)
 
     def _snapshot(self) -> list[dict]:
-        out = [self._machines_msg()]
+        out = [self.machines_msg()]
         for w in self.machines.values():
             out.append({"t": "points", "machine": w.id, "points": list(w.points)})
             out += [{"t": "event", "machine": w.id, **e} for e in w.events]
@@ -104,7 +108,7 @@ class Hub:
                 out.append({"t": "where", "machine": w.id, **w.where})
         return out
 
-    def _machines_msg(self) -> dict:
+    def machines_msg(self) -> dict:
         return {"t": "machines", "machines": [w.summary() for w in sorted(self.machines.values(), key=lambda w: w.id)]}
 
     def publish(self, msg: dict) -> None:
@@ -124,7 +128,7 @@ class Hub:
     def changed(self) -> None:
         """The machines' list changed (a token, a fault, an action, a program): everyone hears it."""
         with self.lock:
-            msg = self._machines_msg()
+            msg = self.machines_msg()
         self.publish(msg)
 
     # ----------------------------------------------------------- zenoh side
@@ -177,7 +181,7 @@ class Hub:
         data = json.loads(sample.payload.to_string())
         self._event(w, kind, describe(kind, data), data)
         if kind in ("fault", "action", "link"):
-            self._refresh_status(w)
+            self.tasks.put((self._refresh_status, (w,)))
 
     def _event(self, w: Watched, kind: str, text: str, data: dict) -> None:
         e = {"kind": kind, "text": text, "data": data, "time_s": time.time()}
@@ -186,10 +190,11 @@ class Hub:
         self.publish({"t": "event", "machine": w.id, **e})
 
     def _on_point(self, sample) -> None:
-        w = self.watched(self._machine_of(sample))
-        p = json.loads(sample.payload.to_string())
+        self.tasks.put((self._point, (self.watched(self._machine_of(sample)), json.loads(sample.payload.to_string()))))
+
+    def _point(self, w: Watched, p: dict) -> None:
         last = w.points[-1]["id"] if w.points else None
-        for missed in missed_points(self.s, w.id, last, p["id"]):  # dropped under congestion: the journal has them
+        for missed in missed_points(self.session, w.id, last, p["id"]):  # dropped under congestion: in the journal
             self._add_point(w, missed)
         self._add_point(w, p)
 
@@ -209,32 +214,45 @@ class Hub:
             raise DaemonError(f"no daemon serves machine {machine_id!r} (it is not on the network)", "no_daemon")
         with self.lock:
             if w.client is None:
-                w.client = DaemonClient(self.s, machine_id, timeout_s=3.0)
+                w.client = DaemonClient(self.session, machine_id, timeout_s=3.0)
             return w.client
 
     def _refresh_status(self, w: Watched) -> None:
-        try:
-            w.status = self.client(w.id).status()
-        except DaemonError:
-            return
+        w.status = self.client(w.id).status()
         self.changed()
 
+    def _work(self) -> None:
+        """The hub's queries, in order: the callbacks' tasks as they come, and twice a second every
+        machine's status and, while it rests, the lasers' tip (the state's tip is the motors' alone)."""
+        next_poll = time.monotonic()
+        while not self.stopping.is_set():
+            try:
+                fn, args = self.tasks.get(timeout=max(next_poll - time.monotonic(), 0.0))
+            except queue.Empty:
+                fn = None
+            try:
+                if fn is not None:
+                    fn(*args)
+                if time.monotonic() >= next_poll:
+                    next_poll = time.monotonic() + WHERE_EVERY_S
+                    self._poll()
+            except DaemonError:
+                continue  # a daemon gone between the event and its query: its token says so
+
     def _poll(self) -> None:
-        """Status of every machine, and the lasers' tip while it rests, twice a second."""
-        while not self.stopping.wait(WHERE_EVERY_S):
-            with self.lock:
-                watched = [w for w in self.machines.values() if w.daemon]
-            for w in watched:
-                try:
-                    c = self.client(w.id)
-                    before, w.status = w.status, c.status()
-                    if summary_changed(before, w.status):
-                        self.changed()
-                    if w.alive and w.status.get("action") is None and not w.status.get("needs_homing"):
-                        w.where = {**c.where(), "rx_s": time.time()}
-                        self.publish({"t": "where", "machine": w.id, **w.where})
-                except DaemonError:
-                    continue  # busy, gone or slow: the tokens and the next pass tell
+        with self.lock:
+            watched = [w for w in self.machines.values() if w.daemon]
+        for w in watched:
+            try:
+                c = self.client(w.id)
+                before, w.status = w.status, c.status()
+                if summary_changed(before, w.status):
+                    self.changed()
+                if w.alive and w.status.get("action") is None and not w.status.get("needs_homing"):
+                    w.where = {**c.where(), "rx_s": time.time()}
+                    self.publish({"t": "where", "machine": w.id, **w.where})
+            except DaemonError:
+                continue  # busy, gone or slow: the tokens and the next pass tell
 
     def points_of(self, machine_id: str) -> list[dict]:
         with self.lock:
@@ -243,7 +261,7 @@ class Hub:
 
     def close(self) -> None:
         self.stopping.set()
-        self.poller.join(timeout=2)
+        self.worker.join(timeout=2)
         for sub in self.subs:
             sub.undeclare()
         for w in self.machines.values():

@@ -142,7 +142,7 @@ class Runs:
             say("results", state="running", final=False, rows=rows_of(fr), feature=fr.feature.name,
                 fitted=fitted(fr))
 
-        prober = DaemonProber(self.hub.s, machine_id, program.name)
+        prober = DaemonProber(self.hub.session, machine_id, program.name)
         try:
             res = measure(program, prober, self.machine.probe.ball_diameter / 2, on_point,
                           error_model=(self.machine, DEFAULT_ESTIMATOR, self.budget), on_feature=on_feature)

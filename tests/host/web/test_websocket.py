@@ -63,6 +63,9 @@ def test_malformed_json_gets_a_clear_error_and_the_server_goes_on(page, lab):
     assert r["code"] == "bad_json" and "not JSON" in r["error"], r
     r = page.ask("fly", raw=json.dumps({"req": None, "cmd": "fly", "machine": "lab-1"}))
     assert r["code"] == "bad_command" and "fly" in r["error"], r
+    page.ws.send(b"\x00\x01binary")
+    r = page.wait_for(lambda m: m["t"] == "reply" and m.get("req") is None, 10, "the reply to a binary message")
+    assert r["code"] == "bad_json" and "binary" in r["error"], r
     assert page.ask("verdict", {"target_mm": lab["machine"].envelope_centre.tolist()})["ok"]["reachable"]
 
 

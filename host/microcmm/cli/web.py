@@ -32,6 +32,9 @@ def run_web(args) -> None:
     if host not in LOOPBACK and not tokens.required:
         raise MicroCMMError(f"--bind {host}:{port} opens the UI to that network: give --token-file "
                             "(operator and watcher tokens; see the README's web UI section)")
+    if host not in LOOPBACK:
+        print(f"warning: the web UI on {host}:{port} is open to that network, over plain HTTP: the tokens "
+              "cross it in the clear unless a TLS proxy stands in front", file=sys.stderr)
     cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else [DEFAULT_ENDPOINT]),
                        config_file=args.zenoh_config)
 

@@ -11,10 +11,10 @@ import time
 from websockets.sync.client import connect
 
 
-def spawn_web(zenoh_port: int, out_dir, *extra) -> tuple[subprocess.Popen, str]:
-    """``microcmm web`` on a free loopback port, once it printed its address."""
+def spawn_web(zenoh_port: int, out_dir, *extra, host: str = "127.0.0.1") -> tuple[subprocess.Popen, str]:
+    """``microcmm web`` on a free port of ``host``, once it printed its address."""
     p = subprocess.Popen([sys.executable, "-m", "microcmm", "web", "--connect", f"tcp/127.0.0.1:{zenoh_port}",
-                          "--bind", "127.0.0.1:0", "--out", str(out_dir), *extra], stdout=subprocess.PIPE, text=True)
+                          "--bind", f"{host}:0", "--out", str(out_dir), *extra], stdout=subprocess.PIPE, text=True)
     line = p.stdout.readline()
     assert line, f"microcmm web exited with {p.wait()} before listening"
     return p, json.loads(line)["web"]

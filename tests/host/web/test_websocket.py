@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import subprocess
+import sys
 import urllib.error
 import urllib.request
 
@@ -32,9 +34,10 @@ def lab(tmp_path_factory):
     with VirtualBoard(scene.virtual_config(m, "prototype", scene.WORKPIECES, 5.0)) as board:
         d = spawn_daemon(board.url, zport, journal, "lab-1", "--quiet")
         web, url = spawn_web(zport, tmp / "out")
-        secured, secured_url = spawn_web(zport, tmp / "out2", "--token-file", str(tokens))
+        # 127.0.0.2 is loopback to the kernel but not to `microcmm web`: the open-network path, tokens required
+        secured, secured_url = spawn_web(zport, tmp / "out2", "--token-file", str(tokens), host="127.0.0.2")
         try:
-            yield {"machine": m, "url": url, "secured": secured_url, "journal": journal, "web": web}
+            yield {"machine": m, "url": url, "secured": secured_url, "journal": journal, "web": web, "zport": zport}
         finally:
             for p in (web, secured, d):
                 p.kill()
@@ -181,3 +184,22 @@ def test_an_uploaded_program_is_checked_whole_and_its_error_names_the_line(page)
     r = page.ask("run_program", {"text": text, "filename": "part.toml"})
     assert "part.toml" in r["error"], r
     assert page.ask("run_program", {"name": "nope"})["error"].startswith("no shipped program"), "an unknown name"
+
+
+def test_every_machine_on_the_network_appears_and_vanishes(page, lab):
+    """A second machine's daemon joins the network (through the first's endpoint) and goes."""
+    with VirtualBoard(scene.virtual_config(lab["machine"], "prototype", [], 5.0)) as board:
+        d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab-2",
+                              "--connect", f"tcp/127.0.0.1:{lab['zport']}", "--quiet", "--deadman-ms", "2500"],
+                             stdout=subprocess.PIPE, text=True)
+        try:
+            assert json.loads(d.stdout.readline())["machine"] == "lab-2"
+            both = page.wait_for(lambda m: m["t"] == "machines" and {"lab-1", "lab-2"} <= {
+                x["machine"] for x in m["machines"] if x["alive"]}, 30, "lab-2 alive beside lab-1")
+            assert [x["machine"] for x in both["machines"]] == ["lab-1", "lab-2"]
+        finally:
+            d.kill()
+            d.wait()
+        gone = page.wait_for(lambda m: m["t"] == "machines" and any(
+            x["machine"] == "lab-2" and not x["daemon"] and not x["alive"] for x in m["machines"]), 30, "lab-2 gone")
+        assert next(x for x in gone["machines"] if x["machine"] == "lab-1")["alive"]

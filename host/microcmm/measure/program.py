@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import MicroCMMError, ReachError
 from ..machinefile import Table
 from ..sequencer import approach
-from . import strategy
+from . import results, strategy
 
 KINDS = ("point", "line", "plane", "circle", "sphere", "cylinder")
 DERIVED = ("distance",)
@@ -66,6 +66,7 @@ class Feature:
     points: np.ndarray  # (n, 3) nominal surface points, mm
     normals: np.ndarray  # (n, 3) outward unit normals: the probe approaches along -normal
     line: int
+    tolerances: dict = field(default_factory=dict)  # characteristic -> (lower, upper) deviation limits, mm
 
 
 @dataclass
@@ -77,6 +78,7 @@ class Derived:
     features: tuple
     nominal: float | None
     line: int
+    tolerance: tuple | None = None  # (lower, upper) deviation limits, mm
 
 
 @dataclass
@@ -127,7 +129,7 @@ class _Entry(Table):
         self.lines, self.array, self.index = lines, array, index
 
     def fail(self, key: str, reason: str):
-        line = self.lines.key(self.array, self.index, key.split("[")[0]) if self.array else None
+        line = self.lines.key(self.array, self.index, re.split(r"[\[.]", key)[0]) if self.array else None
         raise ProgramError(self.source, line, f"{self.where}.{key}" if self.where else key, reason)
 
     def vector(self, key: str, unit: bool = False) -> np.ndarray:
@@ -235,8 +237,38 @@ def _feature(t: _Entry) -> Feature:
         N = strategy.surface_normals(kind, nominal, P)
     else:
         P, N = _strategy(t, kind, nominal)
+    tolerances = _tolerances(t, kind)
     t.finish()
-    return Feature(name, kind, nominal, P, N, t.lines.entry("feature", t.index))
+    return Feature(name, kind, nominal, P, N, t.lines.entry("feature", t.index), tolerances)
+
+
+def _limits(t: _Entry, key: str, value) -> tuple[float, float]:
+    """A tolerance: ``t`` (± t mm) or ``[lower, upper]`` (mm, limits of the deviation)."""
+    if isinstance(value, list):
+        if len(value) != 2:
+            t.fail(key, f"a tolerance is ± t or [lower, upper] (mm), got {value!r}")
+        lo, hi = (t.check_number(f"{key}[{i}]", v) for i, v in enumerate(value))
+        if not lo < hi:
+            t.fail(key, f"the lower limit must be below the upper one, got {value!r}")
+        return lo, hi
+    tol = t.check_number(key, value, positive=True)
+    return -tol, tol
+
+
+def _tolerances(t: _Entry, kind: str) -> dict:
+    """``tolerance_mm = {characteristic = ± t or [lower, upper], ...}`` of a feature."""
+    if "tolerance_mm" not in t.data:
+        return {}
+    table = t.raw("tolerance_mm")
+    if not isinstance(table, dict):
+        t.fail("tolerance_mm", f"must be a table of characteristics ({', '.join(results.CHARACTERISTICS[kind])})")
+    out = {}
+    for name, value in table.items():
+        if name not in results.CHARACTERISTICS[kind]:
+            t.fail("tolerance_mm", f"a {kind} has no characteristic '{name}' "
+                                   f"(it has {', '.join(results.CHARACTERISTICS[kind])})")
+        out[name] = _limits(t, f"tolerance_mm.{name}", value)
+    return out
 
 
 def _nominal(t: _Entry, kind: str) -> dict:
@@ -294,8 +326,11 @@ def _derived(t: _Entry, names: list[str]) -> Derived:
         if b not in names:
             t.fail("between", f"no feature called '{b}'")
     nominal = t.number("nominal_mm") if "nominal_mm" in t.data else None
+    tolerance = _limits(t, "tolerance_mm", t.raw("tolerance_mm")) if "tolerance_mm" in t.data else None
+    if tolerance is not None and nominal is None:
+        t.fail("tolerance_mm", "a tolerance needs the nominal_mm it is about")
     t.finish()
-    return Derived(name, kind, tuple(between), nominal, t.lines.entry("derived", t.index))
+    return Derived(name, kind, tuple(between), nominal, t.lines.entry("derived", t.index), tolerance)
 
 
 def check_reach(program: Program, machine) -> None:

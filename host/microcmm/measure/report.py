@@ -4,6 +4,7 @@ the measured positions), and CSV files of the points and of the results."""
 
 from __future__ import annotations
 
+import base64
 import csv
 import html
 from pathlib import Path
@@ -16,7 +17,8 @@ from ..uncertainty.estimators import ESTIMATORS, pose_at
 from ..uncertainty.report import pyplot, save_figure, sources
 
 UM = 1e3
-COLUMNS = ("feature", "characteristic", "nominal_mm", "measured_mm", "deviation_mm", "U95_mm", "note")
+COLUMNS = ("feature", "characteristic", "nominal_mm", "measured_mm", "deviation_mm", "U95_mm", "tolerance_lower_mm",
+           "tolerance_upper_mm", "verdict", "note")
 
 
 def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
@@ -25,7 +27,7 @@ def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
     out = []
     for r in rows:
         cells = [r["feature"], r["characteristic"], _num(r["nominal"]), _num(r["measured"]),
-                 _num(r["deviation"], sign=True), _num(r["U95"])]
+                 _num(r["deviation"], sign=True), _num(r["U95"]), tolerance_text(r["tolerance"]), r["verdict"] or ""]
         if truth is not None:
             t = truth.get(f"{r['feature']}/{r['characteristic']}")
             err = None if t is None or r["measured"] is None else r["measured"] - t
@@ -37,8 +39,26 @@ def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
 
 def headers(truth: bool) -> list[str]:
     """Column titles of ``rows_table`` (values in mm)."""
-    h = ["feature", "characteristic", "nominal", "measured", "deviation", "U (k=2)"]
+    h = ["feature", "characteristic", "nominal", "measured", "deviation", "U (k=2)", "tolerance", "verdict"]
     return h + (["true", "error", "|error| ≤ U"] if truth else []) + ["note"]
+
+
+def md_row(cells) -> str:
+    """A Markdown table row; a ``|`` inside a cell (``|error| ≤ U``) is escaped, or the row breaks."""
+    return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+
+def tolerance_text(tol) -> str:
+    """``(lower, upper)`` mm as ``±0.0500`` when symmetric, else ``-0.0100 … +0.0500``; "" for none."""
+    if tol is None:
+        return ""
+    lo, hi = tol
+    return f"±{hi:.4f}" if abs(lo + hi) < 1e-12 else f"{lo:+.4f} … {hi:+.4f}"
+
+
+DECISION_RULE = ("Verdicts follow ISO 14253-1: *pass* when the deviation ± U lies inside the tolerance "
+                 "(conformance proven), *fail* when it lies wholly outside (nonconformance proven), "
+                 "*inconclusive* otherwise; a form with no stated U is judged on its value.")
 
 
 def _num(v, sign=False) -> str:
@@ -116,7 +136,9 @@ def write_csv(res, out_dir: Path) -> tuple[str, str]:
         w = csv.writer(f)
         w.writerow(COLUMNS)
         for r in res.rows:
-            w.writerow([r.feature, r.characteristic, r.nominal, r.measured, r.deviation, r.U95, r.note])
+            lo, hi = r.tolerance or (None, None)
+            w.writerow([r.feature, r.characteristic, r.nominal, r.measured, r.deviation, r.U95, lo, hi,
+                        r.verdict or "", r.note])
     return str(pts), str(table)
 
 
@@ -132,13 +154,14 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
         figs["budget"] = plot_budget(bud, out / "budget.png")
     pts_csv, res_csv = write_csv(res, out)
     head, body = headers(truth is not None), rows_table([r.as_dict() for r in res.rows], truth)
+    rule = any(r.tolerance is not None for r in res.rows)
     summary = [f"{f.feature.name}: {len(f.points)} points" + (f", {f.missed} missed" if f.missed else "")
                + (f", rms residual {f.fit.rms * UM:.1f} µm" if f.fit is not None else f" — {f.error}")
                for f in res.features]
     md = [f"# {res.program.name}", "", f"Machine `{machine.name}` (file sha256 `{machine.sha256[:12]}…`), "
           f"estimator `{estimator}`, uncertainty from the `{budget}` error budget. All values in mm.", "",
-          *(f"- {s}" for s in summary), "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head),
-          *("| " + " | ".join(c) + " |" for c in body), "",
+          *(f"- {s}" for s in summary), "", md_row(head), "|" + "---|" * len(head), *(md_row(c) for c in body), "",
+          *([DECISION_RULE, ""] if rule else []),
           *(f"![{k}]({Path(p).name})" for k, p in figs.items()), "",
           "Points: [points.csv](points.csv), results: [results.csv](results.csv)"]
     (out / "report.md").write_text("\n".join(md) + "\n")
@@ -149,7 +172,9 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
             f"<h1>{html.escape(res.program.name)}</h1>", f"<p>{html.escape(md[2])}</p>",
             "<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in summary) + "</ul>",
             "<table><tr>" + cells("th", head) + "</tr>" + "".join("<tr>" + cells("td", c) + "</tr>" for c in body)
-            + "</table>", *(f"<p><img src='{Path(p).name}' alt='{k}'></p>" for k, p in figs.items())]
+            + "</table>", *([f"<p>{DECISION_RULE.replace('*', '')}</p>"] if rule else []),
+            *(f"<p><img src='data:image/png;base64,{base64.b64encode(Path(p).read_bytes()).decode()}' alt='{k}'></p>"
+              for k, p in figs.items())]  # the figures inside: one file to file, mail or serve
     (out / "report.html").write_text("\n".join(page) + "\n")
     return {"markdown": str(out / "report.md"), "html": str(out / "report.html"), "figures": figs,
             "points_csv": pts_csv, "results_csv": res_csv, "budget": bud}

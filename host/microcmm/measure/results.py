@@ -9,6 +9,16 @@ import numpy as np
 
 K95 = 2.0  # coverage factor
 
+# the characteristics each kind reports (``feature_rows``), the names a program's tolerances use
+CHARACTERISTICS = {
+    "sphere": ("diameter", "centre x", "centre y", "centre z", "form"),
+    "circle": ("diameter", "centre x", "centre y", "centre z", "roundness"),
+    "cylinder": ("diameter", "cylindricity"),
+    "plane": ("position along the normal", "flatness"),
+    "line": ("straightness",),
+    "point": ("x", "y", "z", "deviation along the normal"),
+}
+
 
 @dataclass
 class Row:
@@ -18,13 +28,39 @@ class Row:
     measured: float | None  # mm
     U95: float | None  # mm, expanded uncertainty (k = 2); None where no uncertainty is stated (form)
     note: str = ""
+    tolerance: tuple | None = None  # (lower, upper) limits of the deviation, mm
 
     @property
     def deviation(self) -> float | None:
         return None if self.nominal is None or self.measured is None else self.measured - self.nominal
 
+    @property
+    def verdict(self) -> str | None:
+        """ISO 14253-1 against the tolerance: "pass" when the deviation ± U lies inside it
+        (conformance proven), "fail" when it lies wholly outside (nonconformance proven),
+        "inconclusive" between; a form with no stated U is judged on its value. None: no
+        tolerance, or nothing measured."""
+        if self.tolerance is None or self.deviation is None:
+            return None
+        lo, hi = self.tolerance
+        d, u = self.deviation, self.U95 or 0.0
+        if lo + u <= d <= hi - u:
+            return "pass"
+        if d < lo - u or d > hi + u:
+            return "fail"
+        return "inconclusive"
+
     def as_dict(self) -> dict:
-        return dict(asdict(self), deviation=self.deviation)
+        out = dict(asdict(self), deviation=self.deviation, verdict=self.verdict)
+        out["tolerance"] = None if self.tolerance is None else list(self.tolerance)
+        return out
+
+
+def toleranced(rows: list[Row], tolerances: dict) -> list[Row]:
+    """``rows`` with the program's tolerances (characteristic -> (lower, upper) mm) attached."""
+    for r in rows:
+        r.tolerance = tolerances.get(r.characteristic)
+    return rows
 
 
 def centre_cov(fit) -> np.ndarray:

@@ -183,13 +183,16 @@ def _rows(program, features: list[FeatureResult]) -> list:
         if f.fit is None:
             rows.append(results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}"))
         else:
-            rows.extend(results.feature_rows(f.feature, f.fit))
+            rows.extend(results.toleranced(results.feature_rows(f.feature, f.fit), f.feature.tolerances))
     for d in program.derived:
         a, b = (by_name[n].fit for n in d.features)
         if a is None or b is None:
-            rows.append(results.Row(d.name, d.kind, d.nominal, None, None, "a feature was not determined"))
+            rows.append(results.Row(d.name, d.kind, d.nominal, None, None, "a feature was not determined",
+                                    d.tolerance))
         else:
-            rows.append(results.distance(d, a, b))
+            row = results.distance(d, a, b)
+            row.tolerance = d.tolerance
+            rows.append(row)
     return rows
 
 

@@ -88,7 +88,7 @@ def rows_of(feature_result) -> list[dict]:
     f = feature_result
     if f.fit is None:
         return [results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}").as_dict()]
-    return [r.as_dict() for r in results.feature_rows(f.feature, f.fit)]
+    return [r.as_dict() for r in results.toleranced(results.feature_rows(f.feature, f.fit), f.feature.tolerances)]
 
 
 class Runs:

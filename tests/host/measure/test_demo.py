@@ -69,4 +69,14 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     for name in ("report.md", "report.html", "points.png", "deviations.png", "budget.png", "points.csv",
                  "results.csv"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "gauge block length" in (tmp_path / "report.html").read_text()
+    page = (tmp_path / "report.html").read_text()
+    assert "gauge block length" in page and "ISO 14253-1" in page
+    assert "<img src='data:image/png;base64," in page  # the figures inside: one file to file
+    verdicts = {(row["feature"], row["characteristic"]): row["verdict"] for row in r["rows"]}
+    assert verdicts[("gauge block length", "distance")] == "pass", r["rows"]  # ±0.5 mm, U about 0.23 mm
+    assert verdicts[("reference sphere", "diameter")] == "inconclusive"  # ±50 µm cannot be proven with U ≈ 0.21 mm
+    assert verdicts[("reference sphere", "form")] == "pass"
+    md = (tmp_path / "report.md").read_text().splitlines()
+    head = next(ln for ln in md if ln.startswith("| feature"))
+    assert "\\|error\\| ≤ U" in head  # escaped: the table renders
+    assert all(ln.count(" | ") == head.count(" | ") for ln in md if ln.startswith("| ") and "---" not in ln)

@@ -36,6 +36,8 @@ def test_the_demo_program_loads(machine):
     assert [f.kind for f in p.features] == ["sphere", "plane", "plane"]
     assert p.n_points == 25 + 4 + 4
     assert p.derived[0].features == ("block face A", "block face B")
+    assert p.features[0].tolerances == {"diameter": (-0.05, 0.05), "form": (-0.05, 0.05)}
+    assert p.derived[0].tolerance == (-0.5, 0.5) and p.features[1].tolerances == {}
 
 
 @pytest.mark.parametrize(("old", "new", "field", "why", "needle"), [
@@ -46,6 +48,15 @@ def test_the_demo_program_loads(machine):
     ("points = [2, 2]", "points = [2, 2.5]", "feature[1].points", "two positive integers", "points = [2, 2.5]"),
     ('between = ["block face A", "block face B"]', 'between = ["block face A", "block face C"]', "derived[0].between",
      "no feature called 'block face C'", "between = ["),
+    ("diameter = 0.05, form", "radius = 0.05, form", "feature[0].tolerance_mm",
+     "a sphere has no characteristic 'radius'", "tolerance_mm = {"),
+    ("diameter = 0.05, form", "diameter = -0.05, form", "feature[0].tolerance_mm.diameter", "must be > 0",
+     "tolerance_mm = {"),
+    ("diameter = 0.05, form", "diameter = [0.05, -0.05], form", "feature[0].tolerance_mm.diameter",
+     "lower limit must be below", "tolerance_mm = {"),
+    ("tolerance_mm = 0.5 ", "tolerance_mm = [1, 2, 3] ", "derived[0].tolerance_mm", "± t or [lower, upper]",
+     "tolerance_mm = [1, 2, 3]"),
+    ("nominal_mm = 10.0\n", "", "derived[0].tolerance_mm", "needs the nominal_mm", "tolerance_mm = 0.5"),
 ])
 def test_a_malformed_program_names_the_line_and_the_field(tmp_path, machine, old, new, field, why, needle):
     text = GOOD.replace(old, new, 1)

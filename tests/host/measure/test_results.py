@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from microcmm.fit import fit_plane
+from microcmm.fit import FITS, fit_plane
 from microcmm.measure import evaluate
 from microcmm.measure.program import Derived, Feature, Program, Settings
-from microcmm.measure.results import distance
+from microcmm.measure.results import CHARACTERISTICS, Row, distance, feature_rows
 from microcmm.measure.run import FeatureResult
 from microcmm.measure.strategy import plane_grid, sphere_iso10360_5
 
@@ -84,3 +84,43 @@ def test_shared_errors_widen_a_location_not_a_length(machine):
     assert shared[("ball", "centre x")] > 2 * plain[("ball", "centre x")]
     assert shared[("ball", "centre x")] > 0.5 * point_u
     assert shared[("L", "distance")] == plain[("L", "distance")]  # the independent U is the larger here
+
+
+@pytest.mark.parametrize(("deviation", "U", "tolerance", "verdict"), [
+    (0.0, 0.01, (-0.05, 0.05), "pass"),
+    (0.04, 0.01, (-0.05, 0.05), "pass"),  # 0.04 + 0.01 reaches the limit: still proven inside
+    (0.045, 0.01, (-0.05, 0.05), "inconclusive"),
+    (0.055, 0.01, (-0.05, 0.05), "inconclusive"),
+    (0.07, 0.01, (-0.05, 0.05), "fail"),
+    (-0.07, 0.01, (-0.05, 0.05), "fail"),
+    (0.0, 0.2, (-0.05, 0.05), "inconclusive"),  # U wider than the tolerance: nothing can be proven
+    (0.02, None, (-0.05, 0.05), "pass"),  # a form: no U, judged on its value
+    (0.03, 0.001, (0.0, 0.02), "fail"),  # asymmetric limits
+    (0.01, 0.001, (0.0, 0.02), "pass"),
+    (0.01, 0.001, None, None),
+])
+def test_the_verdict_follows_iso_14253_1(deviation, U, tolerance, verdict):
+    row = Row("f", "c", 10.0, 10.0 + deviation, U, tolerance=tolerance)
+    assert row.verdict == verdict
+    assert row.as_dict()["verdict"] == verdict
+    assert Row("f", "c", 10.0, None, None, tolerance=(-1, 1)).verdict is None  # not measured: no verdict
+
+
+def test_every_kind_reports_the_characteristics_its_tolerances_name():
+    z, o = np.array([0.0, 0, 1]), np.zeros(3)
+    t = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    ring = np.column_stack((5 * np.cos(t), 5 * np.sin(t), 0 * t))
+    round_ = {"centre": o, "axis": z, "diameter": 10.0, "inside": False}
+    cases = {"sphere": (sphere_iso10360_5(o, 10.0)[0], {"centre": o, "diameter": 20.0}),
+             "circle": (ring, round_), "cylinder": (ring + np.repeat([[0, 0, 0.0], [0, 0, 3.0]], 6, axis=0), round_),
+             "plane": (plane_grid(o, z, (4.0, 4.0), (3, 3))[0], {"point": o, "normal": z}),
+             "line": (np.column_stack((t, 0 * t, 0 * t)), {"point": o, "direction": np.array([1.0, 0, 0]),
+                                                          "normal": z}),
+             "point": (np.zeros((3, 3)), {"point": o, "normal": z})}
+    assert set(cases) == set(CHARACTERISTICS)
+    rng = np.random.default_rng(3)
+    for kind, (P, nominal) in cases.items():
+        P = P + rng.normal(0, 1e-4, P.shape)
+        fit = FITS[kind](P, np.repeat(np.eye(3)[None] * 1e-8, len(P), axis=0))
+        rows = feature_rows(Feature("f", kind, nominal, P, P, 1), fit)
+        assert tuple(r.characteristic for r in rows) == CHARACTERISTICS[kind], kind

@@ -163,6 +163,8 @@ def test_run_the_demo_program_and_see_the_results(ui):
     assert abs(float(diameter[3]) - scene.SPHERE_DIAMETER) < float(diameter[5]) / 1e3, diameter  # |error| ≤ U
     length = by[("gauge block length", "distance")]
     assert abs(float(length[3]) - 10.0) < float(length[5]) / 1e3, length
+    assert (length[6], length[7]) == ("±500.0", "pass"), length  # the program's tolerance, ISO 14253-1
+    assert diameter[7] == "inconclusive", diameter  # ±50 µm against U ≈ 0.21 mm
     report = p.get_attribute("[data-testid=report-html]", "href")
     r = p.request.get(urljoin(p.url, report))
     assert r.ok and "gauge block length" in r.text(), r.status

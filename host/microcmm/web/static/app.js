@@ -422,11 +422,14 @@ function renderResults() {
     for (const row of rows) {
       const tr = body.insertRow();
       const um = (v, sign) => (v === null || v === undefined ? "—" : (sign && v > 0 ? "+" : "") + (1e3 * v).toFixed(1));
-      // programs carry no tolerances yet: the verdict says what the row does establish
-      const verdict = row.measured === null ? "not determined" : row.U95 === null ? "form (no U)" : "no tolerance given";
-      tr.className = (row.final ? "" : "provisional ") + (row.measured === null ? "fail" : "");
+      // ISO 14253-1 against the program's tolerance (the server decides); a row without one says so
+      const verdict = row.measured === null ? "not determined" : row.verdict || "no tolerance";
+      const tol = row.tolerance ? (Math.abs(row.tolerance[0] + row.tolerance[1]) < 1e-12 ? `±${um(row.tolerance[1])}`
+        : `${um(row.tolerance[0], true)} … ${um(row.tolerance[1], true)}`) : "—";
+      tr.className = (row.final ? "" : "provisional ") + (row.measured === null || row.verdict === "fail" ? "fail"
+        : row.verdict === "pass" ? "pass" : "");
       for (const c of [row.feature, row.characteristic, fmt(row.nominal), fmt(row.measured), um(row.deviation, true), um(row.U95),
-                       row.final ? verdict : "provisional (points only)"]) tr.insertCell().textContent = c;
+                       tol, row.final ? verdict : `${verdict} (provisional: points only)`]) tr.insertCell().textContent = c;
     }
   }
 }

@@ -22,6 +22,7 @@ def register(sub) -> None:
 
 def run_web(args) -> None:
     from ..daemon import zenoh_config
+    from ..daemon.service import zenoh_reason
     from ..errors import MicroCMMError
     from ..web import serve
     from ..web.tokens import Tokens
@@ -44,4 +45,5 @@ def run_web(args) -> None:
         print(f"microcmm web on {url}" + (" (open it with ?token=YOUR_TOKEN)" if tokens.required else ""),
               file=sys.stderr, flush=True)
 
-    serve(machine(args), cfg, host, port, tokens, args.out, _stop_on_signals(), ready)
+    serve(machine(args), cfg, host, port, tokens, args.out, _stop_on_signals(), ready,
+          lambda exc: print(f"microcmm web: waiting for zenoh: {zenoh_reason(exc)}", file=sys.stderr, flush=True))

@@ -16,14 +16,17 @@ import threading
 
 
 def serve(machine, zenoh_cfg, host: str = "127.0.0.1", port: int = 8080, tokens=None, out_dir="out/web",
-          stop: threading.Event | None = None, ready=None) -> None:
-    """Serve the UI on ``host:port`` until ``stop`` is set; ``ready((host, port))`` once listening."""
+          stop: threading.Event | None = None, ready=None, waiting=None) -> None:
+    """Serve the UI on ``host:port`` until ``stop`` is set; ``ready((host, port))`` once listening.
+    The port is bound first; zenoh is waited for (``waiting(exc)`` once) for as long as it takes:
+    a web server may start before the router or the daemon it connects to."""
     import asyncio
     import socket
 
     import uvicorn
 
     from ..daemon import open_session
+    from ..daemon.service import NoZenoh
     from ..errors import MicroCMMError
     from .app import create_app
     from .hub import Hub
@@ -38,7 +41,14 @@ def serve(machine, zenoh_cfg, host: str = "127.0.0.1", port: int = 8080, tokens=
     except OSError as exc:
         sock.close()
         raise MicroCMMError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
-    with sock, open_session(zenoh_cfg, stop=stop) as session:
+    try:
+        session = open_session(zenoh_cfg, None, stop, waiting)
+    except NoZenoh:
+        sock.close()
+        if stop.is_set():
+            return  # stopped while waiting: nothing was served, nothing to say
+        raise
+    with sock, session:
         hub = Hub(session, machine)
         app = create_app(hub, Runs(hub, machine, out_dir), tokens or Tokens(None), out_dir)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", ws_max_size=4 * 1024 * 1024,

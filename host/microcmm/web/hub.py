@@ -47,11 +47,15 @@ class Watched:
         self.points: deque = deque(maxlen=POINTS_KEPT)
         self.events: deque = deque(maxlen=EVENTS_KEPT)
         self.client: DaemonClient | None = None
+        self.info: dict | None = None  # the daemon's info: versions, its machine file's hash
         self.program: dict | None = None  # the program running from this server, its progress
 
-    def summary(self) -> dict:
+    def summary(self, machine_sha256: str) -> dict:
+        """What the machines' list shows; ``same_machine_file``: the daemon runs the machine file
+        this server checks destinations with (None until its info came)."""
         st = self.status or {}
-        return {"machine": self.id, "daemon": self.daemon, "alive": self.alive,
+        same = None if self.info is None else self.info.get("machine_sha256") == machine_sha256
+        return {"machine": self.id, "daemon": self.daemon, "alive": self.alive, "same_machine_file": same,
                 "homed": bool(self.state and self.state.get("homed")), "position": st.get("position"),
                 "fault": st.get("fault"), "action": st.get("action"), "program": self.program,
                 "points": len(self.points)}
@@ -109,7 +113,8 @@ class Hub:
         return out
 
     def machines_msg(self) -> dict:
-        return {"t": "machines", "machines": [w.summary() for w in sorted(self.machines.values(), key=lambda w: w.id)]}
+        ordered = sorted(self.machines.values(), key=lambda w: w.id)
+        return {"t": "machines", "machines": [w.summary(self.machine.sha256) for w in ordered]}
 
     def publish(self, msg: dict) -> None:
         """Give ``msg`` to every listener (from any thread)."""
@@ -142,7 +147,7 @@ class Hub:
         which = str(sample.key_expr).rsplit("/", 1)[1]
         setattr(w, which, up)
         if which == "daemon" and not up:
-            w.alive = False
+            w.alive, w.info = False, None  # a daemon that comes back may run another machine file
         self._event(w, "token", f"{'daemon' if which == 'daemon' else 'controller link'} "
                                 f"{'appeared' if up else 'vanished'}", {"token": which, "up": up})
         self.changed()
@@ -246,6 +251,9 @@ class Hub:
             try:
                 c = self.client(w.id)
                 before, w.status = w.status, c.status()
+                if w.info is None:
+                    w.info = c.info()
+                    self.changed()
                 if summary_changed(before, w.status):
                     self.changed()
                 if w.alive and w.status.get("action") is None and not w.status.get("needs_homing"):

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -186,17 +187,23 @@ def test_an_uploaded_program_is_checked_whole_and_its_error_names_the_line(page)
     assert page.ask("run_program", {"name": "nope"})["error"].startswith("no shipped program"), "an unknown name"
 
 
-def test_every_machine_on_the_network_appears_and_vanishes(page, lab):
-    """A second machine's daemon joins the network (through the first's endpoint) and goes."""
+def test_every_machine_on_the_network_appears_and_vanishes(page, lab, tmp_path):
+    """A second machine's daemon, on a machine file of its own, joins the network (through the
+    first's endpoint) and goes."""
+    own = tmp_path / "lab-2.toml"
+    own.write_text(Path(lab["machine"].source).read_text() + "\n# lab-2's own copy\n")
     with VirtualBoard(scene.virtual_config(lab["machine"], "prototype", [], 5.0)) as board:
         d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab-2",
-                              "--connect", f"tcp/127.0.0.1:{lab['zport']}", "--quiet", "--deadman-ms", "2500"],
-                             stdout=subprocess.PIPE, text=True)
+                              "--connect", f"tcp/127.0.0.1:{lab['zport']}", "--quiet", "--deadman-ms", "2500",
+                              "--machine", str(own)], stdout=subprocess.PIPE, text=True)
         try:
             assert json.loads(d.stdout.readline())["machine"] == "lab-2"
             both = page.wait_for(lambda m: m["t"] == "machines" and {"lab-1", "lab-2"} <= {
-                x["machine"] for x in m["machines"] if x["alive"]}, 30, "lab-2 alive beside lab-1")
+                x["machine"] for x in m["machines"] if x["alive"] and x["same_machine_file"] is not None},
+                30, "lab-2 alive beside lab-1, with their daemons' info")
             assert [x["machine"] for x in both["machines"]] == ["lab-1", "lab-2"]
+            # lab-1's daemon runs this server's machine file; lab-2's another: the page says so
+            assert [x["same_machine_file"] for x in both["machines"]] == [True, False], both
         finally:
             d.kill()
             d.wait()

@@ -138,7 +138,8 @@ function honesty() {
   else if (!m.daemon) problem = `Lost the daemon of ${m.machine}: nothing here is live`;
   else if (!m.alive) problem = `The daemon of ${m.machine} has lost its controller`;
   else if (stateAge() > STALE_S) problem = `no state from ${m.machine} for ${stateAge() === Infinity ? "ever" : stateAge().toFixed(1) + " s"}`;
-  banner(problem);
+  banner(problem || (m && m.same_machine_file === false ? `The daemon of ${m.machine} runs another machine file than ` +
+    `this server (${M.hello.machine_file}): verdicts here may differ from the daemon's own checks` : null));
   document.body.classList.toggle("offline", !!problem && !(m && m.daemon && m.alive && M.connected));
   document.body.classList.toggle("stale", !!problem);
   const can = !problem && M.role === "operator";

@@ -70,7 +70,11 @@ def observe(port, user=None, password=None, mode="peer"):
         time.sleep(1.0)
         sub.undeclare()
         got = [t for t in got if t <= got[0] + 1.0] if got else []
-        status = [r.ok is not None for r in s.get("microcmm/lab-1/cmd/status", timeout=2)]
+        for _ in range(3):  # an error reply (a query timed out on a loaded host, once in a fresh suite): again
+            status = [True if r.ok is not None else r.err.payload.to_string()
+                      for r in s.get("microcmm/lab-1/cmd/status", timeout=2)]
+            if not any(isinstance(x, str) for x in status):
+                break
         stop = [json.loads(r.ok.payload.to_string()) for r in s.get("microcmm/lab-1/cmd/stop", payload="{}",
                                                                       timeout=2) if r.ok is not None]
         alive = [str(r.ok.key_expr) for r in s.liveliness().get("microcmm/*/alive", timeout=1)]

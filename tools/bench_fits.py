@@ -12,9 +12,7 @@ import time
 
 import numpy as np
 
-from microcmm.fit import FITS, fit_cone
-
-KINDS = {**FITS, "cone": fit_cone}  # the cone is fitted before programs can name it
+from microcmm.measure.kinds import KINDS
 
 
 def samples(kind: str, n: int, rng) -> np.ndarray:
@@ -43,7 +41,7 @@ def main() -> None:
     rng = np.random.default_rng(1)
     cov = np.broadcast_to(np.eye(3) * 4e-6, (args.n, 3, 3))
     out = {}
-    for kind, fit in KINDS.items():
+    for kind, fit in ((k, v.fit) for k, v in KINDS.items()):
         P = samples(kind, args.n, rng)
         best = np.inf
         for _ in range(5):

@@ -25,6 +25,24 @@ TRUTH = {"reference sphere/diameter": SPHERE_DIAMETER, "reference sphere/form": 
          "gauge block length/distance": BLOCK_HI[0] - BLOCK_LO[0]}
 
 
+# every feature kind (microcmm/programs/kinds.toml): the demo's artefacts, a ring gauge's bore and
+# a 60° cone pointing up from the table
+RING_CENTRE, RING_DIAMETER = [10.0, -245.0], 12.0
+CONE_APEX, CONE_HALF_ANGLE_DEG = [-10.0, -190.0, -28.0], 30.0
+KINDS_WORKPIECES = [*WORKPIECES,
+                    {"kind": "ring", "centre": [*RING_CENTRE, 0.0], "radius": RING_DIAMETER / 2, "z0": -40.0,
+                     "z1": -32.0, "outer": 10.0},
+                    {"kind": "cone", "apex": CONE_APEX, "axis": [0.0, 0.0, -1.0],
+                     "half_angle": float(np.radians(CONE_HALF_ANGLE_DEG)), "t0": 0.0, "t1": 14.0}]
+KINDS_TRUTH = {**{k: v for k, v in TRUTH.items() if k.startswith("reference sphere/")},
+               "block top/position along the normal": 0.0, "block face point/x": BLOCK_HI[0],
+               "block face point/deviation along the normal": 0.0,
+               "ring bore/diameter": RING_DIAMETER, "ring bore/centre x": RING_CENTRE[0],
+               "ring bore/centre y": RING_CENTRE[1], "ring bore cylinder/diameter": RING_DIAMETER,
+               **{f"cone/apex {a}": v for a, v in zip("xyz", CONE_APEX, strict=True)},
+               "cone/axis direction": 0.0, "cone/half-angle": CONE_HALF_ANGLE_DEG,
+               "sphere to cone apex/distance": float(np.linalg.norm(np.subtract(SPHERE_CENTRE, CONE_APEX)))}
+
 # ISO 10360-2 style lengths: three gauge blocks, in x and in y, at three places (microcmm/programs/iso10360.toml)
 GAUGE_BLOCKS = {"block 10 x": ([25.0, -222.2315, -40.0], [35.0, -213.2315, -31.0]),
                 "block 20 y": ([5.0, -247.7315, -40.0], [14.0, -227.7315, -31.0]),

@@ -55,3 +55,9 @@ def test_workpiece_clearances(tmp_path):
     assert c["block"][2] == 5 - 2 and c["block"][3] < 0  # above the block; inside it
     np.testing.assert_allclose(c["ring"][4], 25 - 20 - 2)
     assert c["ring"][0] > 1e6  # above the ring's height: not in contact
+    np.testing.assert_allclose(c["gauge"][4], 20 - 15 - 2)  # outside a ring gauge of 15 mm outer radius
+    # a 90° cone pointing up from z = 20: inside below the apex, on its side at (20, 0, 0), the apex
+    # the nearest point above and beside it
+    h = np.sqrt(0.5)
+    np.testing.assert_allclose(c["cone"], [-5 * h - 2, (5 - 8) * h - 2, np.sqrt(15**2 + 125) - 2,
+                                           (np.hypot(5, 10) - 5) * h - 2, -2, -10 * h - 2], atol=1e-9)

@@ -74,12 +74,24 @@ class Workpiece:
             if outside > 0:
                 return outside - ball_r
             return -min(min(P[k] - lo[k], hi[k] - P[k]) for k in range(3)) - ball_r
-        if self.kind == "ring":  # inner cylinder, vertical axis, between z0 and z1
+        if self.kind == "ring":  # a bore, vertical axis, between z0 and z1 (a gauge of outer radius "outer")
             c = s["centre"]
             if not s["z0"] <= P[2] <= s["z1"]:
                 return 1e9
             r = math.sqrt((P[0] - c[0]) ** 2 + (P[1] - c[1]) ** 2)
+            if "outer" in s and r > 0.5 * (s["radius"] + s["outer"]):  # nearer the ring's outside
+                return r - s["outer"] - ball_r
             return s["radius"] - r - ball_r
+        if self.kind == "cone":  # solid cone from its apex along the unit axis, cut at t0 <= t <= t1 (mm)
+            d = unit(s["axis"])
+            v = sub(P, s["apex"])
+            t = dot(v, d)
+            w = sub(v, scale(d, t))
+            rho = math.sqrt(dot(w, w))
+            c, sn = math.cos(s["half_angle"]), math.sin(s["half_angle"])
+            side = rho * c - t * sn if t * c + rho * sn >= 0 else math.sqrt(t * t + rho * rho)
+            # the solid is the intersection: its distance is at least each part's, and equal on the side
+            return max(side, s["t0"] - t, t - s["t1"]) - ball_r
         raise ValueError("unknown workpiece kind %s" % self.kind)
 
 

@@ -73,7 +73,9 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
-    ``{"kind": "block", "lo", "hi"}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"}`` (mm).
+    ``{"kind": "block", "lo", "hi"}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
+    ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
+    its apex along the axis, cut between the axial distances t0 and t1) (mm).
     """
     m = machine
     check_workpieces(workpieces)
@@ -96,7 +98,9 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
 
 
 WORKPIECES = {"sphere": {"centre": 3, "radius": 1}, "plane": {"point": 3, "normal": 3},
-              "block": {"lo": 3, "hi": 3}, "ring": {"centre": 3, "radius": 1, "z0": 1, "z1": 1}}
+              "block": {"lo": 3, "hi": 3}, "ring": {"centre": 3, "radius": 1, "z0": 1, "z1": 1},
+              "cone": {"apex": 3, "axis": 3, "half_angle": 1, "t0": 1, "t1": 1}}
+OPTIONAL = {"ring": {"outer": 1}}  # a ring gauge's outer radius (mm); without it, material all round the bore
 
 
 class BoardError(MicroCMMError, RuntimeError):
@@ -113,9 +117,11 @@ def check_workpieces(workpieces, source: str = "workpieces") -> None:
             raise BoardError(f"{where}: field 'kind': one of {', '.join(WORKPIECES)}, got "
                              f"{w.get('kind') if isinstance(w, dict) else w!r}")
         fields = WORKPIECES[w["kind"]]
-        for name in sorted(set(w) - set(fields) - {"kind"}):
-            raise BoardError(f"{where}: field '{name}': not a field of a {w['kind']} ({', '.join(fields)})")
-        for name, n in fields.items():
+        optional = OPTIONAL.get(w["kind"], {})
+        for name in sorted(set(w) - set(fields) - set(optional) - {"kind"}):
+            raise BoardError(f"{where}: field '{name}': not a field of a {w['kind']} "
+                             f"({', '.join([*fields, *optional])})")
+        for name, n in {**fields, **{k: v for k, v in optional.items() if k in w}}.items():
             v = w.get(name)
             values = v if n > 1 and isinstance(v, list) else [v]
             if len(values) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool)

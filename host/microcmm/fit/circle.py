@@ -16,13 +16,13 @@ from .sphere import geometric_nsphere
 
 
 def fit_circle(points, cov=None, tol: float = 1e-14) -> Fit:
-    """Circle through ``(n ≥ 4, 3)`` points: params ``centre`` (3,), unit ``normal``, ``radius``, ``diameter``.
+    """Circle through ``(n ≥ 3, 3)`` points: params ``centre`` (3,), unit ``normal``, ``radius``, ``diameter``.
 
     Residuals are radial, in the plane (mm); the out-of-plane scatter is ``extra["flatness"]``.
     ``cov`` is over (tilt_e1, tilt_e2, offset) of the plane and (centre_e1, centre_e2, radius)
     in the plane's frame ``extra["frame"]`` (e1, e2): the two steps' parameters decouple to first order.
     """
-    P = as_points(points, 4, "circle")
+    P = as_points(points, 3, "circle")
     plane = fit_plane(P, cov)
     c0, n = plane.params["point"], plane.params["normal"]
     e1, e2 = plane.extra["frame"]

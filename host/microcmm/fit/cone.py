@@ -22,6 +22,7 @@ from .feature import (
     normal_variance,
     parameter_covariance,
     principal_axes,
+    seeds,
 )
 
 MAX_ITER = 200
@@ -70,15 +71,17 @@ def _sum_sq(Q, x0, d, psi, s):
     return float(np.sum(_residuals(Q, x0, d, psi, s)[0] ** 2))
 
 
-def fit_cone(points, cov=None, tol: float = 1e-13) -> Fit:
-    """Cone through ``(n ≥ 7, 3)`` points: params ``point`` (the centroid's foot on the axis), unit
+def fit_cone(points, cov=None, tol: float = 1e-13, axis=None) -> Fit:
+    """Cone through ``(n ≥ 6, 3)`` points: params ``point`` (the centroid's foot on the axis), unit
     ``direction`` (the cone widens along it), ``half_angle`` (rad), ``apex_angle_deg`` (the full
     angle), ``distance`` (orthogonal, ``point`` to the surface, mm), ``apex`` (3,) mm and
-    ``radius`` at ``point`` (mm); residuals orthogonal (mm)."""
-    P = as_points(points, 7, "cone")
+    ``radius`` at ``point`` (mm); residuals orthogonal (mm). ``axis (3,)``: a direction to start
+    from besides the principal ones (the nominal's: two rings of points spread about as far along
+    the axis as across it have no principal direction near the axis)."""
+    P = as_points(points, 6, "cone")
     centroid, axes = principal_axes(P)
     Q = P - centroid
-    x0, d, psi, s = best_of_seeds([_seed(Q, d0.copy()) for d0 in axes], lambda p, n: _iterate(Q, *p, tol, n),
+    x0, d, psi, s = best_of_seeds([_seed(Q, d0) for d0 in seeds(axes, axis)], lambda p, n: _iterate(Q, *p, tol, n),
                                   lambda p: _sum_sq(Q, *p), "cone", SEED_ITER, MAX_ITER)
     if not 0 < abs(psi) < np.pi / 2:
         raise UnderConstrained("the cone fit did not converge: the points do not determine a cone")

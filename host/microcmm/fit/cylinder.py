@@ -19,6 +19,7 @@ from .feature import (
     parameter_covariance,
     perpendicular_frame,
     principal_axes,
+    seeds,
 )
 from .sphere import algebraic_sphere
 
@@ -63,14 +64,15 @@ def _sum_sq(Q, x0, d, R):
     return float(np.sum((_axis_residuals(Q, x0, d)[0] - R) ** 2))
 
 
-def fit_cylinder(points, cov=None, tol: float = 1e-13) -> Fit:
-    """Cylinder through ``(n ≥ 6, 3)`` points: params ``point`` (the centroid's foot on the axis),
-    unit ``direction``, ``radius``, ``diameter`` (mm); residuals radial (mm)."""
-    P = as_points(points, 6, "cylinder")
+def fit_cylinder(points, cov=None, tol: float = 1e-13, axis=None) -> Fit:
+    """Cylinder through ``(n ≥ 5, 3)`` points: params ``point`` (the centroid's foot on the axis),
+    unit ``direction``, ``radius``, ``diameter`` (mm); residuals radial (mm). ``axis (3,)``: a
+    direction to start from besides the principal ones (the nominal's)."""
+    P = as_points(points, 5, "cylinder")
     shift, axes = principal_axes(P)
     Q = P - shift
     # a few steps from each principal direction, then the best one to convergence
-    x0, d, R = best_of_seeds([_seed(Q, d0.copy()) for d0 in axes], lambda p, n: _iterate(Q, *p, tol, n),
+    x0, d, R = best_of_seeds([_seed(Q, d0) for d0 in seeds(axes, axis)], lambda p, n: _iterate(Q, *p, tol, n),
                              lambda p: _sum_sq(Q, *p), "cylinder", SEED_ITER, MAX_ITER)
     rho, u, J, frame = _axis_residuals(Q, x0, d)
     res = rho - R

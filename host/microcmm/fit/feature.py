@@ -56,11 +56,13 @@ def parameter_covariance(J, residuals, point_var=None, rows_per_point: int = 1):
 
     Without point uncertainties the residual variance is estimated from the fit
     (``s² = Σr² / (m − p)``, ``cov = s² (JᵀJ)⁻¹``); with them, each residual's variance
-    ``point_var (m,)`` propagates: ``cov = (JᵀJ)⁻¹ Jᵀ diag(var) J (JᵀJ)⁻¹``.
+    ``point_var (m,)`` propagates: ``cov = (JᵀJ)⁻¹ Jᵀ diag(var) J (JᵀJ)⁻¹``. An exactly determined
+    fit (``m = p``: a 2-point line, a 4-point sphere) has zero residuals and the covariance the
+    points give it; without their variances it has no estimate, and its covariance is NaN.
     Returns ``(cov, condition)``; raises UnderConstrained if the normal matrix is singular.
     """
     m, p = J.shape
-    if m <= p:
+    if m < p:
         raise UnderConstrained(f"{m} residuals cannot determine {p} parameters")
     scale = np.sqrt(np.sum(J * J, axis=0))
     if np.any(scale == 0):
@@ -72,7 +74,7 @@ def parameter_covariance(J, residuals, point_var=None, rows_per_point: int = 1):
         raise UnderConstrained(f"the points do not determine the feature (condition {condition:.3g})")
     N_inv = np.linalg.inv(Js.T @ Js) / np.outer(scale, scale)
     if point_var is None:
-        s2 = float(residuals @ residuals) / (m - p)
+        s2 = float(residuals @ residuals) / (m - p) if m > p else np.nan
         return s2 * N_inv, condition
     middle = J.T @ (J * point_var[:, None])
     return N_inv @ middle @ N_inv, condition
@@ -103,6 +105,12 @@ def principal_axes(P):
     c = P.mean(axis=0)
     _, _, vt = np.linalg.svd(P - c, full_matrices=False)
     return c, vt
+
+
+def seeds(axes, axis=None) -> list[np.ndarray]:
+    """Directions ``(3,)`` an axial fit starts from: the principal ``axes`` (rows) and ``axis`` when given."""
+    out = [a.copy() for a in axes]
+    return out if axis is None else [*out, np.asarray(axis, dtype=float) / np.linalg.norm(axis)]
 
 
 def perpendicular_frame(d):

@@ -8,8 +8,8 @@ from .feature import Fit, as_points, parameter_covariance, perpendicular_frame, 
 
 
 def fit_line(points, cov=None) -> Fit:
-    """Line through ``(n ≥ 3, 3)`` points: params ``point`` (the centroid), unit ``direction``."""
-    P = as_points(points, 3, "line")
+    """Line through ``(n ≥ 2, 3)`` points: params ``point`` (the centroid), unit ``direction``."""
+    P = as_points(points, 2, "line")
     c, axes = principal_axes(P)
     d = axes[0]
     e1, e2 = perpendicular_frame(d)

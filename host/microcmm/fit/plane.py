@@ -8,8 +8,8 @@ from .feature import Fit, as_points, normal_variance, parameter_covariance, perp
 
 
 def fit_plane(points, cov=None) -> Fit:
-    """Plane through ``(n ≥ 4, 3)`` points: params ``point`` (the centroid), unit ``normal``."""
-    P = as_points(points, 4, "plane")
+    """Plane through ``(n ≥ 3, 3)`` points: params ``point`` (the centroid), unit ``normal``."""
+    P = as_points(points, 3, "plane")
     c, axes = principal_axes(P)
     n = axes[2]
     e1, e2 = perpendicular_frame(n)

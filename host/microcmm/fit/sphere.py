@@ -48,8 +48,8 @@ def geometric_nsphere(Q, tol: float = 1e-14):
 
 
 def fit_sphere(points, cov=None, tol: float = 1e-14) -> Fit:
-    """Sphere through ``(n ≥ 5, 3)`` points: params ``centre`` (3,), ``radius``, ``diameter`` (mm)."""
-    P = as_points(points, 5, "sphere")
+    """Sphere through ``(n ≥ 4, 3)`` points: params ``centre`` (3,), ``radius``, ``diameter`` (mm)."""
+    P = as_points(points, 4, "sphere")
     shift = P.mean(axis=0)
     c, R, res, u, J = geometric_nsphere(P - shift, tol)
     C, cond = parameter_covariance(J, res, normal_variance(cov, u))

@@ -7,28 +7,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .results import distance
+from .derived import distance
+from .kinds import KINDS
 from .run import probe_feature
-from .strategy import surface_normals
 
 THESIS_MEAN_ERROR_MM = 0.5  # thesis Table C-2: mean error of 30 points against a master CMM
 
 
 def surface_error(feature, points) -> np.ndarray:
     """Signed distances ``(n,)`` (mm) of measured points ``(n, 3)`` from the feature's nominal surface."""
-    nom, P = feature.nominal, np.asarray(points).reshape(-1, 3)
-    if feature.kind == "sphere":
-        return np.linalg.norm(P - nom["centre"], axis=1) - nom["diameter"] / 2
-    if feature.kind in ("circle", "cylinder"):
-        v = P - nom["centre"]
-        rho = np.linalg.norm(v - (v @ nom["axis"])[:, None] * nom["axis"], axis=1) - nom["diameter"] / 2
-        return -rho if nom["inside"] else rho
-    return (P - nom["point"]) @ nom["normal"]
+    return KINDS[feature.kind].surface_error(feature.nominal, points)
 
 
 def _normal_sigma(feature, result) -> np.ndarray:
     """The error model's σ (mm) of each point along its nominal surface normal."""
-    n = surface_normals(feature.kind, feature.nominal, result.points)
+    n = KINDS[feature.kind].normals(feature.nominal, result.points)
     return np.sqrt(np.einsum("ni,nij,nj->n", n, result.covs, n))
 
 

@@ -18,12 +18,8 @@ import numpy as np
 from ..errors import MicroCMMError, ReachError
 from ..machinefile import Table
 from ..sequencer import approach
-from . import results, strategy
-
-KINDS = ("point", "line", "plane", "circle", "sphere", "cylinder")
-DERIVED = ("distance",)
-STRATEGIES = {"sphere": ("iso10360-5", "hemisphere"), "plane": ("grid",), "line": ("row",), "circle": ("ring",),
-              "cylinder": ("rings",), "point": ("single",)}
+from .derived import DERIVED, measurable
+from .kinds import KINDS
 
 
 class ProgramError(MicroCMMError, ValueError):
@@ -96,21 +92,28 @@ class Program:
 
 
 class _Lines:
-    """Line numbers of array-of-tables entries and their keys in the program's text."""
+    """Line numbers of tables, array-of-tables entries and their keys in the program's text."""
 
     def __init__(self, text: str):
         self.lines = text.split("\n")
 
-    def entry(self, array: str, index: int) -> int:
+    def entry(self, array: str, index: int = 0) -> int:
+        """The line (1-based) of the ``index``-th ``[[array]]``, or of ``[array]`` when there is none;
+        0 for the top level (``array`` "")."""
+        if not array:
+            return 0
         seen = -1
         for k, ln in enumerate(self.lines):
-            if re.match(rf"\s*\[\[\s*{array}\s*\]\]", ln):
+            if re.match(rf"\s*\[\[\s*{re.escape(array)}\s*\]\]", ln):
                 seen += 1
                 if seen == index:
                     return k + 1
+        for k, ln in enumerate(self.lines):
+            if re.match(rf"\s*\[\s*{re.escape(array)}\s*\]", ln):
+                return k + 1
         return 0
 
-    def key(self, array: str, index: int, key: str) -> int:
+    def key(self, array: str, index: int, key: str) -> int | None:
         start = self.entry(array, index)
         for k in range(start, len(self.lines)):
             ln = self.lines[k]
@@ -118,19 +121,24 @@ class _Lines:
                 break
             if re.match(rf"\s*{re.escape(key)}\s*=", ln):
                 return k + 1
-        return start
+        return start or None
 
 
 class _Entry(Table):
-    """A Table whose refusals name the program's line."""
+    """A Table whose refusals name the program's line: the top level (``array`` ""), a table
+    (``[settings]``) or the ``index``-th entry of an array of tables (``[[feature]]``)."""
 
-    def __init__(self, data, where, source, lines: _Lines, array: str, index: int):
+    def __init__(self, data, where, source, lines: _Lines, array: str, index: int = 0):
         super().__init__(data, where, source)
         self.lines, self.array, self.index = lines, array, index
 
     def fail(self, key: str, reason: str):
-        line = self.lines.key(self.array, self.index, re.split(r"[\[.]", key)[0]) if self.array else None
+        line = self.lines.key(self.array, self.index, re.split(r"[\[.]", key)[0])
         raise ProgramError(self.source, line, f"{self.where}.{key}" if self.where else key, reason)
+
+    def table(self, key: str) -> _Entry:
+        t = super().table(key)
+        return _Entry(t.data, t.where, self.source, self.lines, key)
 
     def vector(self, key: str, unit: bool = False) -> np.ndarray:
         v = np.array(self._list(key, self.raw(key), 3, 1.0, False, None, None))
@@ -168,9 +176,9 @@ def load(path, machine) -> Program:
         line = int(found.group(1)) if found else None
         raise ProgramError(source, line, "-", f"not valid TOML: {exc}") from exc
     lines = _Lines(text)
-    root = _Entry(data, "", source, lines, "", 0)
+    root = _Entry(data, "", source, lines, "")
     name = root.text("name", default=Path(path).stem)
-    settings = _settings(root, lines)
+    settings = _settings(root)
     if "feature" not in data or not isinstance(data["feature"], list) or not data["feature"]:
         root.fail("feature", "a program needs at least one [[feature]]")
     features = [_feature(_Entry(d, f"feature[{k}]", source, lines, "feature", k)) for k, d in
@@ -179,7 +187,7 @@ def load(path, machine) -> Program:
     for k, f in enumerate(features):
         if names.index(f.name) != k:
             raise ProgramError(source, f.line, f"feature[{k}].name", f"'{f.name}' is used twice")
-    derived = [_derived(_Entry(d, f"derived[{k}]", source, lines, "derived", k), names)
+    derived = [_derived(_Entry(d, f"derived[{k}]", source, lines, "derived", k), names, [f.kind for f in features])
                for k, d in enumerate(data.get("derived", []))]
     root.used.add("derived")
     acceptance = _acceptance(root.table("acceptance")) if "acceptance" in data else None
@@ -189,7 +197,7 @@ def load(path, machine) -> Program:
     return program
 
 
-def _settings(root: _Entry, lines: _Lines) -> Settings:
+def _settings(root: _Entry) -> Settings:
     if "settings" not in root.data:
         return Settings()
     t = root.table("settings")
@@ -225,21 +233,28 @@ def _acceptance(t) -> Acceptance:
 
 def _feature(t: _Entry) -> Feature:
     name = t.text("name")
-    kind = t.text("kind")
-    if kind not in KINDS:
-        t.fail("kind", f"unknown feature kind '{kind}' (one of {', '.join(KINDS)})")
-    nominal = _nominal(t, kind)
+    kind_name = t.text("kind")
+    if kind_name not in KINDS:
+        t.fail("kind", f"unknown feature kind '{kind_name}' (one of {', '.join(KINDS)})")
+    kind = KINDS[kind_name]
+    nominal = kind.nominal(t)
     if "points_mm" in t.data:
         P = t.raw("points_mm")
         if not isinstance(P, list) or not P:
             t.fail("points_mm", "must be a list of [x, y, z] points")
         P = np.array([t._list(f"points_mm[{i}]", p, 3, 1.0, False, None, None) for i, p in enumerate(P)])
-        N = strategy.surface_normals(kind, nominal, P)
+        N = kind.normals(nominal, P)
     else:
-        P, N = _strategy(t, kind, nominal)
+        how = t.text("strategy", default=kind.strategies[0])
+        if how not in kind.strategies:
+            t.fail("strategy", f"unknown strategy '{how}' for a {kind_name} (one of {', '.join(kind.strategies)})")
+        P, N = kind.targets(t, how, nominal)
+    if len(P) < kind.min_points:  # repeats probe the same places again: they determine nothing more
+        t.fail("points_mm" if "points_mm" in t.data else "points",
+               f"a {kind_name} needs at least {kind.min_points} points, this one has {len(P)}")
     tolerances = _tolerances(t, kind)
     t.finish()
-    return Feature(name, kind, nominal, P, N, t.lines.entry("feature", t.index), tolerances)
+    return Feature(name, kind_name, nominal, P, N, t.lines.entry("feature", t.index), tolerances)
 
 
 def _limits(t: _Entry, key: str, value) -> tuple[float, float]:
@@ -255,66 +270,23 @@ def _limits(t: _Entry, key: str, value) -> tuple[float, float]:
     return -tol, tol
 
 
-def _tolerances(t: _Entry, kind: str) -> dict:
-    """``tolerance_mm = {characteristic = ± t or [lower, upper], ...}`` of a feature."""
+def _tolerances(t: _Entry, kind) -> dict:
+    """``tolerance_mm = {characteristic = ± t or [lower, upper], ...}`` of a feature, each in its
+    characteristic's unit (mm; deg for an angle)."""
     if "tolerance_mm" not in t.data:
         return {}
-    table = t.raw("tolerance_mm")
+    table, names = t.raw("tolerance_mm"), ", ".join(kind.characteristics)
     if not isinstance(table, dict):
-        t.fail("tolerance_mm", f"must be a table of characteristics ({', '.join(results.CHARACTERISTICS[kind])})")
+        t.fail("tolerance_mm", f"must be a table of characteristics ({names})")
     out = {}
     for name, value in table.items():
-        if name not in results.CHARACTERISTICS[kind]:
-            t.fail("tolerance_mm", f"a {kind} has no characteristic '{name}' "
-                                   f"(it has {', '.join(results.CHARACTERISTICS[kind])})")
+        if name not in kind.characteristics:
+            t.fail("tolerance_mm", f"a {kind.name} has no characteristic '{name}' (it has {names})")
         out[name] = _limits(t, f"tolerance_mm.{name}", value)
     return out
 
 
-def _nominal(t: _Entry, kind: str) -> dict:
-    if kind in ("point", "plane"):
-        return {"point": t.vector("point_mm"), "normal": t.vector("normal", unit=True)}
-    if kind == "line":
-        return {"point": t.vector("point_mm"), "direction": t.vector("direction", unit=True),
-                "normal": t.vector("normal", unit=True)}
-    if kind == "sphere":
-        return {"centre": t.vector("centre_mm"), "diameter": t.number("diameter_mm", positive=True)}
-    return {"centre": t.vector("centre_mm"), "axis": t.vector("axis", unit=True),
-            "diameter": t.number("diameter_mm", positive=True), "inside": t.flag("inside", False)}
-
-
-def _strategy(t: _Entry, kind: str, nom: dict):
-    how = t.text("strategy", default=STRATEGIES[kind][0])
-    if how not in STRATEGIES[kind]:
-        t.fail("strategy", f"unknown strategy '{how}' for a {kind} (one of {', '.join(STRATEGIES[kind])})")
-    if how == "iso10360-5":
-        return strategy.sphere_iso10360_5(nom["centre"], nom["diameter"] / 2)
-    if how == "hemisphere":
-        elev = t.number("min_elevation_deg", lo=-90, hi=90) if "min_elevation_deg" in t.data else 0.0
-        return strategy.sphere_hemisphere(nom["centre"], nom["diameter"] / 2, t.integer("points", 5), elev)
-    if how == "grid":
-        size = t._list("size_mm", t.raw("size_mm"), 2, 1.0, False, 0, None)
-        counts = t.raw("points")
-        if not (isinstance(counts, list) and len(counts) == 2 and all(isinstance(c, int) and c > 0 for c in counts)):
-            t.fail("points", f"must be [n1, n2], two positive integers, got {counts!r}")
-        return strategy.plane_grid(nom["point"], nom["normal"], size, counts)
-    if how == "row":
-        return strategy.line_row(nom["point"], nom["direction"], nom["normal"], t.number("length_mm", positive=True),
-                                 t.integer("points", 2))
-    if how == "ring":
-        return strategy.circle_ring(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
-                                    nom["inside"])
-    if how == "rings":
-        levels = t.raw("levels_mm")
-        if not isinstance(levels, list) or len(levels) < 2:
-            t.fail("levels_mm", "must list at least two levels along the axis (mm)")
-        levels = [t.check_number(f"levels_mm[{i}]", v) for i, v in enumerate(levels)]
-        return strategy.cylinder_rings(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
-                                       levels, nom["inside"])
-    return nom["point"][None, :], nom["normal"][None, :]
-
-
-def _derived(t: _Entry, names: list[str]) -> Derived:
+def _derived(t: _Entry, names: list[str], kinds: list[str]) -> Derived:
     name = t.text("name")
     kind = t.text("kind")
     if kind not in DERIVED:
@@ -325,6 +297,9 @@ def _derived(t: _Entry, names: list[str]) -> Derived:
     for b in between:
         if b not in names:
             t.fail("between", f"no feature called '{b}'")
+    a, b = (kinds[names.index(n)] for n in between)
+    if not measurable(a, b):
+        t.fail("between", f"a distance is between two planes or two features with a centre, not a {a} and a {b}")
     nominal = t.number("nominal_mm") if "nominal_mm" in t.data else None
     tolerance = _limits(t, "tolerance_mm", t.raw("tolerance_mm")) if "tolerance_mm" in t.data else None
     if tolerance is not None and nominal is None:
@@ -336,14 +311,13 @@ def _derived(t: _Entry, names: list[str]) -> Derived:
 def check_reach(program: Program, machine) -> None:
     """Every approach's start and end, and the clearance moves above each start, within the
     machine's limits, or a ProgramError naming the point. Sets the default safe height: above
-    every start and every sphere by the pre-position distance."""
+    every start and every solid's top (a sphere's, a pointed cone's) by the pre-position distance."""
     s, ball = program.settings, machine.probe.ball_diameter / 2
     ends = [(f, k, approach(p, -n, ball, s.prepos_mm, s.overtravel_mm))
             for f in program.features for k, (p, n) in enumerate(zip(f.points, f.normals, strict=True))]
     if s.safe_z_mm is None:
-        tops = [f.nominal["centre"][2] + f.nominal["diameter"] / 2 + ball for f in program.features
-                if f.kind == "sphere"]
-        s.safe_z_mm = max([e[2][0][2] for e in ends] + tops) + s.prepos_mm
+        tops = [KINDS[f.kind].top_mm(f.nominal, ball) for f in program.features]
+        s.safe_z_mm = max([e[2][0][2] for e in ends] + [z for z in tops if z is not None]) + s.prepos_mm
     for f, k, (start, end) in ends:
         above = np.array([start[0], start[1], max(start[2], s.safe_z_mm)])
         for P, what in ((start, "approach start"), (end, "approach end"), (above, "clearance move")):

@@ -17,8 +17,8 @@ from ..uncertainty.estimators import ESTIMATORS, pose_at
 from ..uncertainty.report import pyplot, save_figure, sources
 
 UM = 1e3
-COLUMNS = ("feature", "characteristic", "nominal_mm", "measured_mm", "deviation_mm", "U95_mm", "tolerance_lower_mm",
-           "tolerance_upper_mm", "verdict", "note")
+COLUMNS = ("feature", "characteristic", "unit", "nominal", "measured", "deviation", "U95", "tolerance_lower",
+           "tolerance_upper", "verdict", "note")
 
 
 def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
@@ -26,7 +26,8 @@ def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
     value, mm) adds the error against it and whether U covers it."""
     out = []
     for r in rows:
-        cells = [r["feature"], r["characteristic"], _num(r["nominal"]), _num(r["measured"]),
+        label = r["characteristic"] if r["unit"] == "mm" else f"{r['characteristic']} ({r['unit']})"
+        cells = [r["feature"], label, _num(r["nominal"]), _num(r["measured"]),
                  _num(r["deviation"], sign=True), _num(r["U95"]), tolerance_text(r["tolerance"]), r["verdict"] or ""]
         if truth is not None:
             t = truth.get(f"{r['feature']}/{r['characteristic']}")
@@ -38,7 +39,7 @@ def rows_table(rows: list[dict], truth: dict | None = None) -> list[list[str]]:
 
 
 def headers(truth: bool) -> list[str]:
-    """Column titles of ``rows_table`` (values in mm)."""
+    """Column titles of ``rows_table`` (values in mm, angles in the degrees their characteristic says)."""
     h = ["feature", "characteristic", "nominal", "measured", "deviation", "U (k=2)", "tolerance", "verdict"]
     return h + (["true", "error", "|error| ≤ U"] if truth else []) + ["note"]
 
@@ -97,7 +98,7 @@ def plot_points(res, out: Path) -> str:
 
 def plot_deviations(res, out: Path) -> str:
     plt = pyplot()
-    rows = [r for r in res.rows if r.deviation is not None and r.U95 is not None]
+    rows = [r for r in res.rows if r.deviation is not None and r.U95 is not None and r.unit == "mm"]
     fig, ax = plt.subplots(figsize=(9, 0.45 * len(rows) + 1.5))
     y = np.arange(len(rows))
     ax.errorbar([r.deviation * UM for r in rows], y, xerr=[r.U95 * UM for r in rows], fmt="o", capsize=4)
@@ -137,7 +138,7 @@ def write_csv(res, out_dir: Path) -> tuple[str, str]:
         w.writerow(COLUMNS)
         for r in res.rows:
             lo, hi = r.tolerance or (None, None)
-            w.writerow([r.feature, r.characteristic, r.nominal, r.measured, r.deviation, r.U95, lo, hi,
+            w.writerow([r.feature, r.characteristic, r.unit, r.nominal, r.measured, r.deviation, r.U95, lo, hi,
                         r.verdict or "", r.note])
     return str(pts), str(table)
 
@@ -159,7 +160,7 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
                + (f", rms residual {f.fit.rms * UM:.1f} µm" if f.fit is not None else f" — {f.error}")
                for f in res.features]
     md = [f"# {res.program.name}", "", f"Machine `{machine.name}` (file sha256 `{machine.sha256[:12]}…`), "
-          f"estimator `{estimator}`, uncertainty from the `{budget}` error budget. All values in mm.", "",
+          f"estimator `{estimator}`, uncertainty from the `{budget}` error budget. Values in mm; angles in deg.", "",
           *(f"- {s}" for s in summary), "", md_row(head), "|" + "---|" * len(head), *(md_row(c) for c in body), "",
           *([DECISION_RULE, ""] if rule else []),
           *(f"![{k}]({Path(p).name})" for k, p in figs.items()), "",

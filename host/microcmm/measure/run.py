@@ -14,10 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..fit import FITS, UnderConstrained
+from ..fit import UnderConstrained
 from ..journal import probed_point
 from ..sequencer import approach
 from . import results
+from .derived import DERIVED
+from .kinds import KINDS
 
 TRAVEL_TOL = 0.5  # mm: clearance moves need no laser correction
 CLEAR_MARGIN = 1.0  # mm between the ball and a nominal feature on a travel move: the machine errs by tenths
@@ -77,36 +79,24 @@ class LocalProber:
         return Measured(True, r.point, r.cov, jid)
 
 
-def clearance(feature, P, ball_r: float) -> np.ndarray:
-    """Nominal clearance (mm) of ball centres ``P (..., 3)`` from a feature's solid; +inf where unknown."""
-    nom = feature.nominal
-    if feature.kind == "sphere":
-        return np.linalg.norm(P - nom["centre"], axis=-1) - nom["diameter"] / 2 - ball_r
-    if feature.kind in ("circle", "cylinder") and not nom["inside"]:  # a boss: keep off its axis
-        v = P - nom["centre"]
-        radial = v - (v @ nom["axis"])[..., None] * nom["axis"]
-        return np.linalg.norm(radial, axis=-1) - nom["diameter"] / 2 - ball_r
-    return np.full(np.shape(P)[:-1], np.inf)
-
-
 def path_is_clear(a, b, features, ball_r: float) -> bool:
     """Whether the straight move ``a → b`` keeps the ball clear of every nominal feature."""
     P = a + np.linspace(0, 1, 65)[:, None] * (b - a)
-    return all(np.min(clearance(f, P, ball_r)) >= CLEAR_MARGIN for f in features)
+    return all(np.min(KINDS[f.kind].clearance(f.nominal, P, ball_r)) >= CLEAR_MARGIN for f in features)
 
 
 def around(a, b, feature, features, ball_r, depth: int = 3):
-    """Waypoints ``[(3,), ...]`` from ``a`` to ``b`` round a sphere or a boss, clear of every
-    feature, or None: each split pushes the chord's middle out to the ends' distance from the
-    centre (plus the margin)."""
+    """Waypoints ``[(3,), ...]`` from ``a`` to ``b`` round a solid (a sphere, a boss, a cone), clear
+    of every feature, or None: each split pushes the chord's middle out to the ends' distance from
+    the feature's centre or axis (plus the margin)."""
     if path_is_clear(a, b, features, ball_r):
         return [b]
-    if depth == 0 or feature.kind not in ("sphere", "circle", "cylinder"):
+    detour = KINDS[feature.kind].detour(feature.nominal)
+    if depth == 0 or detour is None:
         return None
-    c = feature.nominal["centre"]
+    c, axis = detour
     mid = 0.5 * (a + b) - c
-    if feature.kind != "sphere":  # out from the axis, not from the centre
-        axis = feature.nominal["axis"]
+    if axis is not None:  # out from the axis, not from the centre
         c = c + (mid @ axis) * axis
         mid = 0.5 * (a + b) - c
     r = max(np.linalg.norm(a - c), np.linalg.norm(b - c)) + CLEAR_MARGIN
@@ -153,7 +143,7 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
                 on_point(feature, m)
     P, C = np.array(pts).reshape(-1, 3), np.array(covs).reshape(-1, 3, 3)
     try:
-        fit = FITS[feature.kind](P, C)
+        fit = KINDS[feature.kind].fit(P, C, feature.nominal)
         return FeatureResult(feature, P, C, missed, fit), here
     except UnderConstrained as exc:
         return FeatureResult(feature, P, C, missed, None, str(exc)), here
@@ -176,6 +166,16 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_
     return evaluate(program, out, error_model)
 
 
+def feature_rows(feature, fit) -> list:
+    """The rows (``results.Row``) of one fitted feature with the program's tolerances attached."""
+    rows = KINDS[feature.kind].rows(feature, fit)
+    units = KINDS[feature.kind].units
+    for r in rows:
+        r.tolerance = feature.tolerances.get(r.characteristic)
+        r.unit = units.get(r.characteristic, "mm")
+    return rows
+
+
 def _rows(program, features: list[FeatureResult]) -> list:
     rows = []
     by_name = {f.feature.name: f for f in features}
@@ -183,14 +183,14 @@ def _rows(program, features: list[FeatureResult]) -> list:
         if f.fit is None:
             rows.append(results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}"))
         else:
-            rows.extend(results.toleranced(results.feature_rows(f.feature, f.fit), f.feature.tolerances))
+            rows.extend(feature_rows(f.feature, f.fit))
     for d in program.derived:
         a, b = (by_name[n].fit for n in d.features)
         if a is None or b is None:
             rows.append(results.Row(d.name, d.kind, d.nominal, None, None, "a feature was not determined",
                                     d.tolerance))
         else:
-            row = results.distance(d, a, b)
+            row = DERIVED[d.kind](d, a, b)
             row.tolerance = d.tolerance
             rows.append(row)
     return rows
@@ -198,7 +198,8 @@ def _rows(program, features: list[FeatureResult]) -> list:
 
 def _refit(features: list[FeatureResult], shifts) -> list[FeatureResult]:
     """The features fitted again with every point moved by ``shifts`` (one (n_f, 3) array per feature)."""
-    return [FeatureResult(f.feature, f.points + d, f.covs, f.missed, FITS[f.feature.kind](f.points + d, f.covs))
+    return [FeatureResult(f.feature, f.points + d, f.covs, f.missed, KINDS[f.feature.kind].fit(f.points + d, f.covs,
+                                                                                     f.feature.nominal))
             if f.fit is not None else f for f, d in zip(features, shifts, strict=True)]
 
 

@@ -76,16 +76,3 @@ def cylinder_rings(centre, axis, radius, count, levels, inside: bool):
     """A ring of ``count`` points at each of ``levels`` (mm along the axis from ``centre``), turned by half a step."""
     rings = [circle_ring(centre, axis, radius, count, inside, 180.0 / count * k, lv) for k, lv in enumerate(levels)]
     return np.concatenate([r[0] for r in rings]), np.concatenate([r[1] for r in rings])
-
-
-def surface_normals(kind: str, nominal: dict, points) -> np.ndarray:
-    """Outward normals ``(n, 3)`` of the nominal surface at explicitly given ``points`` ``(n, 3)``."""
-    P = np.asarray(points, float)
-    if kind == "sphere":
-        return _unit(P - nominal["centre"])
-    if kind in ("circle", "cylinder"):
-        a = _unit(nominal["axis"])
-        v = P - nominal["centre"]
-        radial = _unit(v - (v @ a)[:, None] * a)
-        return -radial if nominal["inside"] else radial
-    return np.broadcast_to(_unit(nominal["normal"]), P.shape).copy()

@@ -1,13 +1,14 @@
 """Measurement programs shipped with microcmm (TOML; see ``host/docs/measuring.md``):
-``demo`` (the main job's sphere and gauge block) and ``iso10360`` (the virtual board's
-acceptance test). ``path(name)`` finds them wherever the package is installed."""
+``demo`` (the main job's sphere and gauge block), ``iso10360`` (the virtual board's
+acceptance test) and ``kinds`` (every feature kind, on ``scene.KINDS_WORKPIECES``).
+``path(name)`` finds them wherever the package is installed."""
 
 from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
 
-NAMES = ("demo", "iso10360")
+NAMES = ("demo", "iso10360", "kinds")
 
 
 def path(name: str) -> Path:

@@ -24,8 +24,9 @@ from ..daemon.client import DaemonError
 from ..errors import MicroCMMError
 from ..estimate import DEFAULT_ESTIMATOR
 from ..measure import load, measure, report, results
+from ..measure.kinds import KINDS, wire
 from ..measure.remote import DaemonProber
-from . import outline
+from ..measure.run import feature_rows
 
 MAX_PROGRAM_BYTES = 256 * 1024
 
@@ -73,14 +74,14 @@ def summary(program) -> dict:
     return {"program": program.name, "points": program.n_points, "valid": True,
             "features": [{"name": f.name, "kind": f.kind, "points": len(f.points),
                           "targets_mm": np.round(f.points, 5).tolist(),
-                          "nominal_lines": outline.as_json(outline.of_nominal(f))} for f in program.features]}
+                          "nominal_lines": wire.as_json(KINDS[f.kind].outline_nominal(f))} for f in program.features]}
 
 
 def fitted(feature_result) -> dict:
     """A measured feature for the 3-D view: its wireframe (mm), or none where it was not determined."""
     f = feature_result
-    return {"name": f.feature.name, "kind": f.feature.kind,
-            "fitted_lines": outline.as_json(outline.of_fit(f.fit, f.points)) if f.fit is not None else []}
+    lines = [] if f.fit is None else KINDS[f.feature.kind].outline_fit(f.fit, f.points)
+    return {"name": f.feature.name, "kind": f.feature.kind, "fitted_lines": wire.as_json(lines)}
 
 
 def rows_of(feature_result) -> list[dict]:
@@ -88,7 +89,7 @@ def rows_of(feature_result) -> list[dict]:
     f = feature_result
     if f.fit is None:
         return [results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}").as_dict()]
-    return [r.as_dict() for r in results.toleranced(results.feature_rows(f.feature, f.fit), f.feature.tolerances)]
+    return [r.as_dict() for r in feature_rows(f.feature, f.fit)]
 
 
 class Runs:

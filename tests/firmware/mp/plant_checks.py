@@ -16,7 +16,10 @@ for steps in ([0, 0, 0], [1511811, 1511811, 1511811], [1000000, 2000000, 500000]
 w = {"sphere": Workpiece({"kind": "sphere", "centre": [0, 0, 0], "radius": 10}),
      "plane": Workpiece({"kind": "plane", "point": [0, 0, 5], "normal": [0, 0, 2]}),
      "block": Workpiece({"kind": "block", "lo": [0, 0, 0], "hi": [10, 20, 30]}),
-     "ring": Workpiece({"kind": "ring", "centre": [0, 0, 0], "radius": 25, "z0": -5, "z1": 5})}
+     "ring": Workpiece({"kind": "ring", "centre": [0, 0, 0], "radius": 25, "z0": -5, "z1": 5}),
+     "gauge": Workpiece({"kind": "ring", "centre": [0, 0, 0], "radius": 10, "z0": -5, "z1": 5, "outer": 15}),
+     "cone": Workpiece({"kind": "cone", "apex": [0, 0, 20], "axis": [0, 0, -2], "half_angle": 0.7853981633974483,
+                        "t0": 0, "t1": 30})}
 pts = [[0, 0, 15], [3, 4, 12], [5, 10, 35], [5, 10, 15], [20, 0, 0], [0, 0, 10]]
 out["clearance"] = {k: [v.clearance(p, 2.0) for p in pts] for k, v in w.items()}
 print(json.dumps(out))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from microcmm.fit import FITS, UnderConstrained, fit_circle, fit_cone, fit_cylinder, fit_point
+from microcmm.fit import UnderConstrained, fit_circle, fit_cone, fit_cylinder, fit_point
 from tests.host.fit.test_nist import load
 
 
@@ -95,8 +95,8 @@ def test_short_arcs_are_reported_not_fitted():
     arc += np.random.default_rng(7).normal(0, 1e-4, arc.shape) * [1, 1, 1]
     with pytest.raises(UnderConstrained):
         fit_circle(arc)
-    with pytest.raises(UnderConstrained, match="at least 6"):
-        fit_cylinder(arc[:5])
+    with pytest.raises(UnderConstrained, match="at least 5"):
+        fit_cylinder(arc[:4])
     narrow = cylinder_points(np.random.default_rng(8), 40, 5.0, 10.0, [0, 0, 1], np.zeros(3), 0.0, arc=1e-3)
     with pytest.raises(UnderConstrained):
         fit_cylinder(narrow)
@@ -109,9 +109,7 @@ def test_point_is_the_mean_with_its_covariance():
     np.testing.assert_allclose(f.params["point"], pts.mean(axis=0))
     np.testing.assert_allclose(f.cov, np.eye(3) * 1e-5)
     assert fit_point(pts).sigma["x"] == pytest.approx(np.std(pts[:, 0], ddof=1) / np.sqrt(10))
-    with pytest.raises(UnderConstrained):
-        fit_point(pts[:1])
-    assert set(FITS) == {"point", "line", "plane", "circle", "sphere", "cylinder"}
+    assert np.isnan(fit_point(pts[:1]).cov).all()  # one point, no covariance given: no uncertainty either
 
 
 def cone_points(rng, n, apex, axis, half_angle, t_range, noise, arc=2 * np.pi):
@@ -166,5 +164,5 @@ def test_cone_covariance_matches_the_scatter():
     angle = np.array([f.params["half_angle"] for f in fits])
     k = fits[0].cov_names.index("half_angle")
     assert np.std(angle) == pytest.approx(np.sqrt(fits[0].cov[k, k]), rel=0.15)
-    with pytest.raises(UnderConstrained, match="at least 7"):
-        fit_cone(base[:6])
+    with pytest.raises(UnderConstrained, match="at least 6"):
+        fit_cone(base[:5])

@@ -9,6 +9,7 @@ import pytest
 
 from microcmm import Machine, programs
 from microcmm.measure import ProgramError, load, strategy
+from microcmm.measure.kinds import KINDS
 from microcmm.measure.run import around, path_is_clear
 
 DEMO_PROGRAM = programs.path("demo")
@@ -103,7 +104,7 @@ def test_rings_grids_and_given_points():
     P, n = strategy.plane_grid([0, 0, 5], [0, 0, 1], (4.0, 2.0), (3, 2))
     assert P.shape == (6, 3) and np.allclose(P[:, 2], 5.0) and np.ptp(P[:, :2], axis=0).tolist() in ([4, 2], [2, 4])
     nom = {"centre": np.zeros(3), "axis": np.array([0, 0, 1.0]), "inside": False}
-    np.testing.assert_allclose(strategy.surface_normals("cylinder", nom, [[3.0, 0, 7.0]]), [[1.0, 0, 0]])
+    np.testing.assert_allclose(KINDS["cylinder"].normals(nom, [[3.0, 0, 7.0]]), [[1.0, 0, 0]])
 
 
 def test_travel_goes_round_a_sphere_not_through_it(machine):

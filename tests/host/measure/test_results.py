@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from microcmm.fit import FITS, fit_plane
+from microcmm.fit import fit_plane
 from microcmm.measure import evaluate
+from microcmm.measure.derived import distance
+from microcmm.measure.kinds import KINDS
 from microcmm.measure.program import Derived, Feature, Program, Settings
-from microcmm.measure.results import CHARACTERISTICS, Row, distance, feature_rows
-from microcmm.measure.run import FeatureResult
+from microcmm.measure.results import Row
+from microcmm.measure.run import FeatureResult, feature_rows
 from microcmm.measure.strategy import plane_grid, sphere_iso10360_5
 
 
@@ -117,10 +119,16 @@ def test_every_kind_reports_the_characteristics_its_tolerances_name():
              "line": (np.column_stack((t, 0 * t, 0 * t)), {"point": o, "direction": np.array([1.0, 0, 0]),
                                                           "normal": z}),
              "point": (np.zeros((3, 3)), {"point": o, "normal": z})}
-    assert set(cases) == set(CHARACTERISTICS)
+    cone = KINDS["cone"]
+    ring2 = np.concatenate([np.column_stack((s * np.tan(0.5) * np.cos(t), s * np.tan(0.5) * np.sin(t), 0 * t + s))
+                            for s in (4.0, 9.0)])
+    cases["cone"] = (ring2, {"apex": o, "axis": z, "half_angle": 0.5, "inside": False})
+    assert set(cases) == set(KINDS)
     rng = np.random.default_rng(3)
     for kind, (P, nominal) in cases.items():
         P = P + rng.normal(0, 1e-4, P.shape)
-        fit = FITS[kind](P, np.repeat(np.eye(3)[None] * 1e-8, len(P), axis=0))
+        fit = KINDS[kind].fit(P, np.repeat(np.eye(3)[None] * 1e-8, len(P), axis=0))
         rows = feature_rows(Feature("f", kind, nominal, P, P, 1), fit)
-        assert tuple(r.characteristic for r in rows) == CHARACTERISTICS[kind], kind
+        assert tuple(r.characteristic for r in rows) == KINDS[kind].characteristics, kind
+        assert all(r.unit == KINDS[kind].units.get(r.characteristic, "mm") for r in rows), kind
+    assert cone.units == {"axis direction": "deg", "half-angle": "deg"}

@@ -10,7 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from microcmm.web import commands, outline
+from microcmm.fit.feature import perpendicular_frame
+from microcmm.measure.kinds import KINDS
+from microcmm.measure.kinds import wire as outline
+from microcmm.web import commands
 from microcmm.web.commands import CommandError
 from microcmm.web.tokens import TokenFileError, Tokens
 from tests.conftest import envelope_points
@@ -180,7 +183,7 @@ def test_a_circle_lies_on_its_sphere_and_in_its_plane(c, n, r):
 def test_a_plane_outline_lies_in_its_plane_around_its_points(p, n):
     rng = np.random.default_rng(0)
     n_hat = np.asarray(n) / np.linalg.norm(n)
-    e1, e2 = outline._frame(n_hat)
+    e1, e2 = perpendicular_frame(n_hat)
     pts = np.asarray(p) + rng.uniform(-3, 3, (6, 1)) * e1 + rng.uniform(-3, 3, (6, 1)) * e2
     square, stroke = outline.plane(p, n, pts)
     np.testing.assert_allclose((square - p) @ n_hat, 0.0, atol=1e-9)
@@ -197,3 +200,12 @@ def test_a_cylinder_outline_spans_its_points_at_its_radius():
     assert [ring[0, 2] for ring in rings] == [1.5, 8.5]
     for ring in rings:
         np.testing.assert_allclose(np.hypot(ring[:, 0], ring[:, 1]), 5.0)
+
+
+def test_a_cone_outline_lies_on_its_cone_over_its_points():
+    nom = {"apex": np.array([1.0, 2, 3]), "axis": np.array([0.0, 0, -1]), "half_angle": np.radians(30), "inside": False}
+    pts = np.array([[1.0 + 4 * np.tan(np.radians(30)), 2, -1.0], [1.0, 2 + 9 * np.tan(np.radians(30)), -6.0]])
+    lines = outline.cone(nom["apex"], nom["axis"], nom["half_angle"], pts)
+    for L in lines:
+        np.testing.assert_allclose(KINDS["cone"].surface_error(nom, L), 0.0, atol=1e-9)
+    assert [round(3 - ring[0, 2], 9) for ring in lines[:2]] == [4.0, 9.5]  # from the nearest point to past the farthest

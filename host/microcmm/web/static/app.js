@@ -422,14 +422,16 @@ function renderResults() {
   for (const rows of resultRows.values()) {
     for (const row of rows) {
       const tr = body.insertRow();
-      const um = (v, sign) => (v === null || v === undefined ? "—" : (sign && v > 0 ? "+" : "") + (1e3 * v).toFixed(1));
+      const deg = row.unit === "deg";  // an angle: its deviation and U in degrees, not µm
+      const um = (v, sign) => (v === null || v === undefined ? "—"
+        : (sign && v > 0 ? "+" : "") + (deg ? v.toFixed(3) : (1e3 * v).toFixed(1)));
       // ISO 14253-1 against the program's tolerance (the server decides); a row without one says so
       const verdict = row.measured === null ? "not determined" : row.verdict || "no tolerance";
       const tol = row.tolerance ? (Math.abs(row.tolerance[0] + row.tolerance[1]) < 1e-12 ? `±${um(row.tolerance[1])}`
         : `${um(row.tolerance[0], true)} … ${um(row.tolerance[1], true)}`) : "—";
       tr.className = (row.final ? "" : "provisional ") + (row.measured === null || row.verdict === "fail" ? "fail"
         : row.verdict === "pass" ? "pass" : "");
-      for (const c of [row.feature, row.characteristic, fmt(row.nominal), fmt(row.measured), um(row.deviation, true), um(row.U95),
+      for (const c of [row.feature, deg ? `${row.characteristic} (deg)` : row.characteristic, fmt(row.nominal), fmt(row.measured), um(row.deviation, true), um(row.U95),
                        tol, row.final ? verdict : `${verdict} (provisional: points only)`]) tr.insertCell().textContent = c;
     }
   }

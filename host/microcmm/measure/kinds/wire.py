@@ -1,8 +1,8 @@
-"""Features as wireframes for the page's 3-D view: polylines (mm) of a nominal or fitted feature.
+"""Features as wireframes for the web page's 3-D view: polylines (mm) of a nominal or fitted feature.
 
 The page draws lines only (WebGL lines stay fast with 10⁴ points beside them); the geometry is
 computed here, in NumPy, so the page holds no mathematics. Each function returns a list of
-``(n, 3)`` arrays; ``extent_mm`` sizes the unbounded kinds (plane, line, cylinder) to the
+``(n, 3)`` arrays; the unbounded kinds (plane, line, cylinder, cone) are sized to the
 points that were probed on them.
 """
 
@@ -10,21 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...fit.feature import perpendicular_frame
+
 N = 48  # vertices per circle
-
-
-def _frame(n) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors ``(3,), (3,)`` perpendicular to ``n`` and to each other."""
-    n = np.asarray(n, dtype=float) / np.linalg.norm(n)
-    a = np.eye(3)[np.argmin(np.abs(n))]
-    e1 = np.cross(n, a)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(n, e1)
 
 
 def circle(centre, normal, radius: float) -> np.ndarray:
     """``(N + 1, 3)`` mm: a closed circle."""
-    e1, e2 = _frame(normal)
+    e1, e2 = perpendicular_frame(np.asarray(normal, dtype=float) / np.linalg.norm(normal))
     t = np.linspace(0.0, 2 * np.pi, N + 1)[:, None]
     return np.asarray(centre, dtype=float) + radius * (np.cos(t) * e1 + np.sin(t) * e2)
 
@@ -35,7 +28,7 @@ def sphere(centre, radius: float) -> list[np.ndarray]:
 
 def plane(point, normal, points) -> list[np.ndarray]:
     """The square around ``points`` ``(n, 3)`` in the plane, with its normal as a short stroke."""
-    e1, e2 = _frame(normal)
+    e1, e2 = perpendicular_frame(np.asarray(normal, dtype=float) / np.linalg.norm(normal))
     P = np.asarray(points, dtype=float).reshape(-1, 3)
     c = np.asarray(point, dtype=float)
     h = max(float(np.abs((P - c) @ np.column_stack((e1, e2))).max()) if len(P) else 0.0, 1.0) * 1.2
@@ -60,36 +53,14 @@ def line(point, direction, points) -> list[np.ndarray]:
     return [np.array([point + (t.min() - 1) * d, point + (t.max() + 1) * d])]
 
 
-def of_fit(fit, points) -> list[np.ndarray]:
-    """A fitted feature (``fit.Fit``) drawn over the points it was fitted to."""
-    p = fit.params
-    if fit.kind == "sphere":
-        return sphere(p["centre"], p["radius"])
-    if fit.kind == "circle":
-        return [circle(p["centre"], p["normal"], p["radius"])]
-    if fit.kind == "cylinder":
-        return cylinder(p["point"], p["direction"], p["radius"], points)
-    if fit.kind == "plane":
-        return plane(p["point"], p["normal"], points)
-    if fit.kind == "line":
-        return line(p["point"], p["direction"], points)
-    return []  # a point is drawn as the point itself
-
-
-def of_nominal(feature) -> list[np.ndarray]:
-    """A program's nominal feature (``measure.program.Feature``) over its nominal targets."""
-    n, kind = feature.nominal, feature.kind
-    if kind == "sphere":
-        return sphere(n["centre"], n["diameter"] / 2)
-    if kind == "circle":
-        return [circle(n["centre"], n["axis"], n["diameter"] / 2)]
-    if kind == "cylinder":
-        return cylinder(n["centre"], n["axis"], n["diameter"] / 2, feature.points)
-    if kind == "plane":
-        return plane(n["point"], n["normal"], feature.points)
-    if kind == "line":
-        return line(n["point"], n["direction"], feature.points)
-    return []
+def cone(apex, direction, half_angle: float, points) -> list[np.ndarray]:
+    """Its circles at the points' nearest and farthest axial distance from the apex, and four
+    lines from the apex to the far circle; ``half_angle`` rad."""
+    d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    t = (P - apex) @ d if len(P) else np.array([1.0, 5.0])
+    rings = [circle(apex + s * d, d, s * np.tan(half_angle)) for s in (max(t.min(), 0.0), t.max() + 0.5)]
+    return rings + [np.array([apex, rings[1][k]]) for k in range(0, N, N // 4)]
 
 
 def as_json(lines: list[np.ndarray]) -> list[list[list[float]]]:

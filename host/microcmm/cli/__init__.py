@@ -29,6 +29,7 @@ from . import (
     completion,
     control,
     daemon,
+    export,
     ipp,
     kinematics,
     measure,
@@ -39,7 +40,8 @@ from . import (
 )
 from .args import Triple
 
-GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, ipp, web, control, measure, proto, completion)
+GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, ipp, web, control, measure, export, proto,
+          completion)
 
 
 class Formatter(argparse.HelpFormatter):

@@ -22,7 +22,11 @@ def register(sub) -> None:
                    help=f"with --daemon: its zenoh endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--journal", help="with --board: the SQLite journal (default measure-journal.db); "
                    "with --daemon the daemon keeps the journal")
-    p.add_argument("--out", type=folder, help="write the report (Markdown, HTML, PNG, CSV) into this folder")
+    p.add_argument("--out", type=folder, help="write the report (Markdown, HTML, PNG, CSV, QIF 3.0, x y z i j k) "
+                   "into this folder")
+    p.add_argument("--qif", metavar="FILE", help="write the results as a QIF 3.0 document")
+    p.add_argument("--operator", help="who measures, for the report's header (default: the login name)")
+    p.add_argument("--serial", default="", help="the part's serial number, for the report's header")
     p.add_argument("--budget", default="prototype", help="error budget of the reported uncertainty")
     p.add_argument("--check", action="store_true", help="only validate the program against the machine")
     p.add_argument("--home", action="store_true", help="home the machine first if it needs it")
@@ -81,7 +85,7 @@ def run_measure(args) -> dict:
     from ..errors import MicroCMMError
     from ..estimate import DEFAULT_ESTIMATOR
     from ..journal import Journal
-    from ..measure import LocalProber, load, measure, report
+    from ..measure import LocalProber, load, measure
     from ..measure.remote import DaemonProber
     from ..sequencer import session
 
@@ -110,10 +114,19 @@ def run_measure(args) -> dict:
                 prober.home()
         with bar:
             res = measure(program, prober, m.probe.ball_diameter / 2, on_point,
-                          error_model=(m, DEFAULT_ESTIMATOR, args.budget))
+                          error_model=(m, DEFAULT_ESTIMATOR, args.budget), operator=args.operator, serial=args.serial)
+    return deliver(res, m, args)
+
+
+def deliver(res, m, args) -> dict:
+    """The results as a dict, with the report (``--out``) and the QIF file (``--qif``) written."""
+    from ..measure import qif, report
+
     out = res.as_dict()
     if args.out:
-        out["report"] = report.write(res, m, args.out, budget=args.budget)
+        out["report"] = report.write(res, m, args.out, budget=args.budget, estimator=res.header.estimator)
+    if args.qif:
+        out["qif"] = qif.write(res, m, args.qif)
     return out
 
 
@@ -197,7 +210,9 @@ def render_results(r: dict) -> None:
         c.print(f"  {f['name']}: {f['points']} points" + (f", {f['missed']} missed" if f["missed"] else "")
                 + (f" — {f['error']}" if f["error"] else f", rms residual {1e3 * f['rms_mm']:.1f} µm"))
     if "report" in r:
-        c.print(f"report: {r['report']['markdown']} and {r['report']['html']} (figures, CSV beside)")
+        c.print(f"report: {r['report']['markdown']} and {r['report']['html']} (figures, CSV, QIF beside)")
+    if "qif" in r:
+        c.print(f"QIF 3.0: {r['qif']}")
     if "wall_s" in r:
         c.print(f"journal: {r['journal']}; demo wall time {r['wall_s']:.0f} s, of it measuring {r['measure_s']:.0f} s "
                 f"({r['points_per_minute']:.0f} points per minute, the board's clock at {r['time_scale']:g}x)")

@@ -8,6 +8,7 @@ field. The format is in ``host/docs/measuring.md``.
 
 from __future__ import annotations
 
+import hashlib
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -85,6 +86,8 @@ class Program:
     features: list[Feature]
     derived: list[Derived] = field(default_factory=list)
     acceptance: Acceptance | None = None
+    part: str = ""  # what is measured (a part number, a drawing), for the report's header
+    sha256: str = ""  # of the program file's bytes: which program exactly gave the results
 
     @property
     def n_points(self) -> int:
@@ -167,7 +170,8 @@ def load(path, machine) -> Program:
     """Read and check a program against ``machine``; raises ProgramError naming the line."""
     source = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        raw = Path(path).read_bytes()
+        text = raw.decode("utf-8")
         data = tomllib.loads(text)
     except OSError as exc:
         raise ProgramError(source, None, "-", f"cannot read: {exc.strerror}") from exc
@@ -178,6 +182,7 @@ def load(path, machine) -> Program:
     lines = _Lines(text)
     root = _Entry(data, "", source, lines, "")
     name = root.text("name", default=Path(path).stem)
+    part = root.text("part", default="")
     settings = _settings(root)
     if "feature" not in data or not isinstance(data["feature"], list) or not data["feature"]:
         root.fail("feature", "a program needs at least one [[feature]]")
@@ -192,7 +197,7 @@ def load(path, machine) -> Program:
     root.used.add("derived")
     acceptance = _acceptance(root.table("acceptance")) if "acceptance" in data else None
     root.finish()
-    program = Program(name, source, settings, features, derived, acceptance)
+    program = Program(name, source, settings, features, derived, acceptance, part, hashlib.sha256(raw).hexdigest())
     check_reach(program, machine)
     return program
 

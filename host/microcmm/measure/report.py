@@ -15,6 +15,7 @@ from ..estimate import DEFAULT_ESTIMATOR
 from ..uncertainty import analytical
 from ..uncertainty.estimators import ESTIMATORS, pose_at
 from ..uncertainty.report import pyplot, save_figure, sources
+from . import qif
 
 UM = 1e3
 COLUMNS = ("feature", "characteristic", "unit", "nominal", "measured", "deviation", "U95", "tolerance_lower",
@@ -101,12 +102,18 @@ def plot_deviations(res, out: Path) -> str:
     rows = [r for r in res.rows if r.deviation is not None and r.U95 is not None and r.unit == "mm"]
     fig, ax = plt.subplots(figsize=(9, 0.45 * len(rows) + 1.5))
     y = np.arange(len(rows))
-    ax.errorbar([r.deviation * UM for r in rows], y, xerr=[r.U95 * UM for r in rows], fmt="o", capsize=4)
+    banded = [(k, r.tolerance) for k, r in enumerate(rows) if r.tolerance is not None]
+    for n, (k, (lo, hi)) in enumerate(banded):  # each deviation before its tolerance, as ISO 14253-1 reads them
+        ax.barh(k, (hi - lo) * UM, left=lo * UM, height=0.6, color="#cfe8cf", edgecolor="#5a9a5a",
+                label="tolerance" if n == 0 else None)
+    ax.errorbar([r.deviation * UM for r in rows], y, xerr=[r.U95 * UM for r in rows], fmt="o", capsize=4,
+                label="deviation ± U")
     ax.axvline(0, color="k", lw=0.8)
     ax.set_yticks(y, [f"{r.feature}: {r.characteristic}" for r in rows])
     ax.invert_yaxis()
-    ax.set_xlabel("deviation from nominal / µm (bars: U, k = 2)")
-    ax.set_title("Deviations with their expanded uncertainty")
+    ax.set_xlabel("deviation from nominal / µm (bars: U, k = 2; green: the tolerance)")
+    ax.set_title("Deviations with their expanded uncertainty and tolerance")
+    ax.legend(loc="best", fontsize="small")
     return save_figure(fig, out)
 
 
@@ -122,9 +129,9 @@ def plot_budget(budget: dict, out: Path) -> str:
     return save_figure(fig, out)
 
 
-def write_csv(res, out_dir: Path) -> tuple[str, str]:
-    pts = out_dir / "points.csv"
-    with open(pts, "w", newline="") as f:
+def write_points_csv(res, path) -> str:
+    """The measured points (mm) with their σ per axis and their residual from the fitted feature."""
+    with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["feature", "x_mm", "y_mm", "z_mm", "sigma_x_mm", "sigma_y_mm", "sigma_z_mm", "residual_mm"])
         for fr in res.features:
@@ -132,6 +139,11 @@ def write_csv(res, out_dir: Path) -> tuple[str, str]:
             for p, c, e in zip(fr.points, fr.covs, resid, strict=True):
                 w.writerow([fr.feature.name, *(f"{v:.6f}" for v in p), *(f"{v:.6f}" for v in np.sqrt(np.diag(c))),
                             "" if e is None else f"{e:.6f}"])
+    return str(path)
+
+
+def write_csv(res, out_dir: Path) -> tuple[str, str]:
+    pts = write_points_csv(res, out_dir / "points.csv")
     table = out_dir / "results.csv"
     with open(table, "w", newline="") as f:
         w = csv.writer(f)
@@ -140,12 +152,14 @@ def write_csv(res, out_dir: Path) -> tuple[str, str]:
             lo, hi = r.tolerance or (None, None)
             w.writerow([r.feature, r.characteristic, r.unit, r.nominal, r.measured, r.deviation, r.U95, lo, hi,
                         r.verdict or "", r.note])
-    return str(pts), str(table)
+    return pts, str(table)
 
 
 def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEFAULT_ESTIMATOR,
           truth: dict | None = None) -> dict:
-    """Write report.md, report.html, the PNGs and the CSVs into ``out_dir``; returns their paths."""
+    """Write report.md, report.html, the PNGs and the CSVs into ``out_dir``, and where the results
+    carry their header (who, when, on what) ``results.qif`` (QIF 3.0) and ``points.xyz``; returns
+    their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     hits = np.concatenate([f.points for f in res.features]) if res.features else np.zeros((0, 3))
@@ -154,28 +168,38 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
     if bud:
         figs["budget"] = plot_budget(bud, out / "budget.png")
     pts_csv, res_csv = write_csv(res, out)
+    paths = {"points_csv": pts_csv, "results_csv": res_csv}
+    if res.header is not None:
+        paths["qif"] = qif.write(res, machine, out / "results.qif")
+        paths["points_xyz"] = qif.points_text(res, out / "points.xyz")
     head, body = headers(truth is not None), rows_table([r.as_dict() for r in res.rows], truth)
     rule = any(r.tolerance is not None for r in res.rows)
     summary = [f"{f.feature.name}: {len(f.points)} points" + (f", {f.missed} missed" if f.missed else "")
                + (f", rms residual {f.fit.rms * UM:.1f} µm" if f.fit is not None else f" — {f.error}")
                for f in res.features]
+    facts = res.header.lines() if res.header is not None else []
+    files = "Points: [points.csv](points.csv), results: [results.csv](results.csv)" + (
+        ", QIF 3.0: [results.qif](results.qif), x y z i j k: [points.xyz](points.xyz)" if res.header else "")
     md = [f"# {res.program.name}", "", f"Machine `{machine.name}` (file sha256 `{machine.sha256[:12]}…`), "
           f"estimator `{estimator}`, uncertainty from the `{budget}` error budget. Values in mm; angles in deg.", "",
+          *([md_row(["", ""]), "|---|---|", *(md_row([f"**{k}**", v]) for k, v in facts), ""] if facts else []),
           *(f"- {s}" for s in summary), "", md_row(head), "|" + "---|" * len(head), *(md_row(c) for c in body), "",
           *([DECISION_RULE, ""] if rule else []),
-          *(f"![{k}]({Path(p).name})" for k, p in figs.items()), "",
-          "Points: [points.csv](points.csv), results: [results.csv](results.csv)"]
+          *(f"![{k}]({Path(p).name})" for k, p in figs.items()), "", files]
     (out / "report.md").write_text("\n".join(md) + "\n")
     cells = lambda tag, row: "".join(f"<{tag}>{html.escape(c)}</{tag}>" for c in row)  # noqa: E731
     page = ["<!doctype html><meta charset='utf-8'>", f"<title>{html.escape(res.program.name)}</title>",
             "<style>body{font-family:sans-serif;max-width:70em;margin:auto}td,th{padding:2px 8px;"
-            "border-bottom:1px solid #ddd;text-align:right}td:first-child,td:nth-child(2){text-align:left}</style>",
+            "border-bottom:1px solid #ddd;text-align:right}td:first-child,td:nth-child(2){text-align:left}"
+            ".facts td{text-align:left}</style>",
             f"<h1>{html.escape(res.program.name)}</h1>", f"<p>{html.escape(md[2])}</p>",
+            *(["<table class='facts'>" + "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
+                                                  for k, v in facts) + "</table>"] if facts else []),
             "<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in summary) + "</ul>",
             "<table><tr>" + cells("th", head) + "</tr>" + "".join("<tr>" + cells("td", c) + "</tr>" for c in body)
             + "</table>", *([f"<p>{DECISION_RULE.replace('*', '')}</p>"] if rule else []),
             *(f"<p><img src='data:image/png;base64,{base64.b64encode(Path(p).read_bytes()).decode()}' alt='{k}'></p>"
               for k, p in figs.items())]  # the figures inside: one file to file, mail or serve
     (out / "report.html").write_text("\n".join(page) + "\n")
-    return {"markdown": str(out / "report.md"), "html": str(out / "report.html"), "figures": figs,
-            "points_csv": pts_csv, "results_csv": res_csv, "budget": bud}
+    return {"markdown": str(out / "report.md"), "html": str(out / "report.html"), "figures": figs, **paths,
+            "budget": bud}

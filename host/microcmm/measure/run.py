@@ -10,6 +10,7 @@ returns it.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +18,7 @@ import numpy as np
 from ..fit import UnderConstrained
 from ..journal import probed_point
 from ..sequencer import approach
-from . import results
+from . import header, results
 from .derived import DERIVED
 from .kinds import KINDS
 
@@ -48,9 +49,11 @@ class Results:
     program: object
     features: list[FeatureResult]
     rows: list = field(default_factory=list)
+    header: object = None  # ``header.Header``: who, when, on what; set by whoever ran the program
 
     def as_dict(self) -> dict:
-        return {"program": self.program.name, "rows": [r.as_dict() for r in self.rows],
+        return {"program": self.program.name, "header": None if self.header is None else self.header.as_dict(),
+                "rows": [r.as_dict() for r in self.rows],
                 "features": [{"name": f.feature.name, "kind": f.feature.kind, "points": len(f.points),
                               "missed": f.missed, "error": f.error,
                               "rms_mm": None if f.fit is None else f.fit.rms} for f in self.features]}
@@ -149,13 +152,16 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
         return FeatureResult(feature, P, C, missed, None, str(exc)), here
 
 
-def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_feature=None) -> Results:
+def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_feature=None, operator=None,
+            serial: str = "") -> Results:
     """Run ``program`` on ``prober``; ``on_point(feature, Measured)`` after each approach (progress),
     ``on_feature(FeatureResult)`` after each feature's fit (its rows can be shown as they come).
 
     ``error_model``: ``(machine, estimator, budget)`` the points were computed with; with it every
-    U also covers the budget's errors as shared by all points (see :func:`evaluate`).
+    U also covers the budget's errors as shared by all points (see :func:`evaluate`), and the
+    results carry their ``header`` (``operator``, default the login name; the part's ``serial``).
     """
+    started = time.time()
     here = np.asarray(prober.where(), dtype=float)
     out = []
     for f in program.features:
@@ -163,7 +169,11 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_
         out.append(r)
         if on_feature:
             on_feature(r)
-    return evaluate(program, out, error_model)
+    res = evaluate(program, out, error_model)
+    if error_model is not None:
+        machine, estimator, budget = error_model
+        res.header = header.make(program, machine, started, time.time(), operator, serial, estimator, budget)
+    return res
 
 
 def feature_rows(feature, fit) -> list:

@@ -5,6 +5,7 @@ result with a true value lies within its stated U; the journal holds every point
 from __future__ import annotations
 
 import json
+import re
 import socket
 import subprocess
 import sys
@@ -79,4 +80,11 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     md = (tmp_path / "report.md").read_text().splitlines()
     head = next(ln for ln in md if ln.startswith("| feature"))
     assert "\\|error\\| ≤ U" in head  # escaped: the table renders
-    assert all(ln.count(" | ") == head.count(" | ") for ln in md if ln.startswith("| ") and "---" not in ln)
+    table = md[md.index(head):md.index("", md.index(head))]
+    assert len(table) == 2 + len(r["rows"])
+    assert all(ln.count(" | ") == head.count(" | ") for ln in table if "---" not in ln)
+    facts = dict(re.findall(r"^\| \*\*(.+?)\*\* \| (.*) \|$", "\n".join(md), re.M))  # the header a lab files
+    assert {"program", "operator", "measured", "machine", "calibration", "probe", "temperature"} <= set(facts), facts
+    assert r["header"]["program_sha256"][:16] in facts["program"] and facts["calibration"] == "uncalibrated"
+    assert (tmp_path / "results.qif").read_text().count("CharacteristicMeasurement id=") >= 7
+    assert len((tmp_path / "points.xyz").read_text().split("\n")) > 33

@@ -12,9 +12,10 @@ import pytest
 from microcmm import Machine, programs, scene
 from microcmm.board import VirtualBoard
 from microcmm.estimate import DEFAULT_ESTIMATOR
-from microcmm.measure import LocalProber, ProgramError, load, measure
+from microcmm.measure import LocalProber, ProgramError, load, measure, qif
 from microcmm.measure.kinds import KINDS
 from microcmm.sequencer import session
+from tests.host.measure.qifcheck import schemas, validate
 
 KINDS_PROGRAM = programs.path("kinds")
 
@@ -139,10 +140,10 @@ def test_checks_before_motion_name_the_line(tmp_path, machine, old, new, field, 
     assert exc.value.line == line_of(text, needle), exc.value
 
 
-def test_every_kind_measured_on_the_virtual_board_lies_within_its_uncertainty(machine):
+def test_every_kind_measured_on_the_virtual_board_lies_within_its_uncertainty(machine, tmp_path):
     """The shipped ``kinds`` program (a cone, a 2-point line, a 3-point plane and circle, every other
     kind) on a virtual machine built with the prototype's errors: every characteristic with a true
-    value and a U lies within U of it."""
+    value and a U lies within U of it; the results' QIF 3.0 document is valid."""
     program = load(KINDS_PROGRAM, machine)
     cfg = scene.virtual_config(machine, "prototype", scene.KINDS_WORKPIECES, time_scale=8.0)
     t0 = time.monotonic()
@@ -165,3 +166,11 @@ def test_every_kind_measured_on_the_virtual_board_lies_within_its_uncertainty(ma
     forms = {r.feature: r.measured for r in res.rows if r.characteristic in ("straightness", "flatness")}
     assert forms == {"block top": pytest.approx(0.0, abs=1e-9), "block edge": pytest.approx(0.0, abs=1e-9)}
     print(f"\n{program.n_points} points in {elapsed:.0f} s; checked {len(checked)} characteristics")
+    doc = qif.write(res, machine, tmp_path / "kinds.qif")
+    try:
+        xsd = schemas(tmp_path)
+    except pytest.skip.Exception as why:
+        print(f"QIF not validated: {why}")
+        return
+    r = validate(xsd, doc)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -1,0 +1,82 @@
+"""What a report must say before its numbers: which program (and its hash), which part, who
+measured it and when, on which machine file (and its hash) in which calibration state, with which
+probe, at which temperature, with which estimator and error budget. The report, the QIF export and
+the web page's reports all take it from here."""
+
+from __future__ import annotations
+
+import getpass
+import time
+from dataclasses import asdict, dataclass, field
+
+from ..estimate import DEFAULT_ESTIMATOR
+
+NO_TEMPERATURE = "not measured: the controller has no temperature sensor; the machine file's geometry is taken at 20 °C"
+
+
+def iso_utc(t_s: float) -> str:
+    """``2026-12-17T03:04:05Z`` of a Unix time (s)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t_s))
+
+
+def calibration_state(machine) -> dict:
+    """``{"state": "calibrated" | "uncalibrated", "method", "date", "base_sha256", "inputs"}`` of a machine file."""
+    cal = machine.calibration
+    if not cal:
+        return {"state": "uncalibrated", "note": "design or as-built values, not identified on this machine"}
+    return {"state": "calibrated", **{k: cal[k] for k in ("method", "date", "base_sha256", "inputs") if k in cal}}
+
+
+def probe_state(machine) -> dict:
+    """The probe as the machine file states it; no qualification has measured its ball yet."""
+    p = machine.probe
+    return {"model": p.model, "ball_diameter_mm": p.ball_diameter, "stylus_length_mm": p.stylus_length,
+            "qualification": "not qualified: the nominal ball diameter of the machine file"}
+
+
+@dataclass
+class Header:
+    program: str
+    program_file: str
+    program_sha256: str
+    part: str
+    serial: str
+    operator: str
+    started: str  # ISO 8601, UTC
+    ended: str
+    machine: str
+    machine_file: str
+    machine_sha256: str
+    calibration: dict
+    probe: dict
+    estimator: str
+    budget: str
+    temperature: str = NO_TEMPERATURE
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def lines(self) -> list[tuple[str, str]]:
+        """``(label, text)`` pairs in the order a report prints them."""
+        cal = self.calibration
+        cal_text = cal["state"] if cal["state"] == "uncalibrated" else (
+            f"calibrated ({cal.get('method', '?')}, {cal.get('date', '?')})")
+        return [("program", f"{self.program} ({self.program_file}, sha256 {self.program_sha256[:16]}…)"),
+                ("part", self.part or "—"), ("serial number", self.serial or "—"), ("operator", self.operator),
+                ("measured", f"{self.started} to {self.ended}"),
+                ("machine", f"{self.machine} ({self.machine_file}, sha256 {self.machine_sha256[:16]}…)"),
+                ("calibration", cal_text),
+                ("probe", f"{self.probe['model']}, ball {self.probe['ball_diameter_mm']:g} mm; "
+                          f"{self.probe['qualification']}"),
+                ("temperature", self.temperature),
+                ("uncertainty", f"estimator {self.estimator}, the {self.budget} error budget; U with k = 2")]
+
+
+def make(program, machine, started_s: float, ended_s: float, operator: str | None = None, serial: str = "",
+         estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype") -> Header:
+    """The header of one run of ``program`` on ``machine`` between two Unix times (s); the operator
+    defaults to the login name."""
+    return Header(program.name, program.source, program.sha256, program.part, serial,
+                  operator or getpass.getuser(), iso_utc(started_s), iso_utc(ended_s), machine.name, machine.source,
+                  machine.sha256, calibration_state(machine), probe_state(machine), estimator, budget)

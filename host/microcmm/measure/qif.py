@@ -1,0 +1,379 @@
+"""Results as a QIF 3.0 document (ANSI/DMSC QIF 3.0: the Results and MeasurementResources
+applications), the exchange format of metrology software.
+
+What goes in: the measurement resources (this machine as a ``ParallelLinkCMM``, the probe as a
+``SimpleTactileProbeSensor`` with its ball), every feature with its nominal (definition, nominal,
+item) and as measured, every characteristic with its nominal, its tolerance when the program
+gives one, the measured value with its combined standard uncertainty (QIF's
+``combinedUncertainty``, k = 1) and the expanded U (k = 2) beside it, the verdict as the
+characteristic's status (ISO 14253-1: pass, fail; inconclusive is INDETERMINATE), and the
+traceability a lab files: program and its hash, part, serial number, operator, start and end,
+machine file and calibration with their hashes, probe qualification, temperature.
+
+Forms (flatness, roundness, ...) are QIF form characteristics only where the program tolerances
+them (QIF's form characteristics need a tolerance zone); otherwise the form is the measured
+feature's ``Form``. Positions along a nominal normal and a cone's angles have no QIF
+characteristic of their own and are ``UserDefinedLinear``/``UserDefinedAngular`` with
+``WhatToMeasure`` saying what they are. Angles in degrees, lengths in mm (``FileUnits``).
+
+Written with the standard library's ElementTree: QIF needs no more than elements in order.
+"""
+
+from __future__ import annotations
+
+import uuid
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from .results import K95
+
+NS = "http://qifstandards.org/xsd/qif3"
+STATUS = {"pass": "PASS", "fail": "FAIL", "inconclusive": "INDETERMINATE", None: "NOT_ANALYZED"}
+AXES = {"x": "XAXIS", "y": "YAXIS", "z": "ZAXIS"}
+
+# kind -> the QIF feature (its Definition, Nominal, Item and Measurement elements)
+FEATURES = {"point": "Point", "line": "Line", "plane": "Plane", "circle": "Circle", "sphere": "Sphere",
+            "cylinder": "Cylinder", "cone": "Cone"}
+# form characteristics: (kind, characteristic) -> QIF characteristic
+FORMS = {("sphere", "form"): "Sphericity", ("circle", "roundness"): "Circularity",
+         ("cylinder", "cylindricity"): "Cylindricity", ("plane", "flatness"): "Flatness",
+         ("line", "straightness"): "Straightness", ("cone", "form"): "Conicity"}
+
+
+def _num(v: float) -> str:
+    """A decimal as xs:decimal wants it: every digit of the double, never an exponent."""
+    return np.format_float_positional(float(v), unique=True, trim="-")
+
+
+def _vec(v) -> str:
+    return " ".join(_num(x) for x in np.asarray(v, dtype=float))
+
+
+class _Doc:
+    """The document under construction: ids handed out in order, elements in QIF's namespace."""
+
+    def __init__(self):
+        self.next_id = 0
+
+    def id(self) -> str:
+        self.next_id += 1
+        return str(self.next_id)
+
+    @staticmethod
+    def sub(parent, tag: str, text=None, **attrib) -> ET.Element:
+        e = ET.SubElement(parent, f"{{{NS}}}{tag}", {k: str(v) for k, v in attrib.items()})
+        if text is not None:
+            e.text = str(text)
+        return e
+
+    def ids(self, parent, tag: str, ids: list[str]) -> ET.Element:
+        e = self.sub(parent, tag, n=len(ids))
+        for i in ids:
+            self.sub(e, "Id", i)
+        return e
+
+    def attributes(self, parent, pairs: list[tuple[str, str]]) -> None:
+        a = self.sub(parent, "Attributes", n=len(pairs))
+        for name, value in pairs:
+            self.sub(a, "AttributeStr", name=name, value=value)
+
+
+def _checked(doc: _Doc, item) -> None:
+    mode = doc.sub(doc.sub(doc.sub(item, "DeterminationMode"), "Checked"), "CheckDetails")
+    doc.sub(mode, "Measured")
+
+
+def _side(nom) -> str:
+    return "INTERNAL" if nom.get("inside") else "EXTERNAL"
+
+
+def _feature_definition(doc, parent, kind, nom) -> ET.Element:
+    d = doc.sub(parent, f"{FEATURES[kind]}FeatureDefinition", id=doc.id())
+    if kind in ("circle", "sphere", "cylinder"):
+        doc.sub(d, "InternalExternal", _side(nom))
+        doc.sub(d, "Diameter", _num(nom["diameter"]))
+    elif kind == "cone":
+        doc.sub(d, "InternalExternal", _side(nom))
+        doc.sub(d, "Diameter", "0")  # located at the apex
+        doc.sub(d, "HalfAngle", _num(np.degrees(nom["half_angle"])))
+    return d
+
+
+def _feature_nominal(doc, parent, feature, def_id) -> ET.Element:
+    kind, nom = feature.kind, feature.nominal
+    n = doc.sub(parent, f"{FEATURES[kind]}FeatureNominal", id=doc.id())
+    doc.sub(n, "FeatureDefinitionId", def_id)
+    if kind in ("point", "plane"):
+        doc.sub(n, "Location", _vec(nom["point"]))
+        doc.sub(n, "Normal", _vec(nom["normal"]))
+    elif kind == "line":
+        doc.sub(n, "Location", _vec(nom["point"]))
+        doc.sub(n, "Direction", _vec(nom["direction"]))
+        doc.sub(n, "Normal", _vec(nom["normal"]))
+    elif kind == "sphere":
+        doc.sub(n, "Location", _vec(nom["centre"]))
+    elif kind == "circle":
+        doc.sub(n, "Location", _vec(nom["centre"]))
+        doc.sub(n, "Normal", _vec(nom["axis"]))
+    else:  # cylinder, cone: an axis
+        axis = doc.sub(n, "Axis")
+        doc.sub(axis, "AxisPoint", _vec(nom["apex"] if kind == "cone" else nom["centre"]))
+        doc.sub(axis, "Direction", _vec(nom["axis"]))
+    return n
+
+
+def _point_u(cov) -> dict:
+    """QIF's per-axis combined standard uncertainties (mm) of a location with covariance ``(3, 3)``."""
+    s = np.sqrt(np.diag(cov))
+    return {"xCombinedUncertainty": _num(s[0]), "yCombinedUncertainty": _num(s[1]),
+            "zCombinedUncertainty": _num(s[2])}
+
+
+def _feature_measurement(doc, parent, fr, item_id, device_id) -> ET.Element:
+    """A measured feature: its fitted geometry (form included); an undetermined one only names its item."""
+    kind, fit = fr.feature.kind, fr.fit
+    m = doc.sub(parent, f"{FEATURES[kind]}FeatureMeasurement", id=doc.id())
+    doc.sub(m, "FeatureItemId", item_id)
+    doc.ids(m, "MeasurementDeviceIds", [device_id])
+    if fit is None:
+        return m
+    p = fit.params
+    if kind == "point":
+        doc.sub(m, "Location", _vec(p["point"]), **_point_u(fit.cov))
+        return m
+    if kind in ("plane", "line"):
+        doc.sub(m, "Location", _vec(p["point"]))
+        doc.sub(m, "Normal" if kind == "plane" else "Direction", _vec(p["normal" if kind == "plane" else "direction"]))
+    elif kind in ("sphere", "circle"):
+        doc.sub(m, "Location", _vec(p["centre"]))
+        if kind == "circle":
+            doc.sub(m, "Normal", _vec(p["normal"]))
+        doc.sub(m, "Diameter", _num(p["diameter"]), combinedUncertainty=_num(2 * fit.sigma["radius"]))
+    else:
+        axis = doc.sub(m, "Axis")
+        doc.sub(axis, "AxisPoint", _vec(p["apex"] if kind == "cone" else p["point"]))
+        doc.sub(axis, "Direction", _vec(p["direction"]))
+        if kind == "cylinder":
+            doc.sub(m, "Diameter", _num(p["diameter"]), combinedUncertainty=_num(2 * fit.sigma["radius"]))
+        else:
+            doc.sub(m, "Diameter", "0")
+            doc.sub(m, "HalfAngle", _num(np.degrees(p["half_angle"])),
+                    combinedUncertainty=_num(np.degrees(fit.sigma["half_angle"])))
+    doc.sub(m, "Form", _num(fit.form))
+    return m
+
+
+def _characteristic_type(kind: str, row) -> str | None:
+    """The QIF characteristic of a row, or None where QIF has none without a tolerance (a form)."""
+    c = row.characteristic
+    if (kind, c) in FORMS:
+        return FORMS[(kind, c)] if row.tolerance is not None else None
+    if c == "diameter":
+        return "SphericalDiameter" if kind == "sphere" else "Diameter"
+    if c == "distance":
+        return "DistanceBetween"
+    if c.split()[-1] in AXES and (c in AXES or c.startswith(("centre ", "apex "))):
+        return "LinearCoordinate"
+    return "UserDefinedAngular" if row.unit == "deg" else "UserDefinedLinear"
+
+
+def _tolerance(doc, d, row) -> None:
+    lo, hi = row.tolerance
+    t = doc.sub(d, "Tolerance")
+    doc.sub(t, "MaxValue", _num(hi))
+    doc.sub(t, "MinValue", _num(lo))
+    doc.sub(t, "DefinedAsLimit", "false")  # limits of the deviation from the nominal
+
+
+def _characteristic(doc, sections, qtype, row, feature_ids, device_id, derived=None):
+    """Definition, nominal, item and measurement of one row; ``feature_ids``: ``[(nominal id, item id,
+    measurement id)]`` of the features it is of."""
+    defs, noms, items, meas = sections
+    d = doc.sub(defs, f"{qtype}CharacteristicDefinition", id=doc.id())
+    if qtype in FORMS.values():
+        doc.sub(d, "ToleranceValue", _num(row.tolerance[1]))
+    else:
+        if row.tolerance is not None:
+            _tolerance(doc, d, row)
+        else:
+            doc.sub(d, "NonTolerance", "MEASURED")
+        if qtype.startswith("UserDefined"):
+            doc.sub(d, "WhatToMeasure", f"{row.characteristic}" + (f": {row.note}" if row.note else ""))
+    n = doc.sub(noms, f"{qtype}CharacteristicNominal", id=doc.id())
+    doc.sub(n, "CharacteristicDefinitionId", d.get("id"))
+    doc.ids(n, "FeatureNominalIds", [f[0] for f in feature_ids])
+    if qtype not in FORMS.values() and row.nominal is not None:
+        doc.sub(n, "TargetValue", _num(row.nominal))
+    if qtype == "LinearCoordinate":
+        doc.sub(n, "Direction", AXES[row.characteristic.split()[-1]])
+    elif qtype == "DistanceBetween":
+        doc.sub(n, "AnalysisMode", "THREEDIMENSIONAL" if derived is None or derived != "plane" else "ONEDIMENSIONAL")
+    it = doc.sub(items, f"{qtype}CharacteristicItem", id=doc.id())
+    doc.sub(it, "Name", f"{row.feature}: {row.label}")
+    doc.ids(it, "FeatureItemIds", [f[1] for f in feature_ids])
+    doc.ids(it, "MeasurementDeviceIds", [device_id])
+    doc.sub(it, "CharacteristicNominalId", n.get("id"))
+    m = doc.sub(meas, f"{qtype}CharacteristicMeasurement", id=doc.id())
+    notes = [("expanded uncertainty U (k = 2)", f"{row.U95:.6g} {row.unit}" if row.U95 is not None else "not stated"),
+             ("verdict (ISO 14253-1)", row.verdict or ("not measured" if row.measured is None else "no tolerance"))]
+    doc.attributes(m, notes + ([("note", row.note)] if row.note else []))
+    doc.sub(doc.sub(m, "Status"), "CharacteristicStatusEnum",
+            "NOT_ANALYZED" if row.measured is None else STATUS[row.verdict])
+    doc.sub(m, "CharacteristicItemId", it.get("id"))
+    doc.ids(m, "FeatureMeasurementIds", [f[2] for f in feature_ids])
+    if qtype == "LinearCoordinate":
+        doc.sub(doc.sub(m, "TypeOfCoordinates"), "CoordinateEnum", "CARTESIAN_3D")
+    if row.measured is not None:
+        u = {} if row.U95 is None else {"combinedUncertainty": _num(row.U95 / K95)}
+        doc.sub(m, "Value", _num(row.measured), **u)
+
+
+def _overall(rows) -> str:
+    verdicts = [r.verdict for r in rows]
+    if "fail" in verdicts:
+        return "FAIL"
+    if any(r.measured is None for r in rows):
+        return "NOT_MEASURED"
+    if "inconclusive" in verdicts:
+        return "UNKNOWN"  # ISO 14253-1: neither conformance nor nonconformance proven
+    return "PASS" if "pass" in verdicts else "NOT_CALCULATED"
+
+
+def document(res, machine) -> ET.ElementTree:
+    """The QIF 3.0 document of measured results ``res`` (``run.Results`` with its ``header``)."""
+    h = res.header
+    doc = _Doc()
+    root = ET.Element(f"{{{NS}}}QIFDocument", {"versionQIF": "3.0.0"})
+    doc.sub(root, "QPId", uuid.uuid4())
+    doc.sub(doc.sub(root, "Version"), "TimeCreated", h.ended)
+    head = doc.sub(root, "Header")
+    app = doc.sub(head, "Application")
+    doc.sub(app, "Name", "microcmm")
+    doc.sub(app, "Organization", f"microcmm {__version__}")
+    doc.sub(head, "Description", f"{h.program}: results of {h.part or 'a part'} measured on {h.machine}")
+    standard_id = doc.id()
+    standard = doc.sub(doc.sub(root, "StandardsDefinitions", n=1), "Standard", id=standard_id)
+    doc.sub(doc.sub(standard, "Organization"), "StandardsOrganizationEnum", "ISO")
+    doc.sub(standard, "Designator", "1101")  # geometrical tolerancing: what the characteristics are
+    doc.sub(standard, "Year", "2017")
+    units = doc.sub(doc.sub(root, "FileUnits"), "PrimaryUnits")
+    for tag, si, name, factor in (("AngularUnit", "radian", "degree", np.pi / 180),
+                                  ("LinearUnit", "meter", "mm", 1e-3)):
+        u = doc.sub(units, tag)
+        doc.sub(u, "SIUnitName", si)
+        doc.sub(u, "UnitName", name)
+        doc.sub(doc.sub(u, "UnitConversion"), "Factor", _num(factor))
+    device_id, probe_id = _resources(doc, root, machine)
+
+    feats = doc.sub(root, "Features")
+    fdefs, fnoms, fitems = (doc.sub(feats, t, n=len(res.features)) for t in
+                            ("FeatureDefinitions", "FeatureNominals", "FeatureItems"))
+    ids = {}
+    for fr in res.features:
+        f = fr.feature
+        d = _feature_definition(doc, fdefs, f.kind, f.nominal)
+        n = _feature_nominal(doc, fnoms, f, d.get("id"))
+        item = doc.sub(fitems, f"{FEATURES[f.kind]}FeatureItem", id=doc.id())
+        doc.sub(item, "FeatureNominalId", n.get("id"))
+        doc.sub(item, "FeatureName", f.name)
+        _checked(doc, item)
+        ids[f.name] = [n.get("id"), item.get("id")]
+
+    chars = doc.sub(root, "Characteristics")
+    doc.sub(chars, "FormalStandardId", standard_id)
+    sections = [doc.sub(chars, t) for t in ("CharacteristicDefinitions", "CharacteristicNominals",
+                                            "CharacteristicItems")]
+    results = doc.sub(root, "Results")
+    mset = doc.sub(results, "MeasurementResultsSet", n=1)
+    mres = doc.sub(mset, "MeasurementResults", id=doc.id())
+    doc.attributes(mres, _traceability(h, probe_id))
+    trace = doc.sub(mres, "InspectionTraceability")
+    doc.sub(trace, "ReportNumber", f"{h.program} {h.started}")
+    doc.sub(trace, "InspectionStart", h.started)
+    doc.sub(trace, "InspectionEnd", h.ended)
+    doc.sub(doc.sub(trace, "InspectionOperator"), "Name", h.operator)
+    doc.sub(mres, "ThisResultsInstanceQPId", uuid.uuid4())
+    measured = doc.sub(mres, "MeasuredFeatures", n=len(res.features))
+    for fr in res.features:
+        m = _feature_measurement(doc, measured, fr, ids[fr.feature.name][1], device_id)
+        ids[fr.feature.name].append(m.get("id"))
+    cms = doc.sub(doc.sub(mres, "MeasuredCharacteristics"), "CharacteristicMeasurements")
+    kinds = {fr.feature.name: fr.feature.kind for fr in res.features}
+    derived = {d.name: d for d in res.program.derived}
+    for row in res.rows:
+        if row.feature in derived:
+            d = derived[row.feature]
+            both = [kinds[n] for n in d.features]
+            _characteristic(doc, [*sections, cms], "DistanceBetween", row, [ids[n] for n in d.features], device_id,
+                            "plane" if both == ["plane", "plane"] else None)
+            continue
+        qtype = _characteristic_type(kinds[row.feature], row)
+        if qtype is not None:
+            _characteristic(doc, [*sections, cms], qtype, row, [ids[row.feature]], device_id)
+    for s in [*sections, cms]:
+        s.set("n", str(len(s)))
+    doc.sub(doc.sub(mres, "InspectionStatus"), "InspectionStatusEnum", _overall(res.rows))
+    if h.serial:
+        comp_id = doc.id()
+        doc.ids(mres, "ActualComponentIds", [comp_id])
+        comp = doc.sub(doc.sub(doc.sub(results, "ActualComponentSets", n=1), "ActualComponentSet", n=1),
+                       "ActualComponent", id=comp_id)
+        doc.sub(comp, "SerialNumber", h.serial)
+        doc.sub(doc.sub(comp, "Status"), "InspectionStatusEnum", _overall(res.rows))
+    root.set("idMax", str(doc.next_id))
+    ET.register_namespace("", NS)
+    tree = ET.ElementTree(root)
+    ET.indent(tree)
+    return tree
+
+
+def _resources(doc, root, machine) -> tuple[str, str]:
+    """This machine as a ParallelLinkCMM and its probe; returns their ids."""
+    res = doc.sub(root, "MeasurementResources")
+    devices = doc.sub(res, "MeasurementDevices", n=1)
+    cmm = doc.sub(devices, "ParallelLinkCMM", id=doc.id())
+    doc.sub(cmm, "Name", machine.name)
+    doc.sub(cmm, "Description", machine.description or "tetrahedron parallel-kinematic micro-CMM")
+    sensors = doc.sub(res, "DetachableSensors", n=1)
+    probe = doc.sub(sensors, "SimpleTactileProbeSensor", id=doc.id())
+    doc.sub(probe, "Name", machine.probe.model)
+    doc.sub(probe, "Length", _num(machine.probe.stylus_length))
+    doc.sub(doc.sub(probe, "TipEndGeometry"), "TipEndGeometryEnum", "SPHERE")
+    doc.sub(probe, "TipEndDiameter", _num(machine.probe.ball_diameter))
+    return cmm.get("id"), probe.get("id")
+
+
+def _traceability(h, probe_id: str) -> list[tuple[str, str]]:
+    cal = h.calibration
+    cal_text = cal["state"] + "".join(f", {k} {cal[k]}" for k in ("method", "date", "base_sha256") if k in cal)
+    return [("program", h.program), ("program file", h.program_file), ("program sha256", h.program_sha256),
+            ("part", h.part or "—"), ("serial number", h.serial or "—"), ("machine file", h.machine_file),
+            ("machine file sha256", h.machine_sha256), ("calibration", cal_text),
+            ("probe qualification", h.probe["qualification"]), ("temperature", h.temperature),
+            ("estimator", h.estimator), ("error budget", h.budget),
+            ("decision rule", "ISO 14253-1: pass when deviation ± U lies inside the tolerance, fail when wholly "
+                              "outside, otherwise inconclusive (INDETERMINATE)")]
+
+
+def write(res, machine, path) -> str:
+    """Write :func:`document` to ``path`` (UTF-8, with the XML declaration); returns the path."""
+    document(res, machine).write(path, encoding="UTF-8", xml_declaration=True)
+    return str(path)
+
+
+def points_text(res, path) -> str:
+    """The measured points as plain ``x y z i j k`` lines (mm; the nominal surface's outward normal
+    at each point), one feature after another, each headed by a ``# feature`` comment."""
+    from .kinds import KINDS
+
+    lines = []
+    for fr in res.features:
+        lines.append(f"# {fr.feature.name} ({fr.feature.kind})")
+        N = KINDS[fr.feature.kind].normals(fr.feature.nominal, fr.points) if len(fr.points) else np.zeros((0, 3))
+        lines += [" ".join(f"{v:.6f}" for v in (*p, *n)) for p, n in zip(fr.points, N, strict=True)]
+    Path(path).write_text("\n".join(lines) + "\n")
+    return str(path)
+

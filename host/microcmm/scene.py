@@ -43,6 +43,21 @@ KINDS_TRUTH = {**{k: v for k, v in TRUTH.items() if k.startswith("reference sphe
                "cone/axis direction": 0.0, "cone/half-angle": CONE_HALF_ANGLE_DEG,
                "sphere to cone apex/distance": float(np.linalg.norm(np.subtract(SPHERE_CENTRE, CONE_APEX)))}
 
+# a part aligned 3-2-1 (microcmm/programs/aligned.toml): the gauge block turned by 3° about its centre
+ALIGNED_TURN_DEG = 3.0
+ALIGNED_WORKPIECES = [{"kind": "block", "lo": BLOCK_LO, "hi": BLOCK_HI, "turn_deg": ALIGNED_TURN_DEG}]
+
+
+def aligned_truth() -> dict:
+    """The turned block's part frame on the machine: ``{"R": (3, 3), "origin": (3,)}`` (the corner at +x,
+    +y, top, turned with the block about its centre)."""
+    a = np.radians(ALIGNED_TURN_DEG)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    centre = 0.5 * (np.array(BLOCK_LO) + np.array(BLOCK_HI))
+    corner = np.array([BLOCK_HI[0], BLOCK_HI[1], BLOCK_HI[2]])
+    return {"R": R, "origin": centre + R @ (corner - centre)}
+
+
 # ISO 10360-2 style lengths: three gauge blocks, in x and in y, at three places (microcmm/programs/iso10360.toml)
 GAUGE_BLOCKS = {"block 10 x": ([25.0, -222.2315, -40.0], [35.0, -213.2315, -31.0]),
                 "block 20 y": ([5.0, -247.7315, -40.0], [14.0, -227.7315, -31.0]),

@@ -53,6 +53,8 @@ def test_workpiece_clearances(tmp_path):
     np.testing.assert_allclose(c["sphere"][:2], [15 - 10 - 2, 13 - 10 - 2])
     np.testing.assert_allclose(c["plane"][:2], [15 - 5 - 2, 12 - 5 - 2])
     assert c["block"][2] == 5 - 2 and c["block"][3] < 0  # above the block; inside it
+    # turned 90° about its centre (5, 10): it spans x -5..15, y 5..15; (20, 0, 0) is 5 off in x and y
+    np.testing.assert_allclose(c["turned"][4], np.hypot(5, 5) - 2, atol=1e-9)
     np.testing.assert_allclose(c["ring"][4], 25 - 20 - 2)
     assert c["ring"][0] > 1e6  # above the ring's height: not in contact
     np.testing.assert_allclose(c["gauge"][4], 20 - 15 - 2)  # outside a ring gauge of 15 mm outer radius

@@ -67,8 +67,13 @@ class Workpiece:
             return math.sqrt(dot(sub(P, s["centre"]), sub(P, s["centre"]))) - s["radius"] - ball_r
         if self.kind == "plane":
             return dot(sub(P, s["point"]), unit(s["normal"])) - ball_r
-        if self.kind == "block":  # axis-aligned box [lo, hi]
+        if self.kind == "block":  # box [lo, hi], turned by "turn_deg" about the vertical through its centre
             lo, hi = s["lo"], s["hi"]
+            if "turn_deg" in s:  # the point in the box's own axes
+                a = -math.radians(s["turn_deg"])
+                cx, cy = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])
+                dx, dy = P[0] - cx, P[1] - cy
+                P = [cx + math.cos(a) * dx - math.sin(a) * dy, cy + math.sin(a) * dx + math.cos(a) * dy, P[2]]
             d = [max(lo[k] - P[k], 0.0, P[k] - hi[k]) for k in range(3)]
             outside = math.sqrt(dot(d, d))
             if outside > 0:

@@ -73,7 +73,7 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
-    ``{"kind": "block", "lo", "hi"}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
+    ``{"kind": "block", "lo", "hi"[, "turn_deg"]}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
     ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
     its apex along the axis, cut between the axial distances t0 and t1) (mm).
     """
@@ -100,7 +100,9 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
 WORKPIECES = {"sphere": {"centre": 3, "radius": 1}, "plane": {"point": 3, "normal": 3},
               "block": {"lo": 3, "hi": 3}, "ring": {"centre": 3, "radius": 1, "z0": 1, "z1": 1},
               "cone": {"apex": 3, "axis": 3, "half_angle": 1, "t0": 1, "t1": 1}}
-OPTIONAL = {"ring": {"outer": 1}}  # a ring gauge's outer radius (mm); without it, material all round the bore
+# a ring gauge's outer radius (mm; without it, material all round the bore); a block turned about the
+# vertical through its centre (deg)
+OPTIONAL = {"ring": {"outer": 1}, "block": {"turn_deg": 1}}
 
 
 class BoardError(MicroCMMError, RuntimeError):

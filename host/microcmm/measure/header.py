@@ -51,6 +51,7 @@ class Header:
     probe: dict
     estimator: str
     budget: str
+    coordinates: str = "machine"
     temperature: str = NO_TEMPERATURE
     extra: dict = field(default_factory=dict)
 
@@ -69,6 +70,7 @@ class Header:
                 ("calibration", cal_text),
                 ("probe", f"{self.probe['model']}, ball {self.probe['ball_diameter_mm']:g} mm; "
                           f"{self.probe['qualification']}"),
+                ("coordinates", self.coordinates),
                 ("temperature", self.temperature),
                 ("uncertainty", f"estimator {self.estimator}, the {self.budget} error budget; U with k = 2")]
 
@@ -79,4 +81,14 @@ def make(program, machine, started_s: float, ended_s: float, operator: str | Non
     defaults to the login name."""
     return Header(program.name, program.source, program.sha256, program.part, serial,
                   operator or getpass.getuser(), iso_utc(started_s), iso_utc(ended_s), machine.name, machine.source,
-                  machine.sha256, calibration_state(machine), probe_state(machine), estimator, budget)
+                  machine.sha256, calibration_state(machine), probe_state(machine), estimator, budget,
+                  coordinates(program))
+
+
+def coordinates(program) -> str:
+    """In which coordinates the results are: the machine's, or the part's (aligned, or placed nominally)."""
+    a = program.alignment
+    if a is not None:
+        return (f"part, aligned: primary {a.primary}, secondary {a.secondary}, origin from "
+                f"{', '.join(a.origin)}")
+    return "part, by the nominal placement (not measured)" if program.placement is not None else "machine"

@@ -19,8 +19,13 @@ import numpy as np
 from ..errors import MicroCMMError, ReachError
 from ..machinefile import Table
 from ..sequencer import approach
+from . import alignment, obstacles
+from .alignment import Alignment, Placement
 from .derived import DERIVED, measurable
 from .kinds import KINDS
+from .kinds.base import moved
+from .obstacles import Obstacle
+from .run import CLEAR_MARGIN
 
 
 class ProgramError(MicroCMMError, ValueError):
@@ -64,6 +69,12 @@ class Feature:
     normals: np.ndarray  # (n, 3) outward unit normals: the probe approaches along -normal
     line: int
     tolerances: dict = field(default_factory=dict)  # characteristic -> (lower, upper) deviation limits, mm
+    part_nominal: dict | None = None  # the nominal in part coordinates, where the program places a part;
+    # ``nominal``, ``points`` and ``normals`` are then placed on the machine by the program's [placement]
+
+    def clearance(self, P, ball_r: float) -> np.ndarray:
+        """Nominal clearance (mm) of ball centres ``P (..., 3)`` from this feature's solid."""
+        return KINDS[self.kind].clearance(self.nominal, P, ball_r)
 
 
 @dataclass
@@ -88,6 +99,14 @@ class Program:
     acceptance: Acceptance | None = None
     part: str = ""  # what is measured (a part number, a drawing), for the report's header
     sha256: str = ""  # of the program file's bytes: which program exactly gave the results
+    placement: Placement | None = None  # the part's nominal frame on the machine: nominals in part coordinates
+    alignment: Alignment | None = None  # the part frame measured from features: results in part coordinates
+    objects: list[Obstacle] = field(default_factory=list)  # what else stands on the table (fixtures)
+
+    @property
+    def solids(self) -> list:
+        """What travel keeps clear of: the nominal features and the declared objects."""
+        return [*self.features, *self.objects]
 
     @property
     def n_points(self) -> int:
@@ -186,7 +205,8 @@ def load(path, machine) -> Program:
     settings = _settings(root)
     if "feature" not in data or not isinstance(data["feature"], list) or not data["feature"]:
         root.fail("feature", "a program needs at least one [[feature]]")
-    features = [_feature(_Entry(d, f"feature[{k}]", source, lines, "feature", k)) for k, d in
+    place = _placement(root.table("placement")) if "placement" in data else None
+    features = [_feature(_Entry(d, f"feature[{k}]", source, lines, "feature", k), place) for k, d in
                 enumerate(root.raw("feature"))]
     names = [f.name for f in features]
     for k, f in enumerate(features):
@@ -195,9 +215,24 @@ def load(path, machine) -> Program:
     derived = [_derived(_Entry(d, f"derived[{k}]", source, lines, "derived", k), names, [f.kind for f in features])
                for k, d in enumerate(data.get("derived", []))]
     root.used.add("derived")
+    objects = [obstacles.read(_Entry(d, f"object[{k}]", source, lines, "object", k))
+               for k, d in enumerate(data.get("object", []))]
+    root.used.add("object")
+    ball = machine.probe.ball_diameter / 2
+    for ob in objects:
+        if settings.safe_z_mm is not None and settings.safe_z_mm < ob.top_mm + ball + CLEAR_MARGIN:
+            _Entry(data["settings"], "settings", source, lines, "settings").fail(
+                "safe_z_mm", f"{settings.safe_z_mm:g} mm does not clear object '{ob.name}' (its top at "
+                             f"{ob.top_mm:g} mm, the ball's radius {ball:g} mm and {CLEAR_MARGIN:g} mm margin)")
     acceptance = _acceptance(root.table("acceptance")) if "acceptance" in data else None
+    aligned = None
+    if "alignment" in data:
+        if place is None:
+            root.fail("alignment", "an alignment needs a [placement]: the nominals are then in part coordinates")
+        aligned = _alignment(root.table("alignment"), {f.name: f for f in features})
     root.finish()
-    program = Program(name, source, settings, features, derived, acceptance, part, hashlib.sha256(raw).hexdigest())
+    program = Program(name, source, settings, features, derived, acceptance, part, hashlib.sha256(raw).hexdigest(),
+                      place, aligned, objects)
     check_reach(program, machine)
     return program
 
@@ -236,7 +271,49 @@ def _acceptance(t) -> Acceptance:
     return a
 
 
-def _feature(t: _Entry) -> Feature:
+def _placement(t: _Entry) -> Placement:
+    """``[placement]``: the part's origin and its z and x axes in machine coordinates."""
+    origin, z = t.vector("origin_mm"), t.vector("z_axis", unit=True)
+    x = t.vector("x_axis", unit=True) if "x_axis" in t.data else np.array([1.0, 0.0, 0.0])
+    if np.linalg.norm(np.cross(z, x)) < 0.1:
+        t.fail("x_axis", "must not be (nearly) parallel to z_axis")
+    t.finish()
+    return alignment.placement(origin, z, x)
+
+
+def _alignment(t: _Entry, features: dict) -> Alignment:
+    """``[alignment]``: primary and secondary features with a direction, origin features fixing all three."""
+
+    def feature(key, value):
+        if not isinstance(value, str) or value not in features:
+            t.fail(key, f"no feature called {value!r}")
+        return features[value]
+
+    def direction(key):
+        f = feature(key, t.raw(key))
+        d = KINDS[f.kind].datum(f.part_nominal)[2]
+        if d is None:
+            t.fail(key, f"a {f.kind} has no direction to align an axis with (a plane, line, circle, cylinder or "
+                        f"cone has)")
+        return f.name, d
+
+    (primary, d1), (secondary, d2) = direction("primary"), direction("secondary")
+    if not alignment.independent_secondary(d1, d2):
+        t.fail("secondary", f"its direction is (nearly) parallel to the primary's ('{primary}')")
+    origin = t.raw("origin")
+    if not isinstance(origin, list) or not origin:
+        t.fail("origin", "must list the features that fix the origin, e.g. [plane, line, point]")
+    names = [feature(f"origin[{k}]", v).name for k, v in enumerate(origin)]
+    spec = Alignment(primary, secondary, names)
+    fixed = alignment.origin_coverage(spec, features)
+    if fixed < 3:
+        t.fail("origin", f"these features fix {fixed} of the origin's 3 coordinates (a plane fixes one, a line "
+                         f"two across it, a centre all three; each only where the ones before left it free)")
+    t.finish()
+    return spec
+
+
+def _feature(t: _Entry, place: Placement | None) -> Feature:
     name = t.text("name")
     kind_name = t.text("kind")
     if kind_name not in KINDS:
@@ -259,7 +336,11 @@ def _feature(t: _Entry) -> Feature:
                f"a {kind_name} needs at least {kind.min_points} points, this one has {len(P)}")
     tolerances = _tolerances(t, kind)
     t.finish()
-    return Feature(name, kind_name, nominal, P, N, t.lines.entry("feature", t.index), tolerances)
+    line = t.lines.entry("feature", t.index)
+    if place is None:
+        return Feature(name, kind_name, nominal, P, N, line, tolerances)
+    return Feature(name, kind_name, moved(nominal, place.R, place.t), P @ place.R.T + place.t, N @ place.R.T, line,
+                   tolerances, nominal)
 
 
 def _limits(t: _Entry, key: str, value) -> tuple[float, float]:
@@ -315,13 +396,15 @@ def _derived(t: _Entry, names: list[str], kinds: list[str]) -> Derived:
 
 def check_reach(program: Program, machine) -> None:
     """Every approach's start and end, and the clearance moves above each start, within the
-    machine's limits, or a ProgramError naming the point. Sets the default safe height: above
-    every start and every solid's top (a sphere's, a pointed cone's) by the pre-position distance."""
+    machine's limits and outside every declared object, or a ProgramError naming the point. Sets
+    the default safe height: above every start, every solid's top (a sphere's, a pointed cone's)
+    and every object by the pre-position distance; a safe height given lower than an object is refused."""
     s, ball = program.settings, machine.probe.ball_diameter / 2
     ends = [(f, k, approach(p, -n, ball, s.prepos_mm, s.overtravel_mm))
             for f in program.features for k, (p, n) in enumerate(zip(f.points, f.normals, strict=True))]
+    tops = [KINDS[f.kind].top_mm(f.nominal, ball) for f in program.features]
+    tops += [ob.top_mm + ball for ob in program.objects]
     if s.safe_z_mm is None:
-        tops = [KINDS[f.kind].top_mm(f.nominal, ball) for f in program.features]
         s.safe_z_mm = max([e[2][0][2] for e in ends] + [z for z in tops if z is not None]) + s.prepos_mm
     for f, k, (start, end) in ends:
         above = np.array([start[0], start[1], max(start[2], s.safe_z_mm)])
@@ -331,3 +414,7 @@ def check_reach(program: Program, machine) -> None:
             except ReachError as exc:
                 raise ProgramError(program.source, f.line, f"feature '{f.name}' point {k + 1}",
                                    f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is out of reach: {exc}") from None
+            for ob in program.objects:
+                if ob.clearance(P, ball) < 0:
+                    raise ProgramError(program.source, f.line, f"feature '{f.name}' point {k + 1}",
+                                       f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is inside object '{ob.name}'")

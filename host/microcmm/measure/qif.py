@@ -103,7 +103,7 @@ def _feature_definition(doc, parent, kind, nom) -> ET.Element:
 
 
 def _feature_nominal(doc, parent, feature, def_id) -> ET.Element:
-    kind, nom = feature.kind, feature.nominal
+    kind, nom = feature.kind, feature.nominal if feature.part_nominal is None else feature.part_nominal
     n = doc.sub(parent, f"{FEATURES[kind]}FeatureNominal", id=doc.id())
     doc.sub(n, "FeatureDefinitionId", def_id)
     if kind in ("point", "plane"):
@@ -245,6 +245,7 @@ def _overall(rows) -> str:
 def document(res, machine) -> ET.ElementTree:
     """The QIF 3.0 document of measured results ``res`` (``run.Results`` with its ``header``)."""
     h = res.header
+    features = res.part_features or res.features  # in the coordinates the rows are in
     doc = _Doc()
     root = ET.Element(f"{{{NS}}}QIFDocument", {"versionQIF": "3.0.0"})
     doc.sub(root, "QPId", uuid.uuid4())
@@ -266,15 +267,15 @@ def document(res, machine) -> ET.ElementTree:
         doc.sub(u, "SIUnitName", si)
         doc.sub(u, "UnitName", name)
         doc.sub(doc.sub(u, "UnitConversion"), "Factor", _num(factor))
-    device_id, probe_id = _resources(doc, root, machine)
+    device_id = _resources(doc, root, machine)
 
     feats = doc.sub(root, "Features")
-    fdefs, fnoms, fitems = (doc.sub(feats, t, n=len(res.features)) for t in
+    fdefs, fnoms, fitems = (doc.sub(feats, t, n=len(features)) for t in
                             ("FeatureDefinitions", "FeatureNominals", "FeatureItems"))
     ids = {}
     for fr in res.features:
         f = fr.feature
-        d = _feature_definition(doc, fdefs, f.kind, f.nominal)
+        d = _feature_definition(doc, fdefs, f.kind, f.nominal if f.part_nominal is None else f.part_nominal)
         n = _feature_nominal(doc, fnoms, f, d.get("id"))
         item = doc.sub(fitems, f"{FEATURES[f.kind]}FeatureItem", id=doc.id())
         doc.sub(item, "FeatureNominalId", n.get("id"))
@@ -289,21 +290,23 @@ def document(res, machine) -> ET.ElementTree:
     results = doc.sub(root, "Results")
     mset = doc.sub(results, "MeasurementResultsSet", n=1)
     mres = doc.sub(mset, "MeasurementResults", id=doc.id())
-    doc.attributes(mres, _traceability(h, probe_id))
+    doc.attributes(mres, _traceability(h, res.frame))
     trace = doc.sub(mres, "InspectionTraceability")
     doc.sub(trace, "ReportNumber", f"{h.program} {h.started}")
     doc.sub(trace, "InspectionStart", h.started)
     doc.sub(trace, "InspectionEnd", h.ended)
     doc.sub(doc.sub(trace, "InspectionOperator"), "Name", h.operator)
     doc.sub(mres, "ThisResultsInstanceQPId", uuid.uuid4())
-    measured = doc.sub(mres, "MeasuredFeatures", n=len(res.features))
-    for fr in res.features:
+    measured = doc.sub(mres, "MeasuredFeatures", n=len(features))
+    for fr in features:
         m = _feature_measurement(doc, measured, fr, ids[fr.feature.name][1], device_id)
         ids[fr.feature.name].append(m.get("id"))
     cms = doc.sub(doc.sub(mres, "MeasuredCharacteristics"), "CharacteristicMeasurements")
     kinds = {fr.feature.name: fr.feature.kind for fr in res.features}
     derived = {d.name: d for d in res.program.derived}
     for row in res.rows:
+        if row.feature not in kinds and row.feature not in derived:  # the alignment's rows: in the traceability
+            continue
         if row.feature in derived:
             d = derived[row.feature]
             both = [kinds[n] for n in d.features]
@@ -330,8 +333,8 @@ def document(res, machine) -> ET.ElementTree:
     return tree
 
 
-def _resources(doc, root, machine) -> tuple[str, str]:
-    """This machine as a ParallelLinkCMM and its probe; returns their ids."""
+def _resources(doc, root, machine) -> str:
+    """This machine as a ParallelLinkCMM and its probe; returns the machine's id."""
     res = doc.sub(root, "MeasurementResources")
     devices = doc.sub(res, "MeasurementDevices", n=1)
     cmm = doc.sub(devices, "ParallelLinkCMM", id=doc.id())
@@ -343,13 +346,16 @@ def _resources(doc, root, machine) -> tuple[str, str]:
     doc.sub(probe, "Length", _num(machine.probe.stylus_length))
     doc.sub(doc.sub(probe, "TipEndGeometry"), "TipEndGeometryEnum", "SPHERE")
     doc.sub(probe, "TipEndDiameter", _num(machine.probe.ball_diameter))
-    return cmm.get("id"), probe.get("id")
+    return cmm.get("id")
 
 
-def _traceability(h, probe_id: str) -> list[tuple[str, str]]:
+def _traceability(h, frame) -> list[tuple[str, str]]:
     cal = h.calibration
     cal_text = cal["state"] + "".join(f", {k} {cal[k]}" for k in ("method", "date", "base_sha256") if k in cal)
-    return [("program", h.program), ("program file", h.program_file), ("program sha256", h.program_sha256),
+    part = [] if frame is None else [("part frame on the machine (part point p at R p + t, mm)",
+                                      f"R {_vec(frame[0].ravel())}; t {_vec(frame[1])}")]
+    return [*part, ("coordinates", h.coordinates), ("program", h.program), ("program file", h.program_file),
+            ("program sha256", h.program_sha256),
             ("part", h.part or "—"), ("serial number", h.serial or "—"), ("machine file", h.machine_file),
             ("machine file sha256", h.machine_sha256), ("calibration", cal_text),
             ("probe qualification", h.probe["qualification"]), ("temperature", h.temperature),

@@ -11,14 +11,14 @@ returns it.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..fit import UnderConstrained
 from ..journal import probed_point
 from ..sequencer import approach
-from . import header, results
+from . import alignment, header, results
 from .derived import DERIVED
 from .kinds import KINDS
 
@@ -50,6 +50,8 @@ class Results:
     features: list[FeatureResult]
     rows: list = field(default_factory=list)
     header: object = None  # ``header.Header``: who, when, on what; set by whoever ran the program
+    frame: tuple | None = None  # ``(R, t)``: the part on the machine, where the program places one
+    part_features: list | None = None  # the features in part coordinates, where the program places a part
 
     def as_dict(self) -> dict:
         return {"program": self.program.name, "header": None if self.header is None else self.header.as_dict(),
@@ -82,17 +84,18 @@ class LocalProber:
         return Measured(True, r.point, r.cov, jid)
 
 
-def path_is_clear(a, b, features, ball_r: float) -> bool:
-    """Whether the straight move ``a → b`` keeps the ball clear of every nominal feature."""
+def path_is_clear(a, b, solids, ball_r: float) -> bool:
+    """Whether the straight move ``a → b`` keeps the ball clear of every solid (a nominal feature, a
+    declared object: anything with ``clearance(P, ball_r)``)."""
     P = a + np.linspace(0, 1, 65)[:, None] * (b - a)
-    return all(np.min(KINDS[f.kind].clearance(f.nominal, P, ball_r)) >= CLEAR_MARGIN for f in features)
+    return all(np.min(s.clearance(P, ball_r)) >= CLEAR_MARGIN for s in solids)
 
 
-def around(a, b, feature, features, ball_r, depth: int = 3):
-    """Waypoints ``[(3,), ...]`` from ``a`` to ``b`` round a solid (a sphere, a boss, a cone), clear
-    of every feature, or None: each split pushes the chord's middle out to the ends' distance from
-    the feature's centre or axis (plus the margin)."""
-    if path_is_clear(a, b, features, ball_r):
+def around(a, b, feature, solids, ball_r, depth: int = 3):
+    """Waypoints ``[(3,), ...]`` from ``a`` to ``b`` round a feature's solid (a sphere, a boss, a cone),
+    clear of every solid, or None: each split pushes the chord's middle out to the ends' distance
+    from the feature's centre or axis (plus the margin)."""
+    if path_is_clear(a, b, solids, ball_r):
         return [b]
     detour = KINDS[feature.kind].detour(feature.nominal)
     if depth == 0 or detour is None:
@@ -109,8 +112,8 @@ def around(a, b, feature, features, ball_r, depth: int = 3):
         if np.linalg.norm(mid) < 1e-9:
             return None
     via = c + r * mid / np.linalg.norm(mid)
-    first, second = around(a, via, feature, features, ball_r, depth - 1), around(via, b, feature, features,
-                                                                                 ball_r, depth - 1)
+    first, second = around(a, via, feature, solids, ball_r, depth - 1), around(via, b, feature, solids,
+                                                                               ball_r, depth - 1)
     return None if first is None or second is None else first + second
 
 
@@ -118,7 +121,7 @@ def travel(prober, here, target, program, feature, ball_r):
     """Go to ``target``. Within a feature (``feature`` not None) straight or round it where that keeps
     clear of every nominal feature; otherwise, and always between features, up to the safe height,
     across, and down."""
-    route = around(here, target, feature, program.features, ball_r) if feature is not None else None
+    route = around(here, target, feature, program.solids, ball_r) if feature is not None else None
     if route is None:
         up, over = here.copy(), target.copy()
         up[2] = over[2] = max(program.settings.safe_z_mm, here[2], target[2])
@@ -186,7 +189,8 @@ def feature_rows(feature, fit) -> list:
     return rows
 
 
-def _rows(program, features: list[FeatureResult]) -> list:
+def _machine_rows(program, features: list[FeatureResult]) -> list:
+    """The rows of fitted features and of the derived characteristics, in the fits' coordinates."""
     rows = []
     by_name = {f.feature.name: f for f in features}
     for f in features:
@@ -204,6 +208,77 @@ def _rows(program, features: list[FeatureResult]) -> list:
             row.tolerance = d.tolerance
             rows.append(row)
     return rows
+
+
+ALIGNMENT = "alignment"  # the rows of the measured part frame: its origin and rotation on the machine
+
+
+def _part_frame(program, features: list[FeatureResult]):
+    """``(R, t, rows)``: the part frame (measured by the alignment, else the nominal placement) and the
+    alignment's own rows; ``R`` None when an alignment feature was not determined."""
+    place = program.placement
+    if program.alignment is None:
+        return place.R, place.t, []
+    spec = program.alignment
+    by_name = {f.feature.name: f for f in features}
+    used = {spec.primary, spec.secondary, *spec.origin}
+    missing = sorted(n for n in used if by_name[n].fit is None)
+    labels = [*(f"origin {a}" for a in "xyz"), "rotation"]
+    if missing:
+        return None, None, [results.Row(ALIGNMENT, c, None, None, None, f"not determined: {', '.join(missing)}")
+                            for c in labels]
+    feats = {n: by_name[n].feature for n in used}
+    R, t = alignment.frame(spec, feats, {n: by_name[n].fit for n in used})
+    rows = [results.Row(ALIGNMENT, labels[k], float(place.t[k]), float(t[k]), None, "part origin, machine mm")
+            for k in range(3)]
+    rows.append(results.Row(ALIGNMENT, "rotation", 0.0, alignment.rotation_deg(place.R.T @ R), None,
+                            "from the nominal placement", unit="deg"))
+    return R, t, rows
+
+
+def _in_part(f: FeatureResult, R, t) -> FeatureResult:
+    """A feature's points and fit in part coordinates, against its nominal there."""
+    feature = replace(f.feature, nominal=f.feature.part_nominal)
+    P, C = alignment.to_part(f.points, f.covs, R, t)
+    if f.fit is None:
+        return FeatureResult(feature, P, C, f.missed, None, f.error)
+    return FeatureResult(feature, P, C, f.missed, KINDS[feature.kind].fit(P, C, feature.nominal))
+
+
+def _rows(program, features: list[FeatureResult]) -> list:
+    """Every row: in machine coordinates, or in part coordinates where the program places a part
+    (through its measured alignment, with the alignment's own rows first)."""
+    if program.placement is None:
+        return _machine_rows(program, features)
+    R, t, rows = _part_frame(program, features)
+    if R is None:
+        part = [FeatureResult(replace(f.feature, nominal=f.feature.part_nominal), f.points, f.covs, f.missed, None,
+                              "the alignment was not determined") for f in features]
+        return rows + _machine_rows(program, part)
+    return rows + _machine_rows(program, [_in_part(f, R, t) for f in features])
+
+
+def point_u95(program, features: list[FeatureResult]) -> list:
+    """Each row's U (k = 2) from every point's own covariance, through everything the row depends on
+    (the alignment's fits as well as its own): each point moves by ± one σ along each principal
+    direction of its covariance, its feature is fitted again, every row follows; the changes add
+    in quadrature (central differences; the points are independent)."""
+    var = 0.0
+    for i, f in enumerate(features):
+        if f.fit is None:
+            continue
+        for k, C in enumerate(f.covs):
+            lam, vec = np.linalg.eigh(C)
+            for s, v in zip(np.sqrt(np.clip(lam, 0, None)), vec.T, strict=True):
+                rows = []
+                for sign in (1, -1):
+                    shift = [np.zeros_like(g.points) for g in features]
+                    shift[i][k] = sign * s * v
+                    rows.append(_rows(program, _refit(features, shift)))
+                half = [0.0 if u.measured is None or d.measured is None else 0.5 * (u.measured - d.measured)
+                        for u, d in zip(*rows, strict=True)]
+                var = var + np.square(half)
+    return [results.K95 * float(np.sqrt(v)) for v in np.broadcast_to(var, (len(_rows(program, features)),))]
 
 
 def _refit(features: list[FeatureResult], shifts) -> list[FeatureResult]:
@@ -237,15 +312,24 @@ def systematic_u95(program, features: list[FeatureResult], machine, estimator: s
 def evaluate(program, features: list[FeatureResult], error_model=None) -> Results:
     """Characteristic rows of fitted features and the derived characteristics.
 
-    U is propagated from the points' covariances as independent; with ``error_model``
+    U is propagated from the points' covariances as independent (with an alignment by
+    :func:`point_u95`, through the alignment too); with ``error_model``
     ``(machine, estimator, budget)`` it is the larger of that and :func:`systematic_u95`: shared
     errors cancel in a length but do not average out in a location, so neither alone is safe.
     """
     rows = _rows(program, features)
+    if program.alignment is not None:  # the alignment's uncertainty enters every row in part coordinates
+        for row, u in zip(rows, point_u95(program, features), strict=True):
+            if row.U95 is not None or row.feature == ALIGNMENT:
+                row.U95 = u
     if error_model is not None:
         for row, u_sys in zip(rows, systematic_u95(program, features, *error_model), strict=True):
             if row.U95 is not None:
                 row.U95 = max(row.U95, u_sys)
     res = Results(program, features)
     res.rows = rows
+    if program.placement is not None:
+        R, t, _ = _part_frame(program, features)
+        if R is not None:
+            res.frame, res.part_features = (R, t), [_in_part(f, R, t) for f in features]
     return res

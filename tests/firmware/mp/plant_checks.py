@@ -16,6 +16,7 @@ for steps in ([0, 0, 0], [1511811, 1511811, 1511811], [1000000, 2000000, 500000]
 w = {"sphere": Workpiece({"kind": "sphere", "centre": [0, 0, 0], "radius": 10}),
      "plane": Workpiece({"kind": "plane", "point": [0, 0, 5], "normal": [0, 0, 2]}),
      "block": Workpiece({"kind": "block", "lo": [0, 0, 0], "hi": [10, 20, 30]}),
+     "turned": Workpiece({"kind": "block", "lo": [0, 0, 0], "hi": [10, 20, 30], "turn_deg": 90}),
      "ring": Workpiece({"kind": "ring", "centre": [0, 0, 0], "radius": 25, "z0": -5, "z1": 5}),
      "gauge": Workpiece({"kind": "ring", "centre": [0, 0, 0], "radius": 10, "z0": -5, "z1": 5, "outer": 15}),
      "cone": Workpiece({"kind": "cone", "apex": [0, 0, 20], "axis": [0, 0, -2], "half_angle": 0.7853981633974483,

@@ -174,3 +174,54 @@ def test_every_kind_measured_on_the_virtual_board_lies_within_its_uncertainty(ma
         return
     r = validate(xsd, doc)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+FIXTURE = '''
+[[object]]
+name = "vice jaw"
+kind = "box"
+lo_mm = [-30.0, -240.0, -40.0]
+hi_mm = [-24.0, -205.0, -12.0]
+
+[[object]]
+name = "clamp bolt"
+kind = "post"
+base_mm = [15.0, -190.0, -40.0]
+diameter_mm = 6.0
+height_mm = 20.0
+'''
+
+
+def test_objects_on_the_table_raise_the_safe_height_and_keep_travel_off(tmp_path, machine):
+    """Declared fixtures: the default safe height clears their tops, a lower one given is refused
+    with its line, an approach inside one is refused, a straight move through one is not clear."""
+    text = KINDS_PROGRAM.read_text().replace("safe_z_mm = -15.0\n", "")
+    plain = load(write(tmp_path, text), machine)
+    fixtured = load(write(tmp_path, text + FIXTURE), machine)
+    ball = machine.probe.ball_diameter / 2
+    assert plain.settings.safe_z_mm < -12.0 + ball
+    assert fixtured.settings.safe_z_mm == pytest.approx(-12.0 + ball + fixtured.settings.prepos_mm)
+    jaw, bolt = fixtured.objects
+    assert jaw.clearance(np.array([-27.0, -220.0, -5.0]), ball) == pytest.approx(7.0 - ball)  # above it
+    assert jaw.clearance(np.array([-27.0, -220.0, -20.0]), ball) < 0  # in it
+    assert bolt.clearance(np.array([25.0, -190.0, -30.0]), ball) == pytest.approx(10.0 - 3.0 - ball)
+    assert bolt.clearance(np.array([15.0, -190.0, -10.0]), ball) == pytest.approx(10.0 - ball)  # above its top
+    from microcmm.measure.run import path_is_clear
+
+    a, b = np.array([-35.0, -235.0, -20.0]), np.array([-15.0, -235.0, -20.0])
+    assert path_is_clear(a, b, plain.solids, ball) and not path_is_clear(a, b, fixtured.solids, ball)
+
+    low = text.replace("[settings]\n", "[settings]\nsafe_z_mm = -14.0\n") + FIXTURE
+    with pytest.raises(ProgramError) as exc:
+        load(write(tmp_path, low), machine)
+    assert exc.value.field == "settings.safe_z_mm" and "does not clear object 'vice jaw'" in exc.value.reason
+    assert exc.value.line == line_of(low, "safe_z_mm = -14.0")
+    inside = text + FIXTURE.replace(
+        "hi_mm = [-24.0, -205.0, -12.0]", "hi_mm = [5.0, -205.0, -12.0]")
+    with pytest.raises(ProgramError, match="inside object 'vice jaw'") as exc:
+        load(write(tmp_path, inside), machine)
+    assert exc.value.line == line_of(inside, "[[feature]]")  # the sphere's approaches: the first feature
+    bad = text + FIXTURE.replace('kind = "post"', 'kind = "pyramid"')
+    with pytest.raises(ProgramError, match="unknown object kind 'pyramid'") as exc:
+        load(write(tmp_path, bad), machine)
+    assert exc.value.field == "object[1].kind" and exc.value.line == line_of(bad, 'kind = "pyramid"')

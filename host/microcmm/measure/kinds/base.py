@@ -70,6 +70,11 @@ class Kind:
         """``(location (3,) mm, covariance (3, 3) mm²)`` of a centre-like feature, or None."""
         return None
 
+    def datum(self, geom: dict) -> tuple[str, np.ndarray, np.ndarray | None]:
+        """What the feature gives an alignment, from its nominal or its fit's ``params``: its locus
+        (``"plane"``, ``"line"`` or ``"point"``), a point of it (3,) mm and its direction (3,) or None."""
+        raise NotImplementedError
+
     def outline_nominal(self, feature) -> list[np.ndarray]:
         """Polylines ``[(m, 3)]`` mm of the nominal feature over its targets, for the web page."""
         return []
@@ -77,6 +82,22 @@ class Kind:
     def outline_fit(self, fit, points) -> list[np.ndarray]:
         """Polylines ``[(m, 3)]`` mm of the fitted feature over the points it was fitted to."""
         return []
+
+
+POINT_KEYS = ("point", "centre", "apex")  # a nominal's locations (mm) ...
+DIRECTION_KEYS = ("normal", "direction", "axis")  # ... and its unit directions
+
+
+def moved(nom: dict, R, t) -> dict:
+    """A nominal in part coordinates placed on the machine by the frame ``(R (3, 3), t (3,))``."""
+    out = dict(nom)
+    for k in POINT_KEYS:
+        if k in nom:
+            out[k] = R @ nom[k] + t
+    for k in DIRECTION_KEYS:
+        if k in nom:
+            out[k] = R @ nom[k]
+    return out
 
 
 def coordinate_rows(name: str, label: str, nominal, location, cov) -> list[Row]:

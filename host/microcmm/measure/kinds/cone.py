@@ -83,6 +83,9 @@ class Cone(Kind):
         """Above the apex of a cone that points up; one that widens upwards is bounded by its targets."""
         return float(nom["apex"][2]) + ball_r if nom["axis"][2] < 0 and not nom["inside"] else None
 
+    def datum(self, geom):
+        return "point", geom["apex"], geom.get("direction", geom.get("axis"))
+
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
         apex, C = self.centre(fit)

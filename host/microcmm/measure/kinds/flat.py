@@ -35,6 +35,9 @@ class Point(_Flat):
     def targets(self, t, how, nom):
         return nom["point"][None, :], nom["normal"][None, :]
 
+    def datum(self, geom):
+        return "point", geom["point"], None
+
     def rows(self, feature, fit):
         nom, n = feature.nominal, feature.nominal["normal"]
         along = float((fit.params["point"] - nom["point"]) @ n)
@@ -59,6 +62,9 @@ class Line(_Flat):
     def targets(self, t, how, nom):
         return strategy.line_row(nom["point"], nom["direction"], nom["normal"], t.number("length_mm", positive=True),
                                  t.integer("points", 2))
+
+    def datum(self, geom):
+        return "line", geom["point"], geom["direction"]
 
     def rows(self, feature, fit):
         return [Row(feature.name, "straightness", 0.0, fit.form, None)]
@@ -86,6 +92,9 @@ class Plane(_Flat):
         if not (isinstance(counts, list) and len(counts) == 2 and all(isinstance(c, int) and c > 0 for c in counts)):
             t.fail("points", f"must be [n1, n2], two positive integers, got {counts!r}")
         return strategy.plane_grid(nom["point"], nom["normal"], size, counts)
+
+    def datum(self, geom):
+        return "plane", geom["point"], geom["normal"]
 
     def rows(self, feature, fit):
         nom = feature.nominal

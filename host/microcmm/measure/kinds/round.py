@@ -44,6 +44,9 @@ class Sphere(Kind):
     def top_mm(self, nom, ball_r):
         return float(nom["centre"][2]) + nom["diameter"] / 2 + ball_r
 
+    def datum(self, geom):
+        return "point", geom["centre"], None
+
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
         return [Row(name, "diameter", nom["diameter"], fit.params["diameter"], K95 * 2 * fit.sigma["radius"]),
@@ -103,6 +106,9 @@ class Circle(_Axial):
         return strategy.circle_ring(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
                                     nom["inside"])
 
+    def datum(self, geom):
+        return "point", geom["centre"], geom.get("normal", geom.get("axis"))
+
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
         return [Row(name, "diameter", nom["diameter"], fit.params["diameter"], K95 * 2 * fit.sigma["radius"]),
@@ -135,6 +141,9 @@ class Cylinder(_Axial):
         levels = levels_mm(t, 2)
         return strategy.cylinder_rings(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
                                        levels, nom["inside"])
+
+    def datum(self, geom):
+        return "line", geom.get("point", geom.get("centre")), geom.get("direction", geom.get("axis"))
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name

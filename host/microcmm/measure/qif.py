@@ -28,19 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from .kinds import KINDS
 from .results import K95
 
 NS = "http://qifstandards.org/xsd/qif3"
 STATUS = {"pass": "PASS", "fail": "FAIL", "inconclusive": "INDETERMINATE", None: "NOT_ANALYZED"}
 AXES = {"x": "XAXIS", "y": "YAXIS", "z": "ZAXIS"}
 
-# kind -> the QIF feature (its Definition, Nominal, Item and Measurement elements)
-FEATURES = {"point": "Point", "line": "Line", "plane": "Plane", "circle": "Circle", "sphere": "Sphere",
-            "cylinder": "Cylinder", "cone": "Cone"}
-# form characteristics: (kind, characteristic) -> QIF characteristic
-FORMS = {("sphere", "form"): "Sphericity", ("circle", "roundness"): "Circularity",
-         ("cylinder", "cylindricity"): "Cylindricity", ("plane", "flatness"): "Flatness",
-         ("line", "straightness"): "Straightness", ("cone", "form"): "Conicity"}
+# QIF's form characteristics: they need a tolerance zone (the kinds name which of theirs are forms)
+FORMS = ("Sphericity", "Circularity", "Cylindricity", "Flatness", "Straightness", "Conicity")
 
 
 def _num(v: float) -> str:
@@ -86,98 +82,37 @@ def _checked(doc: _Doc, item) -> None:
     doc.sub(mode, "Measured")
 
 
-def _side(nom) -> str:
-    return "INTERNAL" if nom.get("inside") else "EXTERNAL"
-
-
-def _feature_definition(doc, parent, kind, nom) -> ET.Element:
-    d = doc.sub(parent, f"{FEATURES[kind]}FeatureDefinition", id=doc.id())
-    if kind in ("circle", "sphere", "cylinder"):
-        doc.sub(d, "InternalExternal", _side(nom))
-        doc.sub(d, "Diameter", _num(nom["diameter"]))
-    elif kind == "cone":
-        doc.sub(d, "InternalExternal", _side(nom))
-        doc.sub(d, "Diameter", "0")  # located at the apex
-        doc.sub(d, "HalfAngle", _num(np.degrees(nom["half_angle"])))
-    return d
-
-
-def _feature_nominal(doc, parent, feature, def_id) -> ET.Element:
-    kind, nom = feature.kind, feature.nominal if feature.part_nominal is None else feature.part_nominal
-    n = doc.sub(parent, f"{FEATURES[kind]}FeatureNominal", id=doc.id())
-    doc.sub(n, "FeatureDefinitionId", def_id)
-    if kind in ("point", "plane"):
-        doc.sub(n, "Location", _vec(nom["point"]))
-        doc.sub(n, "Normal", _vec(nom["normal"]))
-    elif kind == "line":
-        doc.sub(n, "Location", _vec(nom["point"]))
-        doc.sub(n, "Direction", _vec(nom["direction"]))
-        doc.sub(n, "Normal", _vec(nom["normal"]))
-    elif kind == "sphere":
-        doc.sub(n, "Location", _vec(nom["centre"]))
-    elif kind == "circle":
-        doc.sub(n, "Location", _vec(nom["centre"]))
-        doc.sub(n, "Normal", _vec(nom["axis"]))
-    else:  # cylinder, cone: an axis
-        axis = doc.sub(n, "Axis")
-        doc.sub(axis, "AxisPoint", _vec(nom["apex"] if kind == "cone" else nom["centre"]))
-        doc.sub(axis, "Direction", _vec(nom["axis"]))
-    return n
-
-
-def _point_u(cov) -> dict:
-    """QIF's per-axis combined standard uncertainties (mm) of a location with covariance ``(3, 3)``."""
-    s = np.sqrt(np.diag(cov))
-    return {"xCombinedUncertainty": _num(s[0]), "yCombinedUncertainty": _num(s[1]),
-            "zCombinedUncertainty": _num(s[2])}
+def _children(doc, parent, items) -> None:
+    """Elements from a kind's ``[(tag, value[, attributes])]``: numbers and vectors as QIF decimals."""
+    for tag, value, *attrib in items:
+        attrs = {k: _num(v) for k, v in (attrib[0] if attrib else {}).items()}
+        if isinstance(value, list):
+            _children(doc, doc.sub(parent, tag, **attrs), value)
+        elif isinstance(value, str):
+            doc.sub(parent, tag, value, **attrs)
+        elif np.ndim(value) == 1:
+            doc.sub(parent, tag, _vec(value), **attrs)
+        else:
+            doc.sub(parent, tag, _num(value), **attrs)
 
 
 def _feature_measurement(doc, parent, fr, item_id, device_id) -> ET.Element:
     """A measured feature: its fitted geometry (form included); an undetermined one only names its item."""
-    kind, fit = fr.feature.kind, fr.fit
-    m = doc.sub(parent, f"{FEATURES[kind]}FeatureMeasurement", id=doc.id())
+    kind = KINDS[fr.feature.kind]
+    m = doc.sub(parent, f"{kind.qif}FeatureMeasurement", id=doc.id())
     doc.sub(m, "FeatureItemId", item_id)
     doc.ids(m, "MeasurementDeviceIds", [device_id])
-    if fit is None:
-        return m
-    p = fit.params
-    if kind == "point":
-        doc.sub(m, "Location", _vec(p["point"]), **_point_u(fit.cov))
-        return m
-    if kind in ("plane", "line"):
-        doc.sub(m, "Location", _vec(p["point"]))
-        doc.sub(m, "Normal" if kind == "plane" else "Direction", _vec(p["normal" if kind == "plane" else "direction"]))
-    elif kind in ("sphere", "circle"):
-        doc.sub(m, "Location", _vec(p["centre"]))
-        if kind == "circle":
-            doc.sub(m, "Normal", _vec(p["normal"]))
-        doc.sub(m, "Diameter", _num(p["diameter"]), combinedUncertainty=_num(2 * fit.sigma["radius"]))
-    else:
-        axis = doc.sub(m, "Axis")
-        doc.sub(axis, "AxisPoint", _vec(p["apex"] if kind == "cone" else p["point"]))
-        doc.sub(axis, "Direction", _vec(p["direction"]))
-        if kind == "cylinder":
-            doc.sub(m, "Diameter", _num(p["diameter"]), combinedUncertainty=_num(2 * fit.sigma["radius"]))
-        else:
-            doc.sub(m, "Diameter", "0")
-            doc.sub(m, "HalfAngle", _num(np.degrees(p["half_angle"])),
-                    combinedUncertainty=_num(np.degrees(fit.sigma["half_angle"])))
-    doc.sub(m, "Form", _num(fit.form))
+    if fr.fit is not None:
+        _children(doc, m, kind.qif_measured(fr.fit))
     return m
 
 
 def _characteristic_type(kind: str, row) -> str | None:
     """The QIF characteristic of a row, or None where QIF has none without a tolerance (a form)."""
-    c = row.characteristic
-    if (kind, c) in FORMS:
-        return FORMS[(kind, c)] if row.tolerance is not None else None
-    if c == "diameter":
-        return "SphericalDiameter" if kind == "sphere" else "Diameter"
-    if c == "distance":
-        return "DistanceBetween"
-    if c.split()[-1] in AXES and (c in AXES or c.startswith(("centre ", "apex "))):
-        return "LinearCoordinate"
-    return "UserDefinedAngular" if row.unit == "deg" else "UserDefinedLinear"
+    qtype = KINDS[kind].qif_characteristics.get(row.characteristic)
+    if qtype in FORMS:
+        return qtype if row.tolerance is not None else None
+    return qtype or ("UserDefinedAngular" if row.unit == "deg" else "UserDefinedLinear")
 
 
 def _tolerance(doc, d, row) -> None:
@@ -193,7 +128,7 @@ def _characteristic(doc, sections, qtype, row, feature_ids, device_id, derived=N
     measurement id)]`` of the features it is of."""
     defs, noms, items, meas = sections
     d = doc.sub(defs, f"{qtype}CharacteristicDefinition", id=doc.id())
-    if qtype in FORMS.values():
+    if qtype in FORMS:
         doc.sub(d, "ToleranceValue", _num(row.tolerance[1]))
     else:
         if row.tolerance is not None:
@@ -205,7 +140,7 @@ def _characteristic(doc, sections, qtype, row, feature_ids, device_id, derived=N
     n = doc.sub(noms, f"{qtype}CharacteristicNominal", id=doc.id())
     doc.sub(n, "CharacteristicDefinitionId", d.get("id"))
     doc.ids(n, "FeatureNominalIds", [f[0] for f in feature_ids])
-    if qtype not in FORMS.values() and row.nominal is not None:
+    if qtype not in FORMS and row.nominal is not None:
         doc.sub(n, "TargetValue", _num(row.nominal))
     if qtype == "LinearCoordinate":
         doc.sub(n, "Direction", AXES[row.characteristic.split()[-1]])
@@ -274,10 +209,14 @@ def document(res, machine) -> ET.ElementTree:
                             ("FeatureDefinitions", "FeatureNominals", "FeatureItems"))
     ids = {}
     for fr in res.features:
-        f = fr.feature
-        d = _feature_definition(doc, fdefs, f.kind, f.nominal if f.part_nominal is None else f.part_nominal)
-        n = _feature_nominal(doc, fnoms, f, d.get("id"))
-        item = doc.sub(fitems, f"{FEATURES[f.kind]}FeatureItem", id=doc.id())
+        f, kind = fr.feature, KINDS[fr.feature.kind]
+        nom = f.nominal if f.part_nominal is None else f.part_nominal  # in the coordinates the rows are in
+        d = doc.sub(fdefs, f"{kind.qif}FeatureDefinition", id=doc.id())
+        _children(doc, d, kind.qif_definition(nom))
+        n = doc.sub(fnoms, f"{kind.qif}FeatureNominal", id=doc.id())
+        doc.sub(n, "FeatureDefinitionId", d.get("id"))
+        _children(doc, n, kind.qif_nominal(nom))
+        item = doc.sub(fitems, f"{kind.qif}FeatureItem", id=doc.id())
         doc.sub(item, "FeatureNominalId", n.get("id"))
         doc.sub(item, "FeatureName", f.name)
         _checked(doc, item)
@@ -373,8 +312,6 @@ def write(res, machine, path) -> str:
 def points_text(res, path) -> str:
     """The measured points as plain ``x y z i j k`` lines (mm; the nominal surface's outward normal
     at each point), one feature after another, each headed by a ``# feature`` comment."""
-    from .kinds import KINDS
-
     lines = []
     for fr in res.features:
         lines.append(f"# {fr.feature.name} ({fr.feature.kind})")

@@ -135,3 +135,12 @@ def test_the_cli_checks_a_program_and_names_the_line(tmp_path, capsys):
     assert err["type"] == "ProgramError" and f"prog.toml:{line}:" in err["error"]
     assert main(["measure", str(DEMO_PROGRAM)]) == 2  # neither a board nor a daemon: said, nothing moves
     assert "--board URL or --daemon" in capsys.readouterr().err
+
+
+def test_an_acceptance_error_names_its_line(tmp_path, machine):
+    """[acceptance] is read like every other table: a bad value is refused with its line."""
+    text = programs.path("iso10360").read_text().replace("length_repeats = 3", "length_repeats = 0")
+    with pytest.raises(ProgramError) as exc:
+        load(write(tmp_path, text), machine)
+    assert exc.value.field == "acceptance.length_repeats" and "integer ≥ 1" in exc.value.reason
+    assert exc.value.line == line_of(text, "length_repeats = 0")

@@ -72,7 +72,8 @@ def test_the_document_says_what_the_results_say(machine):
     assert cmm.find("q:Name", NS).text == machine.name
     assert float(find(".//q:SimpleTactileProbeSensor/q:TipEndDiameter")[0].text) == machine.probe.ball_diameter
     kinds = [e.tag.split("}")[1] for e in find(".//q:MeasuredFeatures/*")]
-    assert kinds == [f"{qif.FEATURES[f.feature.kind]}FeatureMeasurement" for f in res.features]
+    assert kinds == [f"{KINDS[f.feature.kind].qif}FeatureMeasurement" for f in res.features]
+    assert all(KINDS[k].qif and set(KINDS[k].qif_characteristics) <= set(KINDS[k].characteristics) for k in KINDS)
     names = {e.find("q:FeatureName", NS).text for e in find(".//q:FeatureItems/*")}
     assert names == {f.feature.name for f in res.features}
     items = {e.get("id"): e.find("q:Name", NS).text for e in find(".//q:CharacteristicItems/*")}

@@ -75,6 +75,24 @@ class Kind:
         (``"plane"``, ``"line"`` or ``"point"``), a point of it (3,) mm and its direction (3,) or None."""
         raise NotImplementedError
 
+    # QIF 3.0 (``measure.qif``): the feature's element name (``<qif>FeatureNominal`` ...), and what its
+    # characteristics are there; a form's needs a tolerance zone, the rest are user-defined
+    qif = ""
+    qif_characteristics: dict = {}
+
+    def qif_definition(self, nom: dict) -> list:
+        """The ``FeatureDefinition``'s children: ``[(tag, value[, attributes])]``, a value a number, a
+        vector (3,), a string or a list of children."""
+        return []
+
+    def qif_nominal(self, nom: dict) -> list:
+        """The ``FeatureNominal``'s geometry children (as :meth:`qif_definition`)."""
+        raise NotImplementedError
+
+    def qif_measured(self, fit) -> list:
+        """The ``FeatureMeasurement``'s geometry children of a fit, with combined standard uncertainties."""
+        raise NotImplementedError
+
     def outline_nominal(self, feature) -> list[np.ndarray]:
         """Polylines ``[(m, 3)]`` mm of the nominal feature over its targets, for the web page."""
         return []
@@ -98,6 +116,16 @@ def moved(nom: dict, R, t) -> dict:
         if k in nom:
             out[k] = R @ nom[k]
     return out
+
+
+def side(nom: dict) -> str:
+    """QIF's InternalExternal of a round feature: a bore or a countersink is internal."""
+    return "INTERNAL" if nom.get("inside") else "EXTERNAL"
+
+
+def coordinates_qif(label: str) -> dict:
+    """QIF's LinearCoordinate for each of ``label x``, ``label y``, ``label z``."""
+    return {f"{label}{a}": "LinearCoordinate" for a in "xyz"}
 
 
 def coordinate_rows(name: str, label: str, nominal, location, cov) -> list[Row]:

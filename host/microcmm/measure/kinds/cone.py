@@ -10,7 +10,7 @@ from ...fit import fit_cone
 from ...fit.feature import perpendicular_frame
 from ..results import K95, Row
 from . import wire
-from .base import Kind, coordinate_rows
+from .base import Kind, coordinate_rows, coordinates_qif, side
 from .round import levels_mm
 
 
@@ -85,6 +85,23 @@ class Cone(Kind):
 
     def datum(self, geom):
         return "point", geom["apex"], geom.get("direction", geom.get("axis"))
+
+    qif = "Cone"  # located at its apex: Diameter 0
+    qif_characteristics = {**coordinates_qif("apex "), "axis direction": "UserDefinedAngular",
+                           "half-angle": "UserDefinedAngular", "form": "Conicity"}
+
+    def qif_definition(self, nom):
+        return [("InternalExternal", side(nom)), ("Diameter", 0.0), ("HalfAngle", np.degrees(nom["half_angle"]))]
+
+    def qif_nominal(self, nom):
+        return [("Axis", [("AxisPoint", nom["apex"]), ("Direction", nom["axis"])])]
+
+    def qif_measured(self, fit):
+        p = fit.params
+        return [("Axis", [("AxisPoint", p["apex"]), ("Direction", p["direction"])]), ("Diameter", 0.0),
+                ("HalfAngle", np.degrees(p["half_angle"]),
+                 {"combinedUncertainty": np.degrees(fit.sigma["half_angle"])}),
+                ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name

@@ -9,7 +9,7 @@ from ...fit import fit_line, fit_plane, fit_point
 from .. import strategy
 from ..results import K95, Row
 from . import wire
-from .base import Kind, coordinate_rows, unit
+from .base import Kind, coordinate_rows, coordinates_qif, unit
 
 
 class _Flat(Kind):
@@ -38,6 +38,16 @@ class Point(_Flat):
     def datum(self, geom):
         return "point", geom["point"], None
 
+    qif = "Point"
+    qif_characteristics = {**coordinates_qif(""), "deviation along the normal": "UserDefinedLinear"}
+
+    def qif_nominal(self, nom):
+        return [("Location", nom["point"]), ("Normal", nom["normal"])]
+
+    def qif_measured(self, fit):
+        u = {f"{a}CombinedUncertainty": s for a, s in zip("xyz", np.sqrt(np.diag(fit.cov)), strict=True)}
+        return [("Location", fit.params["point"], u)]
+
     def rows(self, feature, fit):
         nom, n = feature.nominal, feature.nominal["normal"]
         along = float((fit.params["point"] - nom["point"]) @ n)
@@ -65,6 +75,15 @@ class Line(_Flat):
 
     def datum(self, geom):
         return "line", geom["point"], geom["direction"]
+
+    qif = "Line"
+    qif_characteristics = {"straightness": "Straightness"}
+
+    def qif_nominal(self, nom):
+        return [("Location", nom["point"]), ("Direction", nom["direction"]), ("Normal", nom["normal"])]
+
+    def qif_measured(self, fit):
+        return [("Location", fit.params["point"]), ("Direction", fit.params["direction"]), ("Form", fit.form)]
 
     def rows(self, feature, fit):
         return [Row(feature.name, "straightness", 0.0, fit.form, None)]
@@ -95,6 +114,15 @@ class Plane(_Flat):
 
     def datum(self, geom):
         return "plane", geom["point"], geom["normal"]
+
+    qif = "Plane"
+    qif_characteristics = {"position along the normal": "UserDefinedLinear", "flatness": "Flatness"}
+
+    def qif_nominal(self, nom):
+        return [("Location", nom["point"]), ("Normal", nom["normal"])]
+
+    def qif_measured(self, fit):
+        return [("Location", fit.params["point"]), ("Normal", fit.params["normal"]), ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom = feature.nominal

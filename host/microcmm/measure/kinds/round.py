@@ -9,7 +9,7 @@ from ...fit import fit_circle, fit_cylinder, fit_sphere
 from .. import strategy
 from ..results import K95, Row
 from . import wire
-from .base import Kind, coordinate_rows, unit
+from .base import Kind, coordinate_rows, coordinates_qif, side, unit
 
 
 class Sphere(Kind):
@@ -46,6 +46,20 @@ class Sphere(Kind):
 
     def datum(self, geom):
         return "point", geom["centre"], None
+
+    qif = "Sphere"
+    qif_characteristics = {"diameter": "SphericalDiameter", **coordinates_qif("centre "), "form": "Sphericity"}
+
+    def qif_definition(self, nom):
+        return [("InternalExternal", "EXTERNAL"), ("Diameter", nom["diameter"])]
+
+    def qif_nominal(self, nom):
+        return [("Location", nom["centre"])]
+
+    def qif_measured(self, fit):
+        return [("Location", fit.params["centre"]),
+                ("Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}),
+                ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
@@ -93,6 +107,9 @@ class _Axial(Kind):
     def detour(self, nom):
         return None if nom["inside"] else (nom["centre"], nom["axis"])
 
+    def qif_definition(self, nom):
+        return [("InternalExternal", side(nom)), ("Diameter", nom["diameter"])]
+
 
 class Circle(_Axial):
     name = "circle"
@@ -108,6 +125,17 @@ class Circle(_Axial):
 
     def datum(self, geom):
         return "point", geom["centre"], geom.get("normal", geom.get("axis"))
+
+    qif = "Circle"
+    qif_characteristics = {"diameter": "Diameter", **coordinates_qif("centre "), "roundness": "Circularity"}
+
+    def qif_nominal(self, nom):
+        return [("Location", nom["centre"]), ("Normal", nom["axis"])]
+
+    def qif_measured(self, fit):
+        return [("Location", fit.params["centre"]), ("Normal", fit.params["normal"]),
+                ("Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}),
+                ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
@@ -144,6 +172,17 @@ class Cylinder(_Axial):
 
     def datum(self, geom):
         return "line", geom.get("point", geom.get("centre")), geom.get("direction", geom.get("axis"))
+
+    qif = "Cylinder"
+    qif_characteristics = {"diameter": "Diameter", "cylindricity": "Cylindricity"}
+
+    def qif_nominal(self, nom):
+        return [("Axis", [("AxisPoint", nom["centre"]), ("Direction", nom["axis"])])]
+
+    def qif_measured(self, fit):
+        return [("Axis", [("AxisPoint", fit.params["point"]), ("Direction", fit.params["direction"])]),
+                ("Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}),
+                ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name

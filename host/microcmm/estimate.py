@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import UnknownNameError
-from .uncertainty import ESTIMATORS, Pose, SourceVector, analytical
-from .uncertainty.report import calibration_covariance
+from .uncertainty import ESTIMATORS, Pose, analytical
+from .uncertainty.report import calibration_covariance, sources
 from .uncertainty.sources import zeros
 
 DEFAULT_ESTIMATOR = "fused"  # never worse than trilateration (error-model test), far better than reference-motor
@@ -20,8 +20,8 @@ DEFAULT_ESTIMATOR = "fused"  # never worse than trilateration (error-model test)
 
 def geometry_from_readings(machine, motor_mm, laser_mm):
     """Pivot heights and leg lengths (mm) from motor and laser readings ``(..., 3)`` (mm)."""
-    rd, home = machine.readings, machine.motor.home
-    z = home + np.asarray(rd.motor_offset) + np.asarray(rd.motor_scale) * (np.asarray(motor_mm) - home)
+    rd = machine.readings
+    z = machine.pivot_height(motor_mm)
     r = np.asarray(laser_mm, dtype=float)
     l = machine.dead_distance + np.asarray(rd.laser_offset) + np.asarray(rd.laser_scale) * r
     return z, l, r
@@ -35,7 +35,7 @@ def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget:
     if budget not in machine.budgets:
         raise UnknownNameError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
     z, l, r = geometry_from_readings(machine, motor_mm, laser_mm)
-    sv = SourceVector(machine.budgets[budget])
+    sv = sources(machine, budget)  # as the machine's calibration leaves the budget
     f = ESTIMATORS[estimator]
     pose = Pose(np.full(z.shape, np.nan), z, l, r)  # the estimators read z, l, r only
     if not with_covariance:

@@ -197,6 +197,17 @@ class Machine:
                     f"range 0…{self.laser.range:g} mm")
 
     # --------------------------------------------------------------- kinematics
+    def pivot_height(self, motor_mm):
+        """Pivot heights ``z (..., 3)`` mm from motor readings (mm, what the motors report) through the
+        reading model: identity until a calibration identifies each motor's offset and scale."""
+        rd, home = self.readings, self.motor.home
+        return home + np.asarray(rd.motor_offset) + np.asarray(rd.motor_scale) * (np.asarray(motor_mm) - home)
+
+    def motor_reading(self, z):
+        """Motor readings (mm) that put the pivots at heights ``z (..., 3)`` mm: :meth:`pivot_height`'s inverse."""
+        rd, home = self.readings, self.motor.home
+        return home + (np.asarray(z) - home - np.asarray(rd.motor_offset)) / np.asarray(rd.motor_scale)
+
     def pivots(self, z):
         """Pivot centres ``(..., 3, 3)`` mm (leg, xyz) for motor heights ``z (..., 3)`` mm."""
         return pivot_positions(self.origin, self.slope, np.asarray(z))
@@ -434,10 +445,32 @@ def _calibration(table: machinefile.Table) -> dict:
     if not np.allclose(C, C.T) or np.any(np.linalg.eigvalsh(C) < -1e-12 * max(np.abs(C).max(), 1e-300)):
         table.fail("covariance", "must be symmetric and positive semi-definite")
     out = {"parameters": names, "values": np.array(values), "covariance": C}
+    if "replaces" in table.data:  # the budget entries whose systematic part the parameters now carry
+        replaced = table.raw("replaces")
+        if not isinstance(replaced, list) or not all(r in ERROR_SOURCES for r in replaced):
+            table.fail("replaces", f"must list error sources (of {', '.join(ERROR_SOURCES)}), got {replaced!r}")
+        residual = table.table("residual") if "residual" in table.data else None
+        out["replaces"], out["residual"] = list(replaced), {}
+        for k in [] if residual is None else list(residual.data):
+            if k not in replaced:
+                residual.fail(k, f"a residual is for a replaced error source only ({', '.join(replaced)})")
+            out["residual"][k] = _error_source(residual.table(k), k)
+        if residual is not None:
+            residual.finish()
     for key in list(table.data):
         if key not in out:
             out[key] = table.raw(key)
     return out
+
+
+def _error_source(st: machinefile.Table, key: str) -> ErrorSource:
+    """One budget entry: ``{epsilon_<unit> = …, distribution = "uniform" | "normal"}``."""
+    dist = st.text("distribution", default="uniform")
+    if dist not in DISTRIBUTIONS:
+        st.fail("distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+    source = ErrorSource(key, st.quantity("epsilon", ERROR_SOURCES[key], lo=0.0), dist)
+    st.finish()
+    return source
 
 
 def _budgets(table: machinefile.Table) -> dict[str, Budget]:
@@ -449,12 +482,7 @@ def _budgets(table: machinefile.Table) -> dict[str, Budget]:
                 continue
             if key not in ERROR_SOURCES:
                 bt.fail(key, f"unknown error source (known: {', '.join(ERROR_SOURCES)})")
-            st = bt.table(key)
-            dist = st.text("distribution", default="uniform")
-            if dist not in DISTRIBUTIONS:
-                st.fail("distribution", f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
-            sources[key] = ErrorSource(key, st.quantity("epsilon", ERROR_SOURCES[key], lo=0.0), dist)
-            st.finish()
+            sources[key] = _error_source(bt.table(key), key)
         for key in ERROR_SOURCES:
             if key not in sources:
                 bt.fail(key, "missing error source")

@@ -163,9 +163,13 @@ class Sequencer:
         """Motor readings (mm) from step counts (zero at the home sensor once homed)."""
         return self.zero + np.asarray(steps) * self.micro
 
+    def heights(self, steps):
+        """Pivot heights (mm) at step counts: the motor readings through the machine file's reading model."""
+        return self.m.pivot_height(self.motor_mm(steps))
+
     def steps_for(self, z):
-        """Step counts for motor heights ``z`` (mm)."""
-        return np.round((np.asarray(z) - self.zero) / self.micro).astype(int)
+        """Step counts that put the pivots at heights ``z`` (mm), through the reading model's inverse."""
+        return np.round((self.m.motor_reading(z) - self.zero) / self.micro).astype(int)
 
     def configure_fields(self, deadman_ms: int = 500, state_period_ms: int = 10) -> dict:
         """The ``configure`` command's wire fields (steps, steps/s, ms) from the machine file."""
@@ -303,7 +307,7 @@ class Sequencer:
             if np.linalg.norm(err) <= tol or k == max_rounds - 1:
                 return Reached(got, cov, float(np.linalg.norm(err)), max(k - 1, 0), "sequential")
             steps = np.array(self.link.fresh("state").steps)
-            z = self.motor_mm(steps)
+            z = self.heights(steps)
             # first round from the IPKM, then laser-corrected increments (the measured error through J⁻¹)
             dz = self.m.inverse(P, z0=z)[0] - z if k == 0 else self.m.inverse_jacobian(z) @ err
             P0, P1 = self.m.forward(z, check=False)[0], self.m.forward(z + dz, check=False)[0]
@@ -330,10 +334,9 @@ class Sequencer:
             err = P - got
             if np.linalg.norm(err) <= tol or k == max_corrections:
                 return Reached(got, cov, float(np.linalg.norm(err)), k)
-            J_inv = self.m.inverse_jacobian(self.motor_mm(self.link.fresh("state").steps))
-            dz = J_inv @ err
-            self.run_to_steps(np.array(self.link.fresh("state").steps) + np.round(dz / self.micro).astype(int),
-                            self.speed)
+            steps = np.array(self.link.fresh("state").steps)
+            z = self.heights(steps)
+            self.run_to_steps(self.steps_for(z + self.m.inverse_jacobian(z) @ err), self.speed)
 
     def probe(self, nominal, direction, prepos_mm: float = 3.0, overtravel_mm: float = 2.0) -> Probed:
         """Probe the surface point ``nominal`` (mm) approaching along ``direction`` (into the surface)."""

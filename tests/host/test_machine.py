@@ -104,3 +104,23 @@ def test_normal_source_reads_epsilon_as_three_sigma(tmp_path):
     m = load_text(tmp_path, DEFAULT.replace('pivot_z = { epsilon_um = 250.0, distribution = "uniform" }',
                                             'pivot_z = { epsilon_um = 250.0, distribution = "normal" }'))
     assert m.budgets["prototype"].sources["pivot_z"].sigma == pytest.approx(0.250 / 3)
+
+
+def test_calibrated_motor_readings_reach_the_motors():
+    """A calibration's motor offsets and scales are applied wherever heights become step counts and
+    back (the sequencer's open-loop moves) and in ``forward``/``inverse`` (the CLI), not only in the tip."""
+    from microcmm.machine import Readings
+    from microcmm.sequencer import Sequencer
+
+    m = Machine.load()
+    cal = m.copy_with(readings=Readings(motor_scale=(1.0003, 0.9999, 0.9998), motor_offset=(0.10, -0.10, -0.23)))
+    z = np.array([250.0, 260.0, 270.0])
+    np.testing.assert_allclose(cal.pivot_height(cal.motor_reading(z)), z, atol=1e-12)
+    plain, seq = Sequencer(None, m), Sequencer(None, cal)
+    np.testing.assert_allclose(seq.heights(seq.steps_for(z)), z, atol=m.motor.microstep)
+    moved = (plain.steps_for(z) - seq.steps_for(z)) * m.motor.microstep  # what the uncalibrated sequencer missed
+    assert np.all(np.abs(moved) > 0.05), moved
+    P = m.envelope_centre
+    with_cal, without = cal.inverse(P)[0], m.inverse(P)[0]
+    np.testing.assert_allclose(with_cal, without, atol=1e-9)  # the geometry is the same here: only the readings
+    assert np.all(np.abs(cal.motor_reading(with_cal) - with_cal) > 0.05)  # the readings to command differ

@@ -190,6 +190,22 @@ PRIORITY = [NAMES.index(n) for n in NAMES if not n.startswith("laser_offset")] +
     [NAMES.index(n) for n in NAMES if n.startswith("laser_offset")]
 
 
+DISTINCT_MM = 0.5  # reference tips closer than this are the same pose measured again
+
+
+def distinct_poses(P) -> list[list[int]]:
+    """The poses ``(N, 3)`` mm grouped by place: indices of poses within :data:`DISTINCT_MM` of each other."""
+    groups: list[list[int]] = []
+    for k, p in enumerate(np.asarray(P)):
+        for g in groups:
+            if np.linalg.norm(P[g[0]] - p) < DISTINCT_MM:
+                g.append(k)
+                break
+        else:
+            groups.append([k])
+    return groups
+
+
 def calibrate(machine, obs: Observations, max_nfev: int = 200) -> Calibration:
     """Identify θ from the observations; start (and prior) from the machine's own parameters."""
     prob = Problem(machine, obs)
@@ -197,6 +213,12 @@ def calibrate(machine, obs: Observations, max_nfev: int = 200) -> Calibration:
     J0 = prob.jacobian(theta0)
     keep, dropped = identifiable(J0, PRIORITY)
     keep = np.sort(keep)
+    places = distinct_poses(obs.P_ref)
+    if 6 * len(places) <= len(keep):  # a pose seen again adds noise samples, not geometry
+        repeats = [f"{obs.pose_ids[g[0]] if obs.pose_ids else g[0]} ×{len(g)}" for g in places if len(g) > 1]
+        raise ValueError(f"{obs.n} poses at {len(places)} distinct places give {6 * len(places)} independent "
+                         f"readings for {len(keep)} parameters: nothing is left to check the fit; add poses "
+                         f"(`microcmm calibrate plan`)" + (f"; repeated: {', '.join(repeats[:5])}" if repeats else ""))
     scale = SCALES[keep]
 
     def fun(x):

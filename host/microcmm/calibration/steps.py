@@ -118,6 +118,7 @@ def kinematic_fit(machine, path, sigma_motor=None, sigma_laser=None, sigma_ref=N
                        for k, s in zip(cal.keep, cal.sigma, strict=True)],
         "not_identifiable": cal.not_identifiable(),
         "max_abs_correlation": float(np.max(np.abs(cal.correlations - np.eye(len(cal.keep))))),
+        "warnings": noise_warnings(cal.chi2_dof, 6 * obs.n - len(cal.keep), noise),
     }
     if out:
         result["written"] = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration "
@@ -125,8 +126,37 @@ def kinematic_fit(machine, path, sigma_motor=None, sigma_laser=None, sigma_ref=N
             "parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
             "covariance": cal.full_covariance().tolist(), "not_identifiable": cal.not_identifiable(),
             "chi2_per_dof": cal.chi2_dof, "sigma_motor_mm": noise["motor"], "sigma_laser_mm": noise["laser"],
-            "sigma_ref_mm": noise["ref"]})
+            "sigma_ref_mm": noise["ref"], **replaced_budget(noise, cal.chi2_dof)})
     return result
+
+
+def noise_warnings(chi2_dof: float, dof: int, noise: dict) -> list[str]:
+    """A warning when χ²/dof is further from 1 than three of its standard deviations (√(2/dof)), and
+    at least a factor 1.5: the reading noise stated (and so every σ the calibration reports) is wrong."""
+    if not (dof > 0 and np.isfinite(chi2_dof)):
+        return []
+    if abs(chi2_dof - 1) <= max(3 * np.sqrt(2 / dof), 0.5) and 1 / 1.5 < chi2_dof < 1.5:
+        return []
+    factor = float(np.sqrt(chi2_dof)) if chi2_dof > 1 else float(1 / np.sqrt(chi2_dof))
+    given = ", ".join(f"{k} {noise[k] * UM:.3g} µm" for k in ("motor", "laser", "ref"))
+    return [f"χ²/dof is {chi2_dof:.3g} with {dof} degrees of freedom: the reading noise given ({given}) looks "
+            f"{'too small' if chi2_dof > 1 else 'too large'} by about ×{factor:.2g}; every σ reported here is off "
+            f"by as much: measure the noise and give it with --sigma-motor, --sigma-laser, --sigma-ref"]
+
+
+# the budget entries whose systematic part the 30 parameters identify (pivot paths and motor
+# offsets and scales; dead distances and laser offsets and scales; the angles between the legs):
+# after a kinematic calibration they are its covariance, and what stays of them is the reading noise
+REPLACED = ("pivot_x", "pivot_y", "pivot_z", "laser_reading", "dead_distance", "leg_angle")
+
+
+def replaced_budget(noise: dict, chi2_dof: float) -> dict:
+    """The machine file's ``replaces`` and ``residual``: motor and laser noise (σ mm) stay, as normal
+    entries (ε = 3σ), widened by √(χ²/dof) when the fit's residuals say the noise was stated too small."""
+    widen = max(1.0, float(np.sqrt(chi2_dof))) if np.isfinite(chi2_dof) else 1.0
+    return {"replaces": list(REPLACED), "residual": {
+        "pivot_z": {"epsilon_um": 3e3 * widen * noise["motor"], "distribution": "normal"},
+        "laser_reading": {"epsilon_um": 3e3 * widen * noise["laser"], "distribution": "normal"}}}
 
 
 def plan(machine, poses: int, out=None) -> dict:

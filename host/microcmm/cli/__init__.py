@@ -40,6 +40,8 @@ from . import (
 )
 from .args import Triple
 
+VERDICT_FAILED = 1  # exit status of a command whose result is a verdict, when the verdict is fail (accept)
+
 GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, ipp, web, control, measure, export, proto,
           completion)
 
@@ -86,7 +88,8 @@ def main(argv=None) -> int:
             print(json.dumps(result, indent=2))
         else:
             args.render(result)
-        return 0
+        failed = isinstance(result, dict) and result.get("pass") is False
+        return VERDICT_FAILED if failed else 0  # a test that failed fails the shell too
     except MicroCMMError as exc:
         return _refused(args, str(exc), type(exc).__name__)
     except OSError as exc:

@@ -105,6 +105,8 @@ def render_kinematic(r: dict) -> None:
             f"largest |correlation| {r['max_abs_correlation']:.3f}")
     for line in r["not_identifiable"]:
         c.print(f"[yellow]not identifiable: {line}[/yellow]")
+    for line in r.get("warnings", []):
+        c.print(f"[red]warning: {line}[/red]")
     if "written" in r:
         c.print(f"wrote {r['written']}")
 

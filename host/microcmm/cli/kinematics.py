@@ -11,12 +11,14 @@ def register(sub) -> None:
     add_common(p)
     p.set_defaults(run=run_machine, render=render_machine)
 
-    p = sub.add_parser("forward", help="motor heights (mm) -> tip, leg lengths, laser readings")
-    triple(p, "z", "ZA ZB ZC", "motor heights a b c (mm)")
+    p = sub.add_parser("forward", help="motor readings (mm) -> pivot heights, tip, leg lengths, laser readings")
+    triple(p, "z", "ZA ZB ZC", "motor readings a b c (mm, as the motors report them; a calibrated machine "
+           "file's motor offset and scale make them pivot heights)")
     add_common(p)
     p.set_defaults(run=run_forward, render=render_pose)
 
-    p = sub.add_parser("inverse", help="tip (mm) -> motor heights (IPKM); refuses unreachable targets")
+    p = sub.add_parser("inverse", help="tip (mm) -> pivot heights and the motor readings to command (IPKM); "
+                                       "refuses unreachable targets")
     triple(p, "P", "X Y Z", "tip x y z (mm)")
     add_common(p)
     p.set_defaults(run=run_inverse, render=render_pose)
@@ -41,11 +43,12 @@ def run_machine(args) -> dict:
 
 
 def _pose(m, z, P, l, reach) -> dict:
+    """A pose; ``z`` pivot heights (mm), reported with the motor readings that give them."""
     import numpy as np
 
     return {
-        "machine": m.name,
-        "motor_mm": np.asarray(z).tolist(), "tip_mm": np.asarray(P).tolist(),
+        "machine": m.name, "motor_mm": m.motor_reading(z).tolist(), "pivot_height_mm": np.asarray(z).tolist(),
+        "tip_mm": np.asarray(P).tolist(),
         "leg_mm": np.asarray(l).tolist(), "laser_reading_mm": m.laser_reading(l).tolist(),
         "tilt_deg": float(np.degrees(m.tilt(z, P))),
         "joint_swing_deg": np.degrees(reach.swing).tolist(),
@@ -56,8 +59,9 @@ def _pose(m, z, P, l, reach) -> dict:
 
 def run_forward(args) -> dict:
     m = machine(args)
-    sol = m.forward(args.z, check=False)
-    return _pose(m, args.z, sol[0], sol[1], sol.reach)
+    z = m.pivot_height(args.z)
+    sol = m.forward(z, check=False)
+    return _pose(m, z, sol[0], sol[1], sol.reach)
 
 
 def run_inverse(args) -> dict:
@@ -84,9 +88,9 @@ def render_machine(r: dict) -> None:
 
 def render_pose(r: dict) -> None:
     c = console()
-    t = table("leg", "motor mm", "leg mm", "laser mm", "joint swing °")
+    t = table("leg", "motor mm", "pivot height mm", "leg mm", "laser mm", "joint swing °")
     for i, leg in enumerate("abc"):
-        t.add_row(leg, f"{r['motor_mm'][i]:.6f}", f"{r['leg_mm'][i]:.6f}",
+        t.add_row(leg, f"{r['motor_mm'][i]:.6f}", f"{r['pivot_height_mm'][i]:.6f}", f"{r['leg_mm'][i]:.6f}",
                   f"{r['laser_reading_mm'][i]:.6f}", f"{r['joint_swing_deg'][i]:.3f}")
     c.print(t)
     c.print("tip (" + ", ".join(f"{v:.6f}" for v in r["tip_mm"]) + f") mm, tilt {r['tilt_deg']:.3f}°")

@@ -449,7 +449,7 @@ class Daemon:
     def _open_loop_tip(self, steps) -> list[float] | None:
         """The tip (mm) from the step counts alone (the machine file's kinematics): what a screen
         shows while moving; points come from the lasers."""
-        z = self.machine.motor.home + np.asarray(steps) * self.machine.motor.microstep
+        z = self.machine.pivot_height(self.machine.motor.home + np.asarray(steps) * self.machine.motor.microstep)
         P, _ = self.machine.forward(z, check=False)
         return [round(float(v), 6) for v in P]
 

@@ -118,6 +118,18 @@ def reference_motor(ref: int):
 FUSED_STEPS = 4  # Gauss–Newton steps from the motors' own heights: converged to rounding in the envelope
 
 
+def angle_sigma(machine, budget_sigma: float) -> float:
+    """σ (rad) of the angles between legs as the fused estimator weighs them: the budget's, or where a
+    calibration replaced it (σ 0 in the budget), the largest of the calibration's own σ of the angles."""
+    if budget_sigma > 0:
+        return budget_sigma
+    cal = machine.calibration or {}
+    names = list(cal.get("parameters", []))
+    sig = [np.sqrt(cal["covariance"][names.index(n), names.index(n)]) for n in ("beta ab", "beta bc", "beta ca")
+           if n in names]
+    return max([s for s in sig if s > 0], default=1e-6)  # an angle known to a µrad: as good as exact here
+
+
 def fused(machine, pose: Pose, e: dict, sources):
     """All six observations on the rigid body, weighted by their uncertainties.
 
@@ -133,7 +145,7 @@ def fused(machine, pose: Pose, e: dict, sources):
     l_meas = measured_lengths(machine, pose, e, sources)
     beta_meas = machine.beta + e["leg_angle"]
     sig = dict(zip(LABELS, sources.sigma, strict=True))
-    w = np.array([1 / sig["pivot_z a"] ** 2] * 3 + [1 / sig["leg_angle ab"] ** 2] * 3)
+    w = np.array([1 / sig["pivot_z a"] ** 2] * 3 + [1 / angle_sigma(machine, sig["leg_angle ab"]) ** 2] * 3)
     w_l = 1.0 / (sig["laser_reading a"] ** 2 + sig["dead_distance a"] ** 2)
     z = np.asarray(pose.z) + 0.0 * l_meas  # the working dtype and shape: complex under complex step
     beta = beta_meas + 0.0 * z

@@ -6,6 +6,7 @@ functions write one PNG per question, axes labelled with units.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,10 +37,24 @@ def estimator(name: str):
 
 
 def sources(machine, budget: str) -> SourceVector:
-    """The budget by name as a source vector, or a clear error listing the known ones."""
+    """The budget by name as a source vector (as a calibration leaves it: :func:`calibrated_budget`),
+    or a clear error listing the known ones."""
+    return SourceVector(calibrated_budget(machine, budget))
+
+
+def calibrated_budget(machine, budget: str):
+    """The budget ``budget`` of a machine, with the entries its calibration replaces swapped for what
+    the calibration cannot remove (its ``residual``, zero where it names none): the identified
+    parameters' own uncertainty enters as the calibration's covariance (:func:`calibration_covariance`)."""
     if budget not in machine.budgets:
         raise UnknownNameError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
-    return SourceVector(machine.budgets[budget])
+    b = machine.budgets[budget]
+    cal = machine.calibration or {}
+    if not cal.get("replaces"):
+        return b
+    swapped = {k: cal["residual"].get(k, replace(v, epsilon=0.0)) if k in cal["replaces"] else v
+               for k, v in b.sources.items()}
+    return replace(b, name=f"{b.name}, calibrated", sources=swapped)
 
 
 def envelope_points(machine, n: int = 30, seed: int = 0) -> np.ndarray:

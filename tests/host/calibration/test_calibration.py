@@ -62,10 +62,14 @@ def test_kinematic_calibration_reduces_volumetric_error_tenfold(machine, truth, 
     assert 0.9 < np.mean(m2 <= 2.796 ** 2) <= 1.0
 
 
-def test_too_few_poses_leave_parameters_unidentified(machine, truth):
+def test_too_few_poses_are_refused_not_fitted_exactly(machine, truth):
+    """4 poses give 24 readings for the parameters they can tell apart: a fit through them all leaves
+    nothing to check it with (χ² 0/0) and is refused; 5 have one degree of freedom per parameter group."""
     obs, _ = simulate.observe(machine, truth, planning.candidates(machine, 4), seed=1)
-    cal = kinematic.calibrate(machine, obs)
-    assert len(cal.keep) < 27 and len(cal.not_identifiable()) > 3
+    with pytest.raises(ValueError, match="4 poses at 4 distinct places give 24 independent readings"):
+        kinematic.calibrate(machine, obs)
+    obs, _ = simulate.observe(machine, truth, planning.candidates(machine, 5), seed=1)
+    assert np.isfinite(kinematic.calibrate(machine, obs).chi2_dof)
 
 
 def test_identifiable_reports_dependence():

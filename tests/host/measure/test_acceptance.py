@@ -49,3 +49,17 @@ def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
     assert r["probing"][0]["points"] == 12 and r["probing"][0]["P_FTU_mm"] < 0.02
     assert len(r["lengths"]) == 2 and r["pass"]
     assert r["points"]["mean_abs_error_mm"] < 0.01  # the prototype's is tens of micrometres
+
+
+def test_a_failed_acceptance_exits_non_zero(capsys, tmp_path):
+    """A verdict of FAIL is an exit status of 1 (a script or CI sees it), with the result still printed."""
+    from microcmm.programs import path
+
+    text = path("iso10360").read_text().replace('strategy = "iso10360-5"', 'strategy = "hemisphere"\npoints = 6')
+    text = text.replace("length_repeats = 3", "length_repeats = 1").replace("mpe_probing_mm = 0.05",
+                                                                         "mpe_probing_mm = 0.00001")
+    prog = tmp_path / "iso-fail.toml"
+    prog.write_text(text[:text.index('[[derived]]\nname = "length 20 mm, y"')])
+    assert main(["accept", "--sim", "--json", str(prog)]) == 1
+    r = json.loads(capsys.readouterr().out)
+    assert r["pass"] is False and r["probing"][0]["P_FTU_mm"] > 0.00001

@@ -1,0 +1,57 @@
+"""A calibrated machine states the uncertainty it has: the budget entries the calibration replaces
+give way to its covariance and the reading noise that stays, and the stated covariance covers the
+true errors of held-out points about as often as it says (neither 100× too large, as the full
+uncalibrated budget was, nor too small)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from microcmm import Machine, estimate
+from microcmm.calibration import io, planning, simulate, steps
+from microcmm.uncertainty.report import calibrated_budget
+
+CHI2_3DOF_95 = 7.815
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    machine = Machine.load()
+    truth = simulate.true_theta(machine, seed=3)
+    poses = planning.plan(machine, 30)["poses_mm"]
+    obs, _ = simulate.observe(machine, truth, poses, seed=1)
+    d = tmp_path_factory.mktemp("cal")
+    io.write_poses(d / "poses.csv", [str(k) for k in range(obs.n)], obs.z_read, obs.r_read, obs.P_ref)
+    r = steps.kinematic_fit(machine, d / "poses.csv", out=d / "calibrated.toml")
+    return machine, truth, Machine.load(r["written"])
+
+
+def test_the_calibration_says_which_budget_entries_it_replaces(calibrated):
+    machine, _, cal = calibrated
+    assert cal.calibration["replaces"] == list(steps.REPLACED)
+    b, b0 = calibrated_budget(cal, "prototype"), calibrated_budget(machine, "prototype")
+    assert b0 is machine.budgets["prototype"]  # an uncalibrated machine keeps its budget
+    assert b.sources["pivot_z"].distribution == "normal"
+    assert b.sources["pivot_z"].sigma == pytest.approx(simulate.NOISE["motor"], rel=0.5)  # motor repeatability
+    assert b.sources["dead_distance"].epsilon == 0 and b.sources["pivot_x"].epsilon == 0  # now the covariance
+    assert b.sources["abbe_angle"] == machine.budgets["prototype"].sources["abbe_angle"]  # not identified: stays
+
+
+def test_a_calibrated_machine_states_micrometres_and_they_cover_its_true_errors(calibrated):
+    machine, truth, cal = calibrated
+    P = planning.candidates(machine, 400, seed=11)
+    held, _ = simulate.observe(machine, truth, P, seed=5)
+    _, cov0 = estimate.tip(machine, held.z_read, held.r_read)
+    P_est, cov = estimate.tip(cal, held.z_read, held.r_read)
+    err = P_est - P
+    sigma0 = np.sqrt(np.mean(np.trace(cov0, axis1=-2, axis2=-1)))
+    sigma = np.sqrt(np.mean(np.trace(cov, axis1=-2, axis2=-1)))
+    rms = np.sqrt(np.mean(np.sum(err * err, axis=-1)))
+    m2 = np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err)
+    inside = float(np.mean(m2 <= CHI2_3DOF_95))
+    print(f"\nstated σ_vol {sigma * 1e3:.1f} µm (uncalibrated {sigma0 * 1e3:.0f} µm), true rms {rms * 1e3:.1f} µm, "
+          f"95 % region holds {100 * inside:.1f} %")
+    assert sigma0 > 10 * sigma  # the full budget no longer stands in for what the calibration identified
+    assert 0.6 < sigma / rms < 1.6  # honest: neither padded nor too small
+    assert 0.9 <= inside <= 0.99

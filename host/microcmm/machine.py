@@ -431,7 +431,10 @@ def _parse(root: machinefile.Table) -> dict:
 
 
 def _calibration(table: machinefile.Table) -> dict:
-    """The provenance and parameter covariance a calibration wrote (names, SI-internal values)."""
+    """The provenance and parameter covariance a calibration wrote (names, SI-internal values); a
+    record of provenance alone (a synthetic machine's) has no parameters."""
+    if "parameters" not in table.data:
+        return {key: table.raw(key) for key in list(table.data)}
     names = table.raw("parameters")
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         table.fail("parameters", "must be a list of parameter names")

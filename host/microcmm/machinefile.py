@@ -77,9 +77,9 @@ class Table:
         if positive and value <= 0:
             self.fail(key, f"must be > 0, got {value}")
         if lo is not None and value < lo:
-            self.fail(key, f"must be ≥ {lo}, got {value}")
+            self.fail(key, f"must be ≥ {lo:g}, got {value:g}")
         if hi is not None and value > hi:
-            self.fail(key, f"must be ≤ {hi}, got {value}")
+            self.fail(key, f"must be ≤ {hi:g}, got {value:g}")
         return value
 
     def number(self, key: str, positive=False, lo=None, hi=None) -> float:
@@ -117,22 +117,26 @@ class Table:
         return key, factor
 
     def quantity(self, stem: str, kind: str, positive=False, lo=None, hi=None) -> float:
-        """A number with its unit in the key, converted to internal units (bounds in internal units)."""
+        """A number with its unit in the key, converted to internal units (bounds in internal units,
+        a refusal in the unit the file wrote: ``epsilon_um = -50`` is "must be ≥ 0, got -50")."""
         key, factor = self._unit_key(stem, kind)
-        value = self.check_number(key, self.raw(key), False, None, None) * factor
-        return self.check_number(key, value, positive, lo, hi)
+        return self.check_number(key, self.raw(key), positive, *_in_unit(lo, hi, factor)) * factor
 
     def quantities(self, stem: str, kind: str, count=3, positive=False, lo=None, hi=None):
         """A per-leg list with its unit in the key, converted to internal units."""
         key, factor = self._unit_key(stem, kind)
-        values = self._list(key, self.raw(key), count, factor, False, None, None)
-        return [self.check_number(f"{key}[{i}]", v, positive, lo, hi) for i, v in enumerate(values)]
+        return self._list(key, self.raw(key), count, factor, positive, *_in_unit(lo, hi, factor))
 
     def finish(self) -> None:
         """Refuse keys nobody asked for (typos, fields of another format version)."""
         for key in self.data:
             if key not in self.used:
                 self.fail(key, "unknown field")
+
+
+def _in_unit(lo, hi, factor: float) -> tuple:
+    """Bounds in internal units as bounds in the unit of a key whose factor to internal units is ``factor``."""
+    return (None if lo is None else float(f"{lo / factor:.12g}"), None if hi is None else float(f"{hi / factor:.12g}"))
 
 
 def _canonical(kind: str) -> str:

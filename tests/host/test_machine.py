@@ -72,7 +72,8 @@ def test_units_are_converted(tmp_path, machine):
     ("format = \"microcmm-machine/1\"", "format = \"microcmm-machine/9\"", "format", "unsupported"),
     ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }",
      "pivot_z = { epsilon_um = -250.0, distribution = \"uniform\" }",
-     "budget.prototype.pivot_z.epsilon_um", "≥ 0"),
+     "budget.prototype.pivot_z.epsilon_um", "must be ≥ 0, got -250"),  # in the µm the file wrote, not mm
+    ("swing_limit_deg = 40.0", "swing_limit_deg = 400.0", "joint.swing_limit_deg", "must be ≤ 90, got 400"),
     ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }", "pivot_q = { epsilon_um = 1 }",
      "budget.prototype.pivot_q", "unknown error source"),
     ("pivot_z = { epsilon_um = 250.0, distribution = \"uniform\" }", "",

@@ -44,6 +44,9 @@ def plan(machine, n_poses: int = 30, sigma_motor=1.25e-3, sigma_laser=10e-3, sig
     J = prob.jacobian(prob.theta0)
     keep, dropped = identifiable(J, PRIORITY)
     keep = np.sort(keep)
+    if 6 * n_poses <= len(keep):  # the calibration would refuse them: no degree of freedom left
+        raise ValueError(f"{n_poses} poses give {6 * n_poses} readings for the {len(keep)} parameters poses can "
+                         f"identify: a calibration needs at least {len(keep) // 6 + 1} (more to check its fit)")
     rows = J[:, keep].reshape(len(P), 6, len(keep))
     info = np.einsum("nik,nil->nkl", rows, rows)
     chosen, A = [], 1e-9 * np.eye(len(keep))

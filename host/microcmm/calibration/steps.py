@@ -159,10 +159,14 @@ def replaced_budget(noise: dict, chi2_dof: float) -> dict:
         "laser_reading": {"epsilon_um": 3e3 * widen * noise["laser"], "distribution": "normal"}}}
 
 
-def plan(machine, poses: int, out=None) -> dict:
-    """Reference poses that identify every parameter, with the accuracy they would give."""
-    pl = planning.plan(machine, poses)
-    result = {"poses_mm": pl["poses_mm"].tolist(), "identifiable": pl["keep"],
+def plan(machine, poses: int, out=None, sigma_motor=None, sigma_laser=None, sigma_ref=None) -> dict:
+    """Reference poses that identify every parameter, with the accuracy they would give at the reading
+    noise σ (mm; None: the simulated machine's, :data:`simulate.NOISE`)."""
+    noise = {k: simulate.NOISE[k] if v is None else v
+             for k, v in {"motor": sigma_motor, "laser": sigma_laser, "ref": sigma_ref}.items()}
+    with _named(f"--poses {poses}"):
+        pl = planning.plan(machine, poses, noise["motor"], noise["laser"], noise["ref"])
+    result = {"poses_mm": pl["poses_mm"].tolist(), "identifiable": pl["keep"], "noise_mm": noise,
               "not_identifiable": pl["not_identifiable"], "indices": pl["indices"], "predicted": pl["predicted"]}
     if out:
         io.write_rows(out, ("x_mm", "y_mm", "z_mm"), pl["poses_mm"].tolist())

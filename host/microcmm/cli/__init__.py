@@ -92,6 +92,9 @@ def main(argv=None) -> int:
         return VERDICT_FAILED if failed else 0  # a test that failed fails the shell too
     except MicroCMMError as exc:
         return _refused(args, str(exc), type(exc).__name__)
+    except BrokenPipeError:  # the reader went away (`| head`): nothing more to say, and no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except OSError as exc:
         return _refused(args, _os_words(exc), type(exc).__name__)
     except KeyboardInterrupt:

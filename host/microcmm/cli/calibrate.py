@@ -33,15 +33,15 @@ def register(sub) -> None:
     q = step("kinematic", "all parameters at once by Levenberg–Marquardt from reference poses", POSES,
              lambda a: _steps().kinematic_fit(machine(a), a.file, a.sigma_motor, a.sigma_laser, a.sigma_ref, a.out),
              render_kinematic)
-    for source, what in (("motor", "motor readings"), ("laser", "laser readings"), ("ref", "reference tips")):
-        q.add_argument(f"--sigma-{source}", type=positive, metavar="MM",
-                       help=f"noise σ of the {what} (mm; default: the simulated machine's)")
+    noise_options(q)
 
     q = csub.add_parser("plan", help="propose reference poses that identify every parameter")
     q.add_argument("--poses", type=count, default=30, help="how many (default %(default)s)")
     q.add_argument("--out", metavar="FILE", help="write the poses as CSV (x_mm, y_mm, z_mm)")
+    noise_options(q)
     add_common(q)
-    q.set_defaults(run=lambda a: _steps().plan(machine(a), a.poses, a.out), render=render_plan)
+    q.set_defaults(run=lambda a: _steps().plan(machine(a), a.poses, a.out, a.sigma_motor, a.sigma_laser, a.sigma_ref),
+                   render=render_plan)
 
     q = csub.add_parser("simulate", help="synthetic inputs from a perturbed 'true' machine, to try the steps")
     q.add_argument("--out", default="out/calibration", type=folder, help="folder (default %(default)s)")
@@ -54,6 +54,13 @@ def _steps():
     from ..calibration import steps
 
     return steps
+
+
+def noise_options(q) -> None:
+    """The reading noise a calibration (or its plan) assumes."""
+    for source, what in (("motor", "motor readings"), ("laser", "laser readings"), ("ref", "reference tips")):
+        q.add_argument(f"--sigma-{source}", type=positive, metavar="MM",
+                       help=f"noise σ of the {what} (mm; default: the simulated machine's)")
 
 
 def render_pivots(r: dict) -> None:

@@ -55,3 +55,11 @@ def test_a_calibrated_machine_states_micrometres_and_they_cover_its_true_errors(
     assert sigma0 > 10 * sigma  # the full budget no longer stands in for what the calibration identified
     assert 0.6 < sigma / rms < 1.6  # honest: neither padded nor too small
     assert 0.9 <= inside <= 0.99
+
+
+def test_the_plan_predicts_with_the_noise_it_is_given(calibrated):
+    machine, _, _ = calibrated
+    quiet = steps.plan(machine, 30, sigma_motor=1e-4, sigma_laser=1e-3, sigma_ref=1e-4)
+    loud = steps.plan(machine, 30)
+    assert quiet["noise_mm"]["laser"] == 1e-3 and loud["noise_mm"] == simulate.NOISE
+    assert quiet["predicted"]["sigma_vol_mean_mm"] < 0.3 * loud["predicted"]["sigma_vol_mean_mm"]

@@ -124,3 +124,13 @@ def test_files_round_trip_and_bad_input_is_named(machine, truth, planned, tmp_pa
     (tmp_path / "hdr.csv").write_text("pose,x_mm\n1,2\n")
     with pytest.raises(TableFileError, match="header lacks motor_a_mm"):
         io.read_poses(tmp_path / "hdr.csv")
+
+
+def test_the_simulated_true_machine_is_a_machine_file(machine, tmp_path):
+    """`calibrate simulate` writes its true machine with a provenance record and no covariance: it loads."""
+    from microcmm.calibration import steps
+
+    steps.synthetic_inputs(machine, tmp_path, seed=2)
+    true = Machine.load(tmp_path / "true_machine.toml")
+    assert true.calibration["method"] == "synthetic true machine" and "covariance" not in true.calibration
+    assert np.allclose(vector(true), simulate.true_theta(machine, 2))

@@ -52,8 +52,8 @@ def session(port, user=None, password=None, mode="peer"):
 
 
 def observe(port, user=None, password=None, mode="peer"):
-    """What a session logged in as ``user`` gets: state samples in the 1 s from the first, a status
-    reply, a stop reply, liveliness."""
+    """What a session logged in as ``user`` gets: state samples (up to ten), a status reply, a stop
+    reply, liveliness."""
     with session(port, user, password, mode) as s:
         got = []
         deadline = time.monotonic() + 10
@@ -62,14 +62,13 @@ def observe(port, user=None, password=None, mode="peer"):
                 break
             time.sleep(0.2)
         sub = s.declare_subscriber("microcmm/lab-1/telemetry/state", lambda smp: got.append(time.monotonic()))
-        # count one second from the first sample: through a router the subscription takes a while to
-        # reach the daemon, longer on a loaded host (6 in the first second once, on 2 busy cores)
-        first = time.monotonic() + 3.0
-        while not got and time.monotonic() < first:
+        # wait for ten samples (a fraction of a second's worth): through a router the subscription takes
+        # a while to reach the daemon, and on a loaded host the first second once brought only 3 or 6;
+        # a session that may not watch gets none however long it waits (the 3 s of the deadline)
+        deadline = time.monotonic() + (8.0 if user and not password.startswith("wrong") else 3.0)
+        while len(got) < 10 and time.monotonic() < deadline:
             time.sleep(0.05)
-        time.sleep(1.0)
         sub.undeclare()
-        got = [t for t in got if t <= got[0] + 1.0] if got else []
         for _ in range(3):  # an error reply (a query timed out on a loaded host, once in a fresh suite): again
             status = [True if r.ok is not None else r.err.payload.to_string()
                       for r in s.get("microcmm/lab-1/cmd/status", timeout=2)]

@@ -75,12 +75,14 @@ class Probe:
     """Touch-trigger probe (mm, rad): ball, stylus, repeatability (2σ), pre-travel, overtravel."""
 
     model: str
-    ball_diameter: float
+    ball_diameter: float  # the effective diameter every probing compensates: the qualified one where known
     stylus_length: float
     repeatability_2sigma: float
     pretravel_variation: float
     overtravel_xy: float
     overtravel_z: float
+    nominal_ball_diameter: float | None = None  # the ball as specified, where a qualification replaced it
+    qualification: dict | None = None  # how the effective diameter was found (date, sphere, U, form, ...)
 
 
 @dataclass(frozen=True)
@@ -398,15 +400,7 @@ def _parse(root: machinefile.Table) -> dict:
             lag_frames=int(las.number("lag_frames", lo=0, hi=64)),
             error_code_min=int(las.number("error_code_min", lo=1, hi=65535)),
         ),
-        probe=Probe(
-            model=prb.text("model"),
-            ball_diameter=prb.quantity("ball_diameter", "length", positive=True),
-            stylus_length=prb.quantity("stylus_length", "length", positive=True),
-            repeatability_2sigma=prb.quantity("repeatability_2sigma", "length", lo=0.0),
-            pretravel_variation=prb.quantity("pretravel_variation", "length", lo=0.0),
-            overtravel_xy=prb.quantity("overtravel_xy", "angle", positive=True),
-            overtravel_z=prb.quantity("overtravel_z", "length", positive=True),
-        ),
+        probe=_probe(prb),
         swing_limit=jnt.quantity("swing_limit", "angle", positive=True, hi=math.pi / 2),
         envelope_size=env.quantity("size", "length", positive=True),
         budgets=_budgets(root.table("budget")),
@@ -464,6 +458,28 @@ def _calibration(table: machinefile.Table) -> dict:
         if key not in out:
             out[key] = table.raw(key)
     return out
+
+
+def _probe(prb: machinefile.Table) -> Probe:
+    """``[probe]``, with its qualification (``[probe.qualification]``) where one measured the ball."""
+    ball = prb.quantity("ball_diameter", "length", positive=True)
+    nominal, qualification = None, None
+    if "qualification" in prb.data:
+        q = prb.table("qualification")
+        nominal, ball = ball, q.quantity("effective_ball_diameter", "length", positive=True)
+        qualification = {"effective_ball_diameter": ball, "u": q.quantity("u", "length", lo=0.0),
+                         **{k: q.raw(k) for k in list(q.data) if not k.startswith(("effective_ball_diameter", "u_"))}}
+    return Probe(
+        model=prb.text("model"),
+        ball_diameter=ball,
+        stylus_length=prb.quantity("stylus_length", "length", positive=True),
+        repeatability_2sigma=prb.quantity("repeatability_2sigma", "length", lo=0.0),
+        pretravel_variation=prb.quantity("pretravel_variation", "length", lo=0.0),
+        overtravel_xy=prb.quantity("overtravel_xy", "angle", positive=True),
+        overtravel_z=prb.quantity("overtravel_z", "length", positive=True),
+        nominal_ball_diameter=nominal,
+        qualification=qualification,
+    )
 
 
 def _error_source(st: machinefile.Table, key: str) -> ErrorSource:

@@ -85,9 +85,11 @@ def true_machine(machine, seed: int = 5, scale: float = 1.0):
     return apply(machine, theta), 2.0 + offset
 
 
-def virtual_config(machine, budget: str = "prototype", workpieces=WORKPIECES, time_scale: float = 5.0) -> dict:
-    """The virtual board's configuration for a machine built to the ``budget``'s error sizes."""
+def virtual_config(machine, budget: str = "prototype", workpieces=WORKPIECES, time_scale: float = 5.0,
+                   **plant) -> dict:
+    """The virtual board's configuration for a machine built to the ``budget``'s error sizes; ``plant``:
+    more of :func:`~microcmm.board.virtual.sim_config`'s settings (the probe's true ball, its pre-travel)."""
     scale = {"prototype": 1.0, "design": DESIGN_SCALE}[budget]
     true, power_up = true_machine(machine, scale=scale)
     return sim_config(true, workpieces=list(workpieces), laser_noise=max(0.002 * scale, 1e-6),
-                      time_scale=time_scale, power_up=power_up.tolist())
+                      time_scale=time_scale, power_up=power_up.tolist(), **plant)

@@ -33,8 +33,10 @@ from . import estimate
 from .errors import MicroCMMError
 from .link import Link
 
-# the soft limit stays this far inside the top of the travel: the controller's hard travel is in
-# steps, and a motor's scale error moves its end in mm (the bottom is the home sensor itself)
+# the soft limits stay this far inside the travel: the controller's hard travel is in steps, and a
+# motor's scale error moves its top in mm; the bottom is the home sensor, which trips a little below
+# the hard bottom, so a soft limit at the sensor lies outside the hard travel once homed (and a
+# second session's configure is refused)
 SOFT_MARGIN_MM = 0.5
 DONE_REASONS = {DONE_PROBE: "probe triggered", DONE_STOPPED: "stopped", DONE_FAULT: "fault", DONE_EXPIRED: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
@@ -178,7 +180,7 @@ class Sequencer:
         return dict(
             deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
             laser_period_us=int(round(1e6 / m.laser.rate)),
-            travel_min=[int((m.motor.travel_min - m.motor.home) * spm)] * 3,
+            travel_min=[int((m.motor.travel_min + SOFT_MARGIN_MM - m.motor.home) * spm)] * 3,
             travel_max=[int((m.motor.travel_max - SOFT_MARGIN_MM - m.motor.home) * spm)] * 3,
             speed_max=[int(m.motor.max_speed * spm)] * 3, accel_max=[int(m.motor.max_accel * spm)] * 3)
 

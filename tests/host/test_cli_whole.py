@@ -120,6 +120,8 @@ BAD = [
     (["calibrate", "kinematic", "{d}/one-tip.csv", "--sigma-laser", "nan"], "not a finite number"),
     (["calibrate", "plan", "--poses", "-1"], "must be ≥ 1"),
     (["calibrate", "plan", "--poses", "x"], "not a whole number"),
+    (["calibrate", "probe", "{demo}"], "required: --out"),
+    (["calibrate", "probe", "{demo}", "--out", "{d}/q.toml"], "--board URL or --daemon"),
     (["calibrate", "plan", "--poses", "3"], "--poses 3: 3 poses give 18 readings for the 27 parameters"),
     (["calibrate", "plan", "--sigma-laser", "0"], "must be > 0"),
     (["calibrate", "simulate", "--out", "{d}/a-file"], "not a folder"),

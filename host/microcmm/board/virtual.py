@@ -66,12 +66,14 @@ def firmware_files() -> list[tuple[Path, str]]:
 def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None, laser_linearity=0.0,
                lag_frames=None, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
                runout=(0.0, 0.0, 0.0), max_accel=None, power_up=(0.0, 0.0, 0.0), truth_port=None,
-               dead_home_sensors=()) -> dict:
+               dead_home_sensors=(), ball_diameter=None, pretravel=1e-3) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
     The true machine's pivot paths, angles and dead distances are the plant's; its
     ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
+    ``ball_diameter``: the stylus ball the plant really has (default the machine file's); ``pretravel``:
+    how far (mm) the ball goes into the surface before the probe triggers.
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
     ``{"kind": "block", "lo", "hi"[, "turn_deg"]}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
     ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
@@ -92,7 +94,8 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
                   "linearity": laser_linearity, "lag_frames": m.laser.lag_frames if lag_frames is None else lag_frames,
                   "period_us": round(1e6 / m.laser.rate)},
-        "probe": {"ball_diameter": m.probe.ball_diameter, "pretravel": 1e-3, "overtravel": m.probe.overtravel_z},
+        "probe": {"ball_diameter": m.probe.ball_diameter if ball_diameter is None else ball_diameter,
+                  "pretravel": pretravel, "overtravel": m.probe.overtravel_z},
         "workpieces": list(workpieces), "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
     }
 

@@ -113,6 +113,20 @@ def write_machine(machine, path, method: str, inputs: list, calibration: dict | 
     return str(path)
 
 
+def write_probe(machine, path, qualification: dict) -> str:
+    """``machine``'s file again with ``[probe.qualification]`` (the effective ball, its standard
+    uncertainty, how it was found): every later probing compensates that ball. Returns the path."""
+    base = tomllib.loads(Path(machine.source).read_text())
+    q = qualification
+    base["probe"]["qualification"] = {
+        "effective_ball_diameter_mm": q["effective_ball_diameter_mm"], "u_um": 1e3 * q["U_mm"] / 2,
+        "date": q["date"], "sphere": q["sphere"], "certified_diameter_mm": q["certified_diameter_mm"],
+        "measured_diameter_mm": q["measured_diameter_mm"], "probing_form_mm": q["probing_form_mm"],
+        "points": q["points"], "program_sha256": q["program_sha256"], "base_sha256": machine.sha256}
+    Path(path).write_text(tomli_w.dumps(_plain(base)))
+    return str(path)
+
+
 def _plain(value):
     """numpy scalars and arrays to plain Python for the TOML writer."""
     if isinstance(value, dict):

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from .args import add_common, count, folder, machine, positive
+from .measure import add_machine_options
 from .output import console, table
 
 # the inputs' headers (microcmm.calibration.io, which loads numpy): for the help text only
@@ -35,6 +36,14 @@ def register(sub) -> None:
              render_kinematic)
     noise_options(q)
 
+    q = csub.add_parser("probe", help="qualify the probe: the effective ball diameter from a certified sphere "
+                                      "(ISO 10360-5), written into a new machine file")
+    q.add_argument("program", help="program (TOML) with a sphere that has certified_diameter_mm")
+    q.add_argument("--out", required=True, metavar="FILE", help="write the qualified machine file here")
+    add_machine_options(q)
+    add_common(q)
+    q.set_defaults(run=run_probe, render=render_probe)
+
     q = csub.add_parser("plan", help="propose reference poses that identify every parameter")
     q.add_argument("--poses", type=count, default=30, help="how many (default %(default)s)")
     q.add_argument("--out", metavar="FILE", help="write the poses as CSV (x_mm, y_mm, z_mm)")
@@ -54,6 +63,28 @@ def _steps():
     from ..calibration import steps
 
     return steps
+
+
+def run_probe(args) -> dict:
+    import time
+
+    from ..calibration import io
+    from ..measure import load, qualify
+    from .measure import run_program
+
+    m = machine(args)
+    program = load(args.program, m)
+    res = run_program(args, m, program)
+    q = qualify.probe(res, m, time.time())
+    q["written"] = io.write_probe(m, args.out, q)
+    return q
+
+
+def render_probe(r: dict) -> None:
+    console().print(f"effective ball {r['effective_ball_diameter_mm']:.5f} mm (U {r['U_mm']:.5f} mm, k = 2; stated "
+                    f"{r['stated_ball_diameter_mm']:g} mm) from {r['sphere']}: measured "
+                    f"{r['measured_diameter_mm']:.5f} against certified {r['certified_diameter_mm']:.5f} mm, probing "
+                    f"form {r['probing_form_mm']:.5f} mm; wrote {r['written']}")
 
 
 def noise_options(q) -> None:

@@ -15,23 +15,11 @@ DEMO_TIME_SCALE = 5.0  # microcmm.demo.TIME_SCALE, here for the help text withou
 def register(sub) -> None:
     p = sub.add_parser("measure", help="run a measurement program: probe, journal, fit, results table, report")
     p.add_argument("program", help="program file (TOML); see host/docs/measuring.md")
-    how = p.add_mutually_exclusive_group()
-    how.add_argument("--board", help="pyserial URL of the controller, driven directly")
-    how.add_argument("--daemon", metavar="MACHINE_ID", help="drive the machine through its running daemon (zenoh)")
-    p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
-                   help=f"with --daemon: its zenoh endpoint (default {DEFAULT_ENDPOINT})")
-    p.add_argument("--journal", help="with --board: the SQLite journal (default measure-journal.db); "
-                   "with --daemon the daemon keeps the journal")
+    add_machine_options(p)
     p.add_argument("--out", type=folder, help="write the report (Markdown, HTML, PNG, CSV, QIF 3.0, x y z i j k) "
                    "into this folder")
     p.add_argument("--qif", metavar="FILE", help="write the results as a QIF 3.0 document")
-    p.add_argument("--operator", help="who measures, for the report's header (default: the login name)")
-    p.add_argument("--serial", default="", help="the part's serial number, for the report's header")
-    p.add_argument("--budget", default="prototype", help="error budget of the reported uncertainty")
     p.add_argument("--check", action="store_true", help="only validate the program against the machine")
-    p.add_argument("--home", action="store_true", help="home the machine first if it needs it")
-    p.add_argument("--deadman-ms", type=count, help="with --board: the controller stops when the host is silent "
-                   "this long, in the board's time (default 500)")
     add_common(p)
     p.set_defaults(run=run_measure, render=render_results)
 
@@ -63,6 +51,23 @@ def register(sub) -> None:
     p.set_defaults(run=run_demo, render=render_results)
 
 
+def add_machine_options(p) -> None:
+    """Where the machine is and who runs the program: what ``measure`` and ``calibrate probe`` share."""
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--board", help="pyserial URL of the controller, driven directly")
+    how.add_argument("--daemon", metavar="MACHINE_ID", help="drive the machine through its running daemon (zenoh)")
+    p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
+                   help=f"with --daemon: its zenoh endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--journal", help="with --board: the SQLite journal (default measure-journal.db); "
+                   "with --daemon the daemon keeps the journal")
+    p.add_argument("--operator", help="who measures, for the report's header (default: the login name)")
+    p.add_argument("--serial", default="", help="the part's serial number, for the report's header")
+    p.add_argument("--budget", default="prototype", help="error budget of the reported uncertainty")
+    p.add_argument("--home", action="store_true", help="home the machine first if it needs it")
+    p.add_argument("--deadman-ms", type=count, help="with --board: the controller stops when the host is silent "
+                   "this long, in the board's time (default 500)")
+
+
 def _progress(quiet: bool, total: int):
     """A progress bar on stderr and the runner's per-point callback that advances it."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -81,19 +86,26 @@ def _refuse_unused(option: str, used_with: str) -> None:
 
 
 def run_measure(args) -> dict:
-    from ..daemon import open_session, zenoh_config
-    from ..errors import MicroCMMError
-    from ..estimate import DEFAULT_ESTIMATOR
-    from ..journal import Journal
-    from ..measure import LocalProber, load, measure
-    from ..measure.remote import DaemonProber
-    from ..sequencer import session
+    from ..measure import load
 
     m = machine(args)
     program = load(args.program, m)  # every refusal here comes before any motion
     if args.check:
         return {"program": program.name, "points": program.n_points, "features": [f.name for f in program.features],
                 "valid": True}
+    return deliver(run_program(args, m, program), m, args)
+
+
+def run_program(args, m, program):
+    """Run ``program`` on the machine the options name (a board, or a daemon over zenoh); ``Results``."""
+    from ..daemon import open_session, zenoh_config
+    from ..errors import MicroCMMError
+    from ..estimate import DEFAULT_ESTIMATOR
+    from ..journal import Journal
+    from ..measure import LocalProber, measure
+    from ..measure.remote import DaemonProber
+    from ..sequencer import session
+
     if not (args.board or args.daemon):
         raise MicroCMMError("say where the machine is: --board URL or --daemon MACHINE_ID")
     for option, value, needs in (("--connect", args.connect, args.daemon), ("--journal", args.journal, args.board),
@@ -113,9 +125,9 @@ def run_measure(args) -> dict:
             if args.home and prober.ask("status")["ok"].get("position") != "homed":
                 prober.home()
         with bar:
-            res = measure(program, prober, m.probe.ball_diameter / 2, on_point,
-                          error_model=(m, DEFAULT_ESTIMATOR, args.budget), operator=args.operator, serial=args.serial)
-    return deliver(res, m, args)
+            return measure(program, prober, m.probe.ball_diameter / 2, on_point,
+                           error_model=(m, DEFAULT_ESTIMATOR, args.budget), operator=args.operator,
+                           serial=args.serial)
 
 
 def deliver(res, m, args) -> dict:

@@ -28,10 +28,13 @@ def calibration_state(machine) -> dict:
 
 
 def probe_state(machine) -> dict:
-    """The probe as the machine file states it; no qualification has measured its ball yet."""
-    p = machine.probe
+    """The probe as the machine file states it, and whether a qualification measured its ball."""
+    p, q = machine.probe, machine.probe.qualification
+    text = ("not qualified: the nominal ball diameter of the machine file" if q is None else
+            f"qualified {q.get('date', '?')} on {q.get('sphere', '?')}: effective ball {p.ball_diameter:.5f} mm, "
+            f"U {2 * q['u']:.5f} mm (k = 2), stated {p.nominal_ball_diameter:g} mm")
     return {"model": p.model, "ball_diameter_mm": p.ball_diameter, "stylus_length_mm": p.stylus_length,
-            "qualification": "not qualified: the nominal ball diameter of the machine file"}
+            "qualification": text}
 
 
 @dataclass

@@ -21,7 +21,13 @@ class Sphere(Kind):
     fitter = staticmethod(fit_sphere)
 
     def nominal(self, t):
-        return {"centre": t.vector("centre_mm"), "diameter": t.number("diameter_mm", positive=True)}
+        """Centre and diameter; a calibrated artefact also its certificate: ``certified_diameter_mm`` and
+        its expanded uncertainty ``certified_u_mm`` (k = 2), what a probe qualification measures against."""
+        nom = {"centre": t.vector("centre_mm"), "diameter": t.number("diameter_mm", positive=True)}
+        if "certified_diameter_mm" in t.data:
+            nom["certified"] = (t.number("certified_diameter_mm", positive=True),
+                                t.number("certified_u_mm", lo=0.0) if "certified_u_mm" in t.data else 0.0)
+        return nom
 
     def targets(self, t, how, nom):
         if how == "iso10360-5":

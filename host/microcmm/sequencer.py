@@ -109,12 +109,13 @@ def ensure_homed(seq, home: bool) -> None:
 
 
 @contextmanager
-def session(url: str, machine, budget: str = "prototype", deadman_ms: int = 500, home: bool = False):
+def session(url: str, machine, budget: str = "prototype", deadman_ms: int = 500, home: bool = False,
+            estimator: str = estimate.DEFAULT_ESTIMATOR):
     """``with session(url, machine) as seq:`` a sequencer on the controller at ``url`` (a pyserial
     URL): the link open, the controller configured (dead-man timeout ``deadman_ms`` in the board's
     ms), homed (first homing it when ``home``; else an unhomed machine is refused); closed after."""
     with Link(url) as link:
-        seq = Sequencer(link, machine, budget=budget)
+        seq = Sequencer(link, machine, estimator=estimator, budget=budget)
         seq.configure(deadman_ms=deadman_ms)
         ensure_homed(seq, home)
         yield seq

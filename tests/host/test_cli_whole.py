@@ -169,6 +169,8 @@ BAD = [
      "--connect is used only with --daemon"),
     (["measure", "{demo}", "--board", "x", "--daemon", "y"], "not allowed with argument"),
     (["measure", "{demo}", "--out", "{d}/a-file"], "not a folder"),
+    (["measure", "{demo}", "--daemon", "cmm-1", "--estimator", "fused"], "--estimator is used only with --board"),
+    (["measure", "{demo}", "--board", "x", "--estimator", "magic"], "invalid choice"),
     (["export", "qif", "{d}/missing.db", "--program", "{demo}", "--out", "{d}/x.qif"], "no such journal"),
     (["export", "xml", "{d}/missing.db", "--program", "{demo}", "--out", "{d}/x.qif"], "invalid choice"),
     (["export", "report", "{d}/missing.db", "--out", "{d}/r"], "required: --program"),
@@ -324,6 +326,10 @@ def test_the_parsers_names_are_the_librarys():
     from microcmm.uncertainty import ESTIMATORS
 
     assert uncertainty.ESTIMATOR_NAMES == tuple(ESTIMATORS)
+    from microcmm.cli import args
+    from microcmm.estimate import DEFAULT_ESTIMATOR
+
+    assert args.DEFAULT_ESTIMATOR == DEFAULT_ESTIMATOR
     assert measure.DEMO_TIME_SCALE == demo.TIME_SCALE
     assert (calibrate.BALLS, calibrate.POSES, calibrate.LEG_POINTS) == tuple(
         ",".join(c) for c in (io.BALLS, io.POSES, io.LEG_POINTS))

@@ -109,6 +109,18 @@ def add_machine(parser) -> None:
     parser.add_argument("--machine", metavar="FILE", help="machine file (default: the shipped prototype)")
 
 
+# the estimators' names and the default, for the parser without loading the error model (a test keeps
+# them equal to microcmm.uncertainty.ESTIMATORS and microcmm.estimate.DEFAULT_ESTIMATOR)
+ESTIMATOR_NAMES = ("fused", "trilateration", "reference_a", "reference_b", "reference_c")
+DEFAULT_ESTIMATOR = "fused"
+
+
+def add_estimator(p) -> None:
+    """``--estimator``: how tips are computed from the readings, wherever a command computes them."""
+    p.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATOR_NAMES,
+                   help="how tips are computed from the six readings (default %(default)s)")
+
+
 def machine(args):
     """The machine file ``--machine`` names (the shipped prototype without it), loaded."""
     from ..machine import Machine

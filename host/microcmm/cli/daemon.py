@@ -7,7 +7,7 @@ import sys
 import threading
 import time
 
-from .args import DEFAULT_ENDPOINT, add_machine, add_zenoh, count, endpoint, machine, positive
+from .args import DEFAULT_ENDPOINT, add_estimator, add_machine, add_zenoh, count, endpoint, machine, positive
 
 
 def register(sub) -> None:
@@ -19,6 +19,7 @@ def register(sub) -> None:
     p.add_argument("--strategy", choices=("coordinated", "sequential"), default="coordinated",
                    help="how moves go: all motors along the Cartesian path, or one at a time (thesis 5.3.1)")
     p.add_argument("--raw-lasers", action="store_true", help="also publish the raw laser batches (telemetry/laser)")
+    add_estimator(p)
     p.add_argument("--journal", default=None, help="SQLite journal of measured points (default: <id>-journal.db)")
     p.add_argument("--no-configure", action="store_true", help="leave the controller's configuration as it is")
     p.add_argument("--speed", type=positive, default=3.0, help="travel speed, mm/s (default %(default)s)")
@@ -65,7 +66,8 @@ def run_daemon(args) -> None:
     mid = machine_key(args.id or m.name)
     daemon = Daemon(args.board, m, mid, cfg, state_hz=args.state_hz, journal=args.journal or f"{mid}-journal.db",
                     speed_mm_s=args.speed, probe_speed_mm_s=args.probe_speed, deadman_ms=args.deadman_ms,
-                    raw_lasers=args.raw_lasers, strategy=args.strategy, verbose=not args.quiet)
+                    raw_lasers=args.raw_lasers, strategy=args.strategy, verbose=not args.quiet,
+                    estimator=args.estimator)
     daemon.configure = not args.no_configure
     stop = _stop_on_signals()
     threading.Thread(target=_exit_if_stalled, args=(stop,), daemon=True, name="shutdown").start()

@@ -6,7 +6,17 @@ from __future__ import annotations
 import contextlib
 import sys
 
-from .args import DEFAULT_ENDPOINT, add_common, count, endpoint, folder, machine, positive
+from .args import (
+    DEFAULT_ENDPOINT,
+    DEFAULT_ESTIMATOR,
+    ESTIMATOR_NAMES,
+    add_common,
+    count,
+    endpoint,
+    folder,
+    machine,
+    positive,
+)
 from .output import console, table
 
 DEMO_TIME_SCALE = 5.0  # microcmm.demo.TIME_SCALE, here for the help text without loading the chain
@@ -63,6 +73,8 @@ def add_machine_options(p) -> None:
     p.add_argument("--operator", help="who measures, for the report's header (default: the login name)")
     p.add_argument("--serial", default="", help="the part's serial number, for the report's header")
     p.add_argument("--budget", default="prototype", help="error budget of the reported uncertainty")
+    p.add_argument("--estimator", choices=ESTIMATOR_NAMES, help=f"with --board: how tips are computed from the "
+                   f"readings (default {DEFAULT_ESTIMATOR}); with --daemon the daemon's is used")
     p.add_argument("--home", action="store_true", help="home the machine first if it needs it")
     p.add_argument("--deadman-ms", type=count, help="with --board: the controller stops when the host is silent "
                    "this long, in the board's time (default 500)")
@@ -100,7 +112,6 @@ def run_program(args, m, program):
     """Run ``program`` on the machine the options name (a board, or a daemon over zenoh); ``Results``."""
     from ..daemon import open_session, zenoh_config
     from ..errors import MicroCMMError
-    from ..estimate import DEFAULT_ESTIMATOR
     from ..journal import Journal
     from ..measure import LocalProber, measure
     from ..measure.remote import DaemonProber
@@ -109,24 +120,28 @@ def run_program(args, m, program):
     if not (args.board or args.daemon):
         raise MicroCMMError("say where the machine is: --board URL or --daemon MACHINE_ID")
     for option, value, needs in (("--connect", args.connect, args.daemon), ("--journal", args.journal, args.board),
-                                 ("--deadman-ms", args.deadman_ms, args.board)):
+                                 ("--deadman-ms", args.deadman_ms, args.board), ("--estimator", args.estimator,
+                                                                                 args.board)):
         if value is not None and not needs:
             _refuse_unused(option, "--daemon" if option == "--connect" else "--board")
     bar, on_point = _progress(args.json, program.n_points)
     with contextlib.ExitStack() as stack:
         if args.board:
-            seq = stack.enter_context(session(args.board, m, args.budget, args.deadman_ms or 500, args.home))
+            estimator = args.estimator or DEFAULT_ESTIMATOR
+            seq = stack.enter_context(session(args.board, m, args.budget, args.deadman_ms or 500, args.home,
+                                              estimator))
             prober = LocalProber(seq, stack.enter_context(Journal(args.journal or "measure-journal.db")),
                                  program.name)
         else:
             s = stack.enter_context(open_session(zenoh_config(connect=args.connect or [DEFAULT_ENDPOINT]), wait_s=5))
             prober = DaemonProber(s, args.daemon, program.name)
             stack.callback(prober.close)
+            estimator = prober.client.info().get("estimator", DEFAULT_ESTIMATOR)  # the points are the daemon's
             if args.home and prober.ask("status")["ok"].get("position") != "homed":
                 prober.home()
         with bar:
             return measure(program, prober, m.probe.ball_diameter / 2, on_point,
-                           error_model=(m, DEFAULT_ESTIMATOR, args.budget), operator=args.operator,
+                           error_model=(m, estimator, args.budget), operator=args.operator,
                            serial=args.serial)
 
 

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-from .args import add_common, count, folder, machine, triple
+from .args import ESTIMATOR_NAMES, add_common, count, folder, machine, triple
 from .output import console, table
-
-# the estimators' names, for the parser without loading the error model (a test keeps them equal to
-# microcmm.uncertainty.ESTIMATORS)
-ESTIMATOR_NAMES = ("fused", "trilateration", "reference_a", "reference_b", "reference_c")
 
 
 def register(sub) -> None:

@@ -162,8 +162,10 @@ class Daemon:
 
     def __init__(self, url: str, machine, machine_id: str, cfg: zenoh.Config, state_hz: float = 50.0,
                  journal=None, speed_mm_s: float = 3.0, probe_speed_mm_s: float = 1.0, deadman_ms: int = 500,
-                 raw_lasers: bool = False, strategy: str = "coordinated", verbose: bool = False):
+                 raw_lasers: bool = False, strategy: str = "coordinated", verbose: bool = False,
+                 estimator: str = estimate.DEFAULT_ESTIMATOR):
         self.url, self.machine = url, machine
+        self.estimator = estimator  # how every tip and point is computed from the readings
         self.speeds = {"speed_mm_s": speed_mm_s, "probe_speed_mm_s": probe_speed_mm_s}
         self.deadman_ms = deadman_ms
         self.raw_lasers = raw_lasers
@@ -255,7 +257,7 @@ class Daemon:
         query.reply(f"{self.prefix}/info", json.dumps({
             "schema": SCHEMA, "host_version": __version__, "protocol_version": cmmwire.PROTOCOL_VERSION,
             "table_hash": f"0x{cmmwire.TABLE_HASH:08x}", "machine": self.machine.name,
-            "machine_sha256": self.machine.sha256, "board": ident}))
+            "machine_sha256": self.machine.sha256, "estimator": self.estimator, "board": ident}))
 
     def _on_command(self, query, verb: str) -> None:
         key = schema.command_key(self.id, verb)
@@ -342,8 +344,8 @@ class Daemon:
         self._link_down("daemon stopping")
 
     def _sequencer(self, link: Link, strategy: str | None = None, abort=None, **speeds) -> Sequencer:
-        return Sequencer(link, self.machine, strategy=strategy or self.strategy, abort=abort,
-                         **{**self.speeds, **speeds})
+        return Sequencer(link, self.machine, estimator=self.estimator, strategy=strategy or self.strategy,
+                         abort=abort, **{**self.speeds, **speeds})
 
     def _link_up(self, link: Link) -> None:
         ident = {k: v for k, v in link.identity.fields.items() if k not in ("session",)}

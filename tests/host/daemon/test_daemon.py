@@ -29,7 +29,7 @@ def rig(tmp_journal):
     sphere = {"kind": "sphere", "centre": [14.4187, -217.7315, -30.0], "radius": 10.0}
     cfg = sim_config(Machine.load(), workpieces=[sphere], laser_noise=0.005, time_scale=5.0)
     with VirtualBoard(cfg) as board:
-        d = spawn_daemon(board.url, port, tmp_journal, "lab 1", "--raw-lasers")
+        d = spawn_daemon(board.url, port, tmp_journal, "lab 1", "--raw-lasers", "--estimator", "trilateration")
         try:
             with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 wait_alive(s, True)
@@ -92,6 +92,7 @@ def test_status_info_and_commands(rig):
     assert st["link"] == "up" and st["needs_homing"] and st["identity"]["board"] == "sim"
     info = ask(s, "microcmm/lab-1/info")
     assert info["schema"] == "microcmm/1" and info["machine_sha256"] == Machine.load().sha256
+    assert info["estimator"] == "trilateration"  # --estimator: how this daemon computes every tip
     assert ask(s, "microcmm/lab-1/cmd/clear_fault", {}) == {"ok": "ok"}
     r = ask(s, "microcmm/lab-1/cmd/home", {"bogus": 1})
     assert r["code"] == "bad_payload" and r["field"] == "bogus" and "unknown field" in r["error"], r
@@ -166,6 +167,7 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
         (p,) = j.points()
         assert p.id == points[0]["id"]
         assert p.extra["trigger_host_time_u_s"] < 0.01  # the clock model dates the trigger
+        assert p.estimator == "trilateration"
 
 
 def test_board_reboot_drops_and_restores_the_link(rig):

@@ -71,14 +71,22 @@ def _origin_rows(locus: str, direction, fixed: np.ndarray) -> np.ndarray:
     return vt[s > 0.3]
 
 
-def origin_coverage(spec: Alignment, features: dict) -> int:
-    """How many of the three origin coordinates the spec's origin features fix (nominally)."""
-    fixed = np.zeros((0, 3))
+def origin_constraints(spec: Alignment, features: dict) -> list[tuple[str, np.ndarray]]:
+    """Each origin feature's name with the part directions ``(k, 3)`` it fixes (from its nominal, in
+    order: each only where the ones before left the origin free)."""
+    fixed, out = np.zeros((0, 3)), []
     for name in spec.origin:
         f = features[name]
         locus, _, d = KINDS[f.kind].datum(f.part_nominal)
-        fixed = np.vstack((fixed, _origin_rows(locus, d, fixed)))
-    return len(fixed)
+        rows = _origin_rows(locus, d, fixed)
+        fixed = np.vstack((fixed, rows))
+        out.append((name, rows))
+    return out
+
+
+def origin_coverage(spec: Alignment, features: dict) -> int:
+    """How many of the three origin coordinates the spec's origin features fix (nominally)."""
+    return sum(len(rows) for _, rows in origin_constraints(spec, features))
 
 
 def frame(spec: Alignment, features: dict, fits: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -90,24 +98,22 @@ def frame(spec: Alignment, features: dict, fits: dict) -> tuple[np.ndarray, np.n
         locus, p, d = KINDS[f.kind].datum(fits[name].params)
         if d is not None and d @ KINDS[f.kind].datum(f.nominal)[2] < 0:  # a fit's direction has no sense: the nominal's
             d = -d
-        return locus, p, d
+        return p, d
 
     def nominal(name):
         f = features[name]
         return KINDS[f.kind].datum(f.part_nominal)
 
-    (_, _, m1), (_, _, m2) = fitted(spec.primary), fitted(spec.secondary)
-    (_, _, n1), (_, _, n2) = nominal(spec.primary), nominal(spec.secondary)
+    (_, m1), (_, m2) = fitted(spec.primary), fitted(spec.secondary)
+    n1, n2 = nominal(spec.primary)[2], nominal(spec.secondary)[2]
     R = triad(m1, m2) @ triad(n1, n2).T
-    fixed, rhs = np.zeros((0, 3)), []
-    for name in spec.origin:
-        (_, q_fit, _), (locus, q_nom, d_nom) = fitted(name), nominal(name)
-        rows = _origin_rows(locus, d_nom, fixed)
-        fixed = np.vstack((fixed, rows))
-        rhs += list(rows @ (R.T @ q_fit - q_nom))  # the fitted locus, in part axes, where the nominal is
-    # rows are orthonormal part directions a_i with (R a_i)·t = a_i·(Rᵀ q_fit − q_nom)
-    t = R @ (fixed.T @ np.array(rhs))
-    return R, t
+    # each constraint row is an orthonormal part direction a with (R a)·t = a·(Rᵀ q_fit − q_nom): the
+    # fitted locus, in part axes, where the nominal one is
+    rows, rhs = [], []
+    for name, a in origin_constraints(spec, features):
+        rows.append(a)
+        rhs.append(a @ (R.T @ fitted(name)[0] - nominal(name)[1]))
+    return R, R @ (np.vstack(rows).T @ np.concatenate(rhs))
 
 
 def to_part(P, C, R, t) -> tuple[np.ndarray, np.ndarray]:

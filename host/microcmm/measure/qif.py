@@ -123,7 +123,7 @@ def _tolerance(doc, d, row) -> None:
     doc.sub(t, "DefinedAsLimit", "false")  # limits of the deviation from the nominal
 
 
-def _characteristic(doc, sections, qtype, row, feature_ids, device_id, derived=None):
+def _characteristic(doc, sections, qtype, row, feature_ids, device_id, planes: bool = False):
     """Definition, nominal, item and measurement of one row; ``feature_ids``: ``[(nominal id, item id,
     measurement id)]`` of the features it is of."""
     defs, noms, items, meas = sections
@@ -145,7 +145,7 @@ def _characteristic(doc, sections, qtype, row, feature_ids, device_id, derived=N
     if qtype == "LinearCoordinate":
         doc.sub(n, "Direction", AXES[row.characteristic.split()[-1]])
     elif qtype == "DistanceBetween":
-        doc.sub(n, "AnalysisMode", "THREEDIMENSIONAL" if derived is None or derived != "plane" else "ONEDIMENSIONAL")
+        doc.sub(n, "AnalysisMode", "ONEDIMENSIONAL" if planes else "THREEDIMENSIONAL")  # plane to plane: along a normal
     it = doc.sub(items, f"{qtype}CharacteristicItem", id=doc.id())
     doc.sub(it, "Name", f"{row.feature}: {row.label}")
     doc.ids(it, "FeatureItemIds", [f[1] for f in feature_ids])
@@ -248,23 +248,23 @@ def document(res, machine) -> ET.ElementTree:
             continue
         if row.feature in derived:
             d = derived[row.feature]
-            both = [kinds[n] for n in d.features]
             _characteristic(doc, [*sections, cms], "DistanceBetween", row, [ids[n] for n in d.features], device_id,
-                            "plane" if both == ["plane", "plane"] else None)
+                            all(kinds[n] == "plane" for n in d.features))
             continue
         qtype = _characteristic_type(kinds[row.feature], row)
         if qtype is not None:
             _characteristic(doc, [*sections, cms], qtype, row, [ids[row.feature]], device_id)
     for s in [*sections, cms]:
         s.set("n", str(len(s)))
-    doc.sub(doc.sub(mres, "InspectionStatus"), "InspectionStatusEnum", _overall(res.rows))
+    status = _overall(res.rows)
+    doc.sub(doc.sub(mres, "InspectionStatus"), "InspectionStatusEnum", status)
     if h.serial:
         comp_id = doc.id()
         doc.ids(mres, "ActualComponentIds", [comp_id])
         comp = doc.sub(doc.sub(doc.sub(results, "ActualComponentSets", n=1), "ActualComponentSet", n=1),
                        "ActualComponent", id=comp_id)
         doc.sub(comp, "SerialNumber", h.serial)
-        doc.sub(doc.sub(comp, "Status"), "InspectionStatusEnum", _overall(res.rows))
+        doc.sub(doc.sub(comp, "Status"), "InspectionStatusEnum", status)
     root.set("idMax", str(doc.next_id))
     ET.register_namespace("", NS)
     tree = ET.ElementTree(root)

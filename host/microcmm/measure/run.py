@@ -245,40 +245,48 @@ def _in_part(f: FeatureResult, R, t) -> FeatureResult:
     return FeatureResult(feature, P, C, f.missed, KINDS[feature.kind].fit(P, C, feature.nominal))
 
 
-def _rows(program, features: list[FeatureResult]) -> list:
-    """Every row: in machine coordinates, or in part coordinates where the program places a part
-    (through its measured alignment, with the alignment's own rows first)."""
+def _part_view(program, features: list[FeatureResult]):
+    """``(rows, frame, part_features)``: every row, and where the program places a part the frame
+    ``(R, t)`` and the features in part coordinates (None where the alignment was not determined)."""
     if program.placement is None:
-        return _machine_rows(program, features)
+        return _machine_rows(program, features), None, None
     R, t, rows = _part_frame(program, features)
     if R is None:
         part = [FeatureResult(replace(f.feature, nominal=f.feature.part_nominal), f.points, f.covs, f.missed, None,
                               "the alignment was not determined") for f in features]
-        return rows + _machine_rows(program, part)
-    return rows + _machine_rows(program, [_in_part(f, R, t) for f in features])
+        return rows + _machine_rows(program, part), None, None
+    part = [_in_part(f, R, t) for f in features]
+    return rows + _machine_rows(program, part), (R, t), part
 
 
-def point_u95(program, features: list[FeatureResult]) -> list:
-    """Each row's U (k = 2) from every point's own covariance, through everything the row depends on
-    (the alignment's fits as well as its own): each point moves by ± one σ along each principal
-    direction of its covariance, its feature is fitted again, every row follows; the changes add
-    in quadrature (central differences; the points are independent)."""
-    var = 0.0
+def _rows(program, features: list[FeatureResult]) -> list:
+    """Every row: in machine coordinates, or in part coordinates where the program places a part
+    (through its measured alignment, with the alignment's own rows first)."""
+    return _part_view(program, features)[0]
+
+
+def point_u95(program, features: list[FeatureResult], n_rows: int) -> list:
+    """Each of the ``n_rows`` rows' U (k = 2) from every point's own covariance, through everything the
+    row depends on (the alignment's fits as well as its own): each point moves by ± one σ along each
+    principal direction of its covariance, its feature is fitted again, every row follows; the
+    changes add in quadrature (central differences; the points are independent)."""
+    var = np.zeros(n_rows)
     for i, f in enumerate(features):
         if f.fit is None:
             continue
+        kind = KINDS[f.feature.kind]
         for k, C in enumerate(f.covs):
             lam, vec = np.linalg.eigh(C)
             for s, v in zip(np.sqrt(np.clip(lam, 0, None)), vec.T, strict=True):
                 rows = []
-                for sign in (1, -1):
-                    shift = [np.zeros_like(g.points) for g in features]
-                    shift[i][k] = sign * s * v
-                    rows.append(_rows(program, _refit(features, shift)))
-                half = [0.0 if u.measured is None or d.measured is None else 0.5 * (u.measured - d.measured)
-                        for u, d in zip(*rows, strict=True)]
-                var = var + np.square(half)
-    return [results.K95 * float(np.sqrt(v)) for v in np.broadcast_to(var, (len(_rows(program, features)),))]
+                for sign in (1, -1):  # only this point's feature is fitted again
+                    P = f.points.copy()
+                    P[k] += sign * s * v
+                    moved = FeatureResult(f.feature, P, f.covs, f.missed, kind.fit(P, f.covs, f.feature.nominal))
+                    rows.append(_rows(program, [*features[:i], moved, *features[i + 1:]]))
+                var += np.square([0.0 if u.measured is None or d.measured is None else 0.5 * (u.measured - d.measured)
+                                  for u, d in zip(*rows, strict=True)])
+    return [results.K95 * float(np.sqrt(v)) for v in var]
 
 
 def _refit(features: list[FeatureResult], shifts) -> list[FeatureResult]:
@@ -317,19 +325,13 @@ def evaluate(program, features: list[FeatureResult], error_model=None) -> Result
     ``(machine, estimator, budget)`` it is the larger of that and :func:`systematic_u95`: shared
     errors cancel in a length but do not average out in a location, so neither alone is safe.
     """
-    rows = _rows(program, features)
+    rows, frame, part = _part_view(program, features)
     if program.alignment is not None:  # the alignment's uncertainty enters every row in part coordinates
-        for row, u in zip(rows, point_u95(program, features), strict=True):
+        for row, u in zip(rows, point_u95(program, features, len(rows)), strict=True):
             if row.U95 is not None or row.feature == ALIGNMENT:
                 row.U95 = u
     if error_model is not None:
         for row, u_sys in zip(rows, systematic_u95(program, features, *error_model), strict=True):
             if row.U95 is not None:
                 row.U95 = max(row.U95, u_sys)
-    res = Results(program, features)
-    res.rows = rows
-    if program.placement is not None:
-        R, t, _ = _part_frame(program, features)
-        if R is not None:
-            res.frame, res.part_features = (R, t), [_in_part(f, R, t) for f in features]
-    return res
+    return Results(program, features, rows, frame=frame, part_features=part)

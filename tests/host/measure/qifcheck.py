@@ -14,12 +14,23 @@ SCHEMAS = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "qif3
 VALIDATOR = Path(__file__).with_name("QifValidate.java")
 
 
-def schemas(tmp_path) -> Path:
-    """The QIF 3.0 schema set without its remote xmldsig import (no QIF type needs it; offline it cannot load)."""
+def missing() -> str | None:
+    """Why the QIF documents cannot be validated here, or None: the schemas are the developers'
+    (``../shared``, not in a user's clone) and only the JDK's validator checks them (xmlschema and lxml
+    cannot)."""
     if not SCHEMAS.is_dir():
-        pytest.skip(f"no QIF 3.0 schemas at {SCHEMAS} (the developers' ../shared; a user's clone has none)")
+        return f"no QIF 3.0 schemas at {SCHEMAS} (the developers' ../shared; a user's clone has none)"
     if shutil.which("java") is None:
-        pytest.skip("no java: the QIF schemas are checked with the JDK's validator (xmlschema and lxml cannot)")
+        return "no java: the QIF schemas are checked with the JDK's validator (xmlschema and lxml cannot)"
+    return None
+
+
+def schemas(tmp_path) -> Path:
+    """The QIF 3.0 schema set without its remote xmldsig import (no QIF type needs it; offline it cannot
+    load); the test is skipped, saying why, where it cannot be had."""
+    why = missing()
+    if why:
+        pytest.skip(why)
     out = tmp_path / "xsd"
     shutil.copytree(SCHEMAS, out)
     doc = out / "QIFDocument.xsd"

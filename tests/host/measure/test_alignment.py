@@ -18,7 +18,7 @@ from microcmm.measure import LocalProber, ProgramError, evaluate, load, measure,
 from microcmm.measure.kinds import KINDS
 from microcmm.measure.run import FeatureResult, _rows
 from microcmm.sequencer import session
-from tests.host.measure.qifcheck import schemas, validate
+from tests.host.measure.qifcheck import missing, schemas, validate
 
 NS = {"q": qif.NS}
 
@@ -143,9 +143,8 @@ def test_a_turned_part_on_the_virtual_board_is_measured_in_its_own_coordinates(m
     assert min(abs(v[0] + 10.0) for v in locations) < 0.02  # part coordinates: the far corner's x
     trace = {a.get("name"): a.get("value") for a in root.findall(".//q:MeasurementResults/q:Attributes/*", NS)}
     assert trace["coordinates"].startswith("part, aligned") and "part frame on the machine" in " ".join(trace)
-    try:
-        xsd = schemas(tmp_path)
-    except pytest.skip.Exception:
+    if missing():  # the alignment is checked whatever; the document's validity where it can be
+        print(f"QIF not validated: {missing()}")
         return
-    r = validate(xsd, tmp_path / "aligned.qif")
+    r = validate(schemas(tmp_path), tmp_path / "aligned.qif")
     assert r.returncode == 0, r.stdout + r.stderr

@@ -15,7 +15,7 @@ from microcmm.estimate import DEFAULT_ESTIMATOR
 from microcmm.measure import LocalProber, ProgramError, load, measure, qif
 from microcmm.measure.kinds import KINDS
 from microcmm.sequencer import session
-from tests.host.measure.qifcheck import schemas, validate
+from tests.host.measure.qifcheck import missing, schemas, validate
 
 KINDS_PROGRAM = programs.path("kinds")
 
@@ -167,12 +167,10 @@ def test_every_kind_measured_on_the_virtual_board_lies_within_its_uncertainty(ma
     assert forms == {"block top": pytest.approx(0.0, abs=1e-9), "block edge": pytest.approx(0.0, abs=1e-9)}
     print(f"\n{program.n_points} points in {elapsed:.0f} s; checked {len(checked)} characteristics")
     doc = qif.write(res, machine, tmp_path / "kinds.qif")
-    try:
-        xsd = schemas(tmp_path)
-    except pytest.skip.Exception as why:
-        print(f"QIF not validated: {why}")
+    if missing():  # the measurement is checked whatever; the document's validity where it can be
+        print(f"QIF not validated: {missing()}")
         return
-    r = validate(xsd, doc)
+    r = validate(schemas(tmp_path), doc)
     assert r.returncode == 0, r.stdout + r.stderr
 
 

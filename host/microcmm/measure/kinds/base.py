@@ -27,10 +27,13 @@ class Kind:
     has_centre = False  # whether ``centre`` gives a location (a centre-to-centre distance needs one)
 
     fitter = None  # the ``microcmm.fit`` function
+    axis_seeded = False  # whether the fitter starts from the nominal ``axis`` too (``axis=``)
 
     def fit(self, points, cov=None, nom: dict | None = None):
         """The least-squares feature (``fit.Fit``) of measured points ``(n, 3)``, covariances ``(n, 3, 3)``;
-        ``nom``, the nominal, where it helps the fit find the right solution."""
+        ``nom``, the nominal: an axial fit starts from its axis too, to find the right solution."""
+        if self.axis_seeded and nom is not None:
+            return self.fitter(points, cov, axis=nom["axis"])
         return self.fitter(points, cov)
 
     def nominal(self, t) -> dict:

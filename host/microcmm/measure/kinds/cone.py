@@ -22,9 +22,7 @@ class Cone(Kind):
     units = {"axis direction": "deg", "half-angle": "deg"}
     min_points = 6
     fitter = staticmethod(fit_cone)
-
-    def fit(self, points, cov=None, nom=None):
-        return self.fitter(points, cov, axis=None if nom is None else nom["axis"])
+    axis_seeded = True
 
     def nominal(self, t):
         return {"apex": t.vector("apex_mm"), "axis": t.vector("axis", unit=True),

@@ -64,12 +64,12 @@ class Sphere(Kind):
 
     def qif_measured(self, fit):
         return [("Location", fit.params["centre"]),
-                ("Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}),
+                qif_diameter(fit),
                 ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
-        return [Row(name, "diameter", nom["diameter"], fit.params["diameter"], K95 * 2 * fit.sigma["radius"]),
+        return [diameter_row(name, nom, fit),
                 *coordinate_rows(name, "centre ", nom["centre"], *self.centre(fit)),
                 Row(name, "form", 0.0, fit.form, None, "max - min residual")]
 
@@ -140,12 +140,12 @@ class Circle(_Axial):
 
     def qif_measured(self, fit):
         return [("Location", fit.params["centre"]), ("Normal", fit.params["normal"]),
-                ("Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}),
+                qif_diameter(fit),
                 ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
-        return [Row(name, "diameter", nom["diameter"], fit.params["diameter"], K95 * 2 * fit.sigma["radius"]),
+        return [diameter_row(name, nom, fit),
                 *coordinate_rows(name, "centre ", nom["centre"], *self.centre(fit)),
                 Row(name, "roundness", 0.0, fit.form, None)]
 
@@ -167,9 +167,7 @@ class Cylinder(_Axial):
     characteristics = ("diameter", "cylindricity")
     min_points = 5
     fitter = staticmethod(fit_cylinder)
-
-    def fit(self, points, cov=None, nom=None):
-        return self.fitter(points, cov, axis=None if nom is None else nom["axis"])
+    axis_seeded = True
 
     def targets(self, t, how, nom):
         levels = levels_mm(t, 2)
@@ -187,12 +185,12 @@ class Cylinder(_Axial):
 
     def qif_measured(self, fit):
         return [("Axis", [("AxisPoint", fit.params["point"]), ("Direction", fit.params["direction"])]),
-                ("Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}),
+                qif_diameter(fit),
                 ("Form", fit.form)]
 
     def rows(self, feature, fit):
         nom, name = feature.nominal, feature.name
-        return [Row(name, "diameter", nom["diameter"], fit.params["diameter"], K95 * 2 * fit.sigma["radius"]),
+        return [diameter_row(name, nom, fit),
                 Row(name, "cylindricity", 0.0, fit.form, None)]
 
     def outline_nominal(self, feature):
@@ -201,6 +199,16 @@ class Cylinder(_Axial):
 
     def outline_fit(self, fit, points):
         return wire.cylinder(fit.params["point"], fit.params["direction"], fit.params["radius"], points)
+
+
+def diameter_row(name: str, nom: dict, fit) -> Row:
+    """The diameter (mm) of a fitted round feature against its nominal, U from the radius's σ."""
+    return Row(name, "diameter", nom["diameter"], fit.params["diameter"], K95 * 2 * fit.sigma["radius"])
+
+
+def qif_diameter(fit) -> tuple:
+    """QIF's measured ``Diameter`` with its combined standard uncertainty (mm)."""
+    return "Diameter", fit.params["diameter"], {"combinedUncertainty": 2 * fit.sigma["radius"]}
 
 
 def levels_mm(t, count: int, positive: bool = False) -> list[float]:

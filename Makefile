@@ -24,6 +24,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_protocol.py
 	$(BIN)/python tools/bench_errors.py
 	$(BIN)/python tools/bench_fits.py
+	$(BIN)/python tools/bench_calibration.py
 	$(BIN)/python tools/bench_firmware.py
 	$(BIN)/python tools/bench_daemon.py
 	$(BIN)/python tools/bench_lab.py

@@ -65,6 +65,7 @@ class Probed:
     trigger_tick: int | None
     raw: dict | None
     trigger_time: tuple | None = None  # host time (s, time.monotonic) of the trigger and its uncertainty (s)
+    readings: tuple | None = None  # (motor (3,), laser (3,)) readings (mm) at the trigger, before the reading model
 
 
 def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_mm: float):
@@ -369,7 +370,7 @@ class Sequencer:
         centre, cov = estimate.tip(self.m, z_trig, r_trig, self.estimator, self.budget)
         self.move_coordinated(start, tol=RETRACT_TOL)  # straight back off the surface, whatever the strategy
         when = self.link.clock.host_time(ev.trigger_tick) if self.link.clock.ready else None
-        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when)
+        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when, (z_trig, r_trig))
 
     def laser_at(self, ev, tick: int):
         """Laser readings (mm) at ``tick``, interpolated between the frames around the trigger.

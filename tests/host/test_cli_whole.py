@@ -122,6 +122,8 @@ BAD = [
     (["calibrate", "plan", "--poses", "x"], "not a whole number"),
     (["calibrate", "probe", "{demo}"], "required: --out"),
     (["calibrate", "probe", "{demo}", "--out", "{d}/q.toml"], "--board URL or --daemon"),
+    (["calibrate", "artefacts", "{demo}", "--board", "socket://127.0.0.1:1"], "probes spheres"),  # before any motion
+    (["calibrate", "artefacts", "{artefacts}"], "--board URL or --daemon"),
     (["calibrate", "plan", "--poses", "3"], "--poses 3: 3 poses give 18 readings for the 27 parameters"),
     (["calibrate", "plan", "--sigma-laser", "0"], "must be > 0"),
     (["calibrate", "simulate", "--out", "{d}/a-file"], "not a folder"),
@@ -199,7 +201,8 @@ def busy_port():
 def fill(argv, files, port):
     from microcmm import programs
 
-    marks = {"{d}": str(files), "{port}": str(port), "{demo}": str(programs.path("demo"))}
+    marks = {"{d}": str(files), "{port}": str(port), "{demo}": str(programs.path("demo")),
+             "{artefacts}": str(programs.path("artefacts"))}
     out = []
     for a in argv:
         for mark, value in marks.items():

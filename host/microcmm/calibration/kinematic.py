@@ -113,6 +113,10 @@ def identifiable(J, order=None, tol: float = RANK_TOL):
 
     Returns ``(keep, dropped)``: ``dropped`` maps a column to the kept columns it is (nearly) a
     combination of, with coefficients, so the report can say what only their sum pins down.
+    A column test alone misses a dependence spread over many columns, some with small weights
+    (each adds a little, none nearly nothing): the kept columns' smallest singular value (columns
+    scaled to unit length) is checked after it, and the latest column in ``order`` that takes part
+    in a null direction is dropped until none is left.
     """
     order = list(range(J.shape[1])) if order is None else list(order)
     keep, dropped = [], {}
@@ -124,12 +128,22 @@ def identifiable(J, order=None, tol: float = RANK_TOL):
             dropped[k] = {}
             continue
         rest = col - Q @ (Q.T @ col)
+        rest -= Q @ (Q.T @ rest)  # twice: one Gram–Schmidt pass loses orthogonality over hundreds of columns
         if np.linalg.norm(rest) < tol * norm:
-            coef, *_ = np.linalg.lstsq(J[:, keep], col, rcond=None)
-            dropped[k] = {keep[i]: float(c) for i, c in enumerate(coef) if abs(c) > 1e-3}
+            dropped[k] = None
             continue
         keep.append(k)
         Q = np.column_stack((Q, rest / np.linalg.norm(rest)))
+    while len(keep) > 1:
+        Jk = J[:, keep] / np.linalg.norm(J[:, keep], axis=0)
+        _, s, vt = np.linalg.svd(Jk, full_matrices=False)
+        if s[-1] >= tol * s[0]:
+            break
+        v = np.abs(vt[-1])
+        dropped[keep.pop(max(i for i in range(len(keep)) if v[i] > 0.1 * v.max()))] = None
+    for k in [k for k, combo in dropped.items() if combo is None]:
+        coef, *_ = np.linalg.lstsq(J[:, keep], J[:, k], rcond=None)
+        dropped[k] = {keep[i]: float(c) for i, c in enumerate(coef) if abs(c) > 1e-3}
     return np.array(keep), dropped
 
 

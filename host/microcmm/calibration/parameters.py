@@ -76,3 +76,20 @@ def apply(machine, theta):
                         tuple(t["laser_offset"]))
     return machine.copy_with(origin=origin, slope=slope, beta=t["beta"], dead_distance=t["dead_distance"],
                              readings=readings)
+
+
+def moved(theta, home: float, R, t):
+    """θ of the same machine moved rigidly by ``x → R x + t`` (``R (3, 3)``, ``t (3,)`` mm): it reads
+    the same at every pose. Each pivot path is parameterised again by its new height, so the motor's
+    offset and scale take up how far along the path a reading now lands. Real or complex."""
+    g = Geometry(theta, home)
+    o = np.einsum("ij,kj->ki", R, g.origin) + t  # (3 legs, 3)
+    s = np.einsum("ij,kj->ki", R, g.slope)
+    slope = s / s[:, 2:3]
+    origin = o - slope * o[:, 2:3]
+    out = np.array(theta, dtype=np.result_type(theta, R, t))
+    for group, value in (("g", origin[:, 0]), ("m", origin[:, 1]), ("h", slope[:, 0]), ("n", slope[:, 1]),
+                         ("motor_scale", s[:, 2] * g.motor_scale),
+                         ("motor_offset", o[:, 2] + s[:, 2] * (home + g.motor_offset) - home)):
+        out[_slice(group)] = value
+    return out

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kinematic import Observations
-from .model import predict_readings
+from .model import estimate_tips, predict_readings
 from .parameters import GROUPS, SIZE, vector
 
 # half-widths of the uniform perturbation of each parameter group (the prototype budget's sizes)
@@ -82,3 +82,76 @@ def leg_points(machine, theta_true, P, n: int = 10, seed: int = 3, noise_mm: flo
         t = np.linspace(60, 300, n)
         out.append(P + t[:, None] * u + rng.normal(0, noise_mm, (n, 3)))
     return out
+
+
+
+def program_touches(machine, theta_true, program, ball_radius_mm: float, seed: int = 4, noise=None,
+                    placement_mm: float = 0.3, probe_mm: float = 0.3e-3, linearity=None):
+    """What the true machine reads running an artefact program (every feature a sphere): each sphere
+    placed within ``placement_mm`` of its nominal centre, the ball's centre at ``R + r`` along each
+    target's normal, each touch off by the probe's noise ``probe_mm`` (σ, along the normal).
+
+    Returns ``(z_read (N, 3), r_read (N, 3), sphere (N,), true ball centres (N, 3), true sphere centres
+    (M, 3))``; readings carry the motor and laser noise of ``noise`` (default :data:`NOISE`) and, with
+    ``linearity`` ``(amplitude mm, phases (3,) rad)``, the lasers' linearity error (:func:`laser_linearity`).
+    """
+    noise = NOISE if noise is None else noise
+    rng = np.random.default_rng(seed)
+    centres = np.array([f.nominal["centre"] for f in program.features], dtype=float)
+    centres += rng.uniform(-placement_mm, placement_mm, centres.shape)
+    P, sphere = [], []
+    for k, (f, c) in enumerate(zip(program.features, centres, strict=True)):
+        rho = f.nominal["diameter"] / 2 + ball_radius_mm + rng.normal(0, probe_mm, len(f.normals))
+        P.append(c + rho[:, None] * f.normals)
+        sphere += [k] * len(f.normals)
+    P = np.concatenate(P)
+    z, r = predict_readings(theta_true, machine.motor.home, P, machine.inverse(P, check=False)[0])
+    if linearity is not None:
+        r = r + laser_linearity(r, linearity[0], machine.laser.range, linearity[1])
+    return (z + rng.normal(0, noise["motor"], z.shape), r + rng.normal(0, noise["laser"], r.shape),
+            np.array(sphere), P, centres)
+
+
+def rigid_fit(A, B):
+    """``(R (3, 3), t (3,))`` with ``R A + t`` nearest ``B`` in least squares (``A, B (N, 3)``, mm): Kabsch."""
+    a, b = A.mean(axis=0), B.mean(axis=0)
+    U, _, Vt = np.linalg.svd((A - a).T @ (B - b))
+    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, b - R @ a
+
+
+def tip_errors(machine, theta, theta_true, P, linearity=None):
+    """Errors ``(N, 3)`` mm of the tips a machine under θ reports at the true tips ``P (N, 3)`` of the
+    machine ``theta_true`` (its lasers with ``linearity``, as :func:`program_touches` takes it), in θ's
+    own frame: the rigid motion between the two frames (which no artefact fixes) taken out. Returns
+    ``(errors, (R, t))``: true tips in θ's frame are ``R P + t``."""
+    start = machine.inverse(P, check=False)[0]
+    z, r = predict_readings(theta_true, machine.motor.home, P, start)
+    if linearity is not None:
+        r = r + laser_linearity(r, linearity[0], machine.laser.range, linearity[1])
+    E = estimate_tips(theta, machine.motor.home, z, r)
+    R, t = rigid_fit(P, E)
+    return E - (P @ R.T + t), (R, t)
+
+
+def laser_linearity(r_mm, amplitude_mm: float, range_mm: float, phase):
+    """A laser's linearity error (mm) at readings ``r_mm (..., 3)``: one sine period of ``amplitude_mm``
+    over its range, with a phase per laser ``(3,)`` rad (the plant's shape, its phase drawn)."""
+    return amplitude_mm * np.sin(2 * np.pi * np.asarray(r_mm) / range_mm + np.asarray(phase))
+
+
+def artefact_touches(machine, theta_true, program, noise=None, probe_mm: float = 0.3e-3, seed: int = 4,
+                     linearity=None):
+    """:func:`program_touches` as the calibration takes them: ``(Touches, true sphere centres (M, 3))``,
+    the ball artefact's certificate stating the placed spheres' true centre distances, the noise σ as
+    stated to the calibration the noise drawn, the ball the machine file's."""
+    from .artefacts import Touches, certificates
+
+    noise = NOISE if noise is None else noise
+    r_ball = machine.probe.ball_diameter / 2
+    z, r, sphere, _, centres = program_touches(machine, theta_true, program, r_ball, seed=seed, noise=noise,
+                                               probe_mm=probe_mm, linearity=linearity)
+    names, diameters, lengths = certificates(program)
+    lengths = [(i, j, float(np.linalg.norm(centres[i] - centres[j])), u) for i, j, _, u in lengths]
+    return Touches(z, r, sphere, names, diameters, lengths, r_ball, noise["motor"], noise["laser"], probe_mm), centres

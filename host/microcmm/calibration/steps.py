@@ -7,14 +7,16 @@ use is refused with the file's name (:class:`~microcmm.errors.MicroCMMError`).
 
 from __future__ import annotations
 
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import MicroCMMError
-from ..machine import Readings
-from . import identify, io, kinematic, planning, simulate
+from ..machine import Machine, Readings
+from ..measure.header import iso_utc
+from . import artefacts, identify, io, kinematic, planning, simulate
 from .parameters import NAMES, UNITS, apply, vector
 
 PIVOT_FIELDS = ("g", "m", "h", "n", "motor_offset", "motor_scale")
@@ -113,20 +115,70 @@ def kinematic_fit(machine, path, sigma_motor=None, sigma_laser=None, sigma_ref=N
         "poses": obs.n, "chi2_per_dof": cal.chi2_dof, "condition": cal.condition,
         "noise_mm": noise,
         "residual_rms_before_um": _rms_um(cal.residuals_before), "residual_rms_after_um": _rms_um(cal.residuals_after),
-        "parameters": [{"name": NAMES[k], "unit": UNITS[k], "before": float(cal.theta0[k]),
-                        "after": float(cal.theta[k]), "sigma": float(s)}
-                       for k, s in zip(cal.keep, cal.sigma, strict=True)],
+        "parameters": _parameters(cal),
         "not_identifiable": cal.not_identifiable(),
         "max_abs_correlation": float(np.max(np.abs(cal.correlations - np.eye(len(cal.keep))))),
         "warnings": noise_warnings(cal.chi2_dof, 6 * obs.n - len(cal.keep), noise),
     }
     if out:
         result["written"] = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration "
-                                             "(Levenberg–Marquardt)", [path], {
-            "parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
-            "covariance": cal.full_covariance().tolist(), "not_identifiable": cal.not_identifiable(),
-            "chi2_per_dof": cal.chi2_dof, "sigma_motor_mm": noise["motor"], "sigma_laser_mm": noise["laser"],
-            "sigma_ref_mm": noise["ref"], **replaced_budget(noise, cal.chi2_dof)})
+                                             "(Levenberg–Marquardt)", [path], record(cal, noise))
+    return result
+
+
+def _parameters(cal) -> list[dict]:
+    return [{"name": NAMES[k], "unit": UNITS[k], "before": float(cal.theta0[k]), "after": float(cal.theta[k]),
+             "sigma": float(s)} for k, s in zip(cal.keep, cal.sigma, strict=True)]
+
+
+def widening(chi2_dof: float) -> float:
+    """√(χ²/dof) where the residuals say the noise was stated too small (a Birge ratio), else 1."""
+    return max(1.0, float(np.sqrt(chi2_dof))) if np.isfinite(chi2_dof) else 1.0
+
+
+def record(cal, noise: dict) -> dict:
+    """The machine file's calibration record: θ over all parameters, the covariance (widened by χ²/dof
+    where that is above 1: the noise was stated too small and the covariance with it), what stays."""
+    return {"parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
+            "covariance": (cal.full_covariance() * widening(cal.chi2_dof) ** 2).tolist(),
+            "not_identifiable": cal.not_identifiable(),
+            "chi2_per_dof": cal.chi2_dof, **{f"sigma_{k}_mm": v for k, v in noise.items()},
+            **replaced_budget(noise, cal.chi2_dof)}
+
+
+def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=None, out=None) -> dict:
+    """Every parameter the artefacts and the redundancy identify, from a run ``res`` of an artefact
+    program (:func:`artefacts.check`), and the effective ball; noise σ in mm (None: the simulated
+    machine's readings, :func:`artefacts.probe_sigma` of the machine file's probe)."""
+    noise = {"motor": simulate.NOISE["motor"] if sigma_motor is None else sigma_motor,
+             "laser": simulate.NOISE["laser"] if sigma_laser is None else sigma_laser,
+             "probe": artefacts.probe_sigma(machine.probe) if sigma_probe is None else sigma_probe}
+    source = res.program.source
+    with _named(source):
+        t = artefacts.touches(res, machine, noise["motor"], noise["laser"], noise["probe"])
+        fit = artefacts.calibrate(machine, t)
+    cal = fit.calibration
+    spheres = [{"name": n, "centre_mm": fit.centres[k].tolist(), "diameter_mm": 2 * fit.radii[k],
+                "U_mm": 4 * fit.radii_sigma[k], "form_mm": float(fit.form_mm[k]),
+                "touches": int(np.sum(t.sphere == k)), "certified_diameter_mm": None if d is None else d[0]}
+               for k, (n, d) in enumerate(zip(t.names, t.diameters, strict=True))]
+    lengths = [{"between": [t.names[i], t.names[j]], "certified_mm": L,
+                "measured_mm": float(np.linalg.norm(fit.centres[i] - fit.centres[j]))} for i, j, L, _ in t.lengths]
+    result = {"touches": t.n, "spheres": spheres, "lengths": lengths, "chi2_per_dof": cal.chi2_dof, "dof": fit.dof,
+              "condition": cal.condition, "noise_mm": noise, "residual_rms_before_um": _rms_um(cal.residuals_before),
+              "residual_rms_after_um": _rms_um(cal.residuals_after), "touch_rms_um": fit.touch_rms_um,
+              "parameters": _parameters(cal), "not_identifiable": cal.not_identifiable(),
+              "ball_diameter_mm": 2 * fit.ball_radius, "ball_U_mm": 4 * fit.ball_sigma,
+              "warnings": noise_warnings(cal.chi2_dof, fit.dof, noise)}
+    if out:
+        written = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration from artefacts", [source],
+                                   record(cal, noise))
+        ref = next(s for s in spheres if s["certified_diameter_mm"] is not None)
+        result["written"] = io.write_probe(Machine.load(written), written, {
+            "effective_ball_diameter_mm": result["ball_diameter_mm"], "U_mm": result["ball_U_mm"],
+            "date": iso_utc(time.time()), "sphere": ref["name"], "certified_diameter_mm": ref["certified_diameter_mm"],
+            "measured_diameter_mm": ref["diameter_mm"], "probing_form_mm": ref["form_mm"], "points": ref["touches"],
+            "program_sha256": res.program.sha256})
     return result
 
 
@@ -138,10 +190,10 @@ def noise_warnings(chi2_dof: float, dof: int, noise: dict) -> list[str]:
     if abs(chi2_dof - 1) <= max(3 * np.sqrt(2 / dof), 0.5) and 1 / 1.5 < chi2_dof < 1.5:
         return []
     factor = float(np.sqrt(chi2_dof)) if chi2_dof > 1 else float(1 / np.sqrt(chi2_dof))
-    given = ", ".join(f"{k} {noise[k] * UM:.3g} µm" for k in ("motor", "laser", "ref"))
+    given = ", ".join(f"{k} {v * UM:.3g} µm" for k, v in noise.items())
     return [f"χ²/dof is {chi2_dof:.3g} with {dof} degrees of freedom: the reading noise given ({given}) looks "
             f"{'too small' if chi2_dof > 1 else 'too large'} by about ×{factor:.2g}; every σ reported here is off "
-            f"by as much: measure the noise and give it with --sigma-motor, --sigma-laser, --sigma-ref"]
+            f"by as much: measure the noise and give it with {', '.join(f'--sigma-{k}' for k in noise)}"]
 
 
 # the budget entries whose systematic part the 30 parameters identify (pivot paths and motor
@@ -153,7 +205,7 @@ REPLACED = ("pivot_x", "pivot_y", "pivot_z", "laser_reading", "dead_distance", "
 def replaced_budget(noise: dict, chi2_dof: float) -> dict:
     """The machine file's ``replaces`` and ``residual``: motor and laser noise (σ mm) stay, as normal
     entries (ε = 3σ), widened by √(χ²/dof) when the fit's residuals say the noise was stated too small."""
-    widen = max(1.0, float(np.sqrt(chi2_dof))) if np.isfinite(chi2_dof) else 1.0
+    widen = widening(chi2_dof)
     return {"replaces": list(REPLACED), "residual": {
         "pivot_z": {"epsilon_um": 3e3 * widen * noise["motor"], "distribution": "normal"},
         "laser_reading": {"epsilon_um": 3e3 * widen * noise["laser"], "distribution": "normal"}}}

@@ -44,6 +44,17 @@ def register(sub) -> None:
     add_common(q)
     q.set_defaults(run=run_probe, render=render_probe)
 
+    q = csub.add_parser("artefacts", help="calibrate from artefacts on the table (spheres of certified diameter, "
+                                          "a ball bar's certified length) and the machine's own redundancy, "
+                                          "without a master CMM; the probe is qualified in the same fit")
+    q.add_argument("program", help="program (TOML) of spheres, with certified_diameter_mm on at least one and "
+                                   "certified_mm on a distance between two")
+    q.add_argument("--out", metavar="FILE", help="write the calibrated, qualified machine file here")
+    noise_options(q, ("motor", "laser", "probe"))
+    add_machine_options(q)
+    add_common(q)
+    q.set_defaults(run=run_artefacts, render=render_artefacts)
+
     q = csub.add_parser("plan", help="propose reference poses that identify every parameter")
     q.add_argument("--poses", type=count, default=30, help="how many (default %(default)s)")
     q.add_argument("--out", metavar="FILE", help="write the poses as CSV (x_mm, y_mm, z_mm)")
@@ -80,6 +91,38 @@ def run_probe(args) -> dict:
     return q
 
 
+def run_artefacts(args) -> dict:
+    from ..calibration import artefacts
+    from ..measure import load
+    from .measure import run_program
+
+    m = machine(args)
+    program = load(args.program, m)
+    artefacts.check(program)  # before any motor moves
+    res = run_program(args, m, program)
+    return _steps().artefact_fit(m, res, args.sigma_motor, args.sigma_laser, args.sigma_probe, args.out)
+
+
+def render_artefacts(r: dict) -> None:
+    c = console()
+    render_kinematic_table(r["parameters"])
+    t = table("sphere", "touches", "diameter mm", "U mm (k=2)", "certified mm", "form µm")
+    for s in r["spheres"]:
+        cert = "" if s["certified_diameter_mm"] is None else f"{s['certified_diameter_mm']:.5f}"
+        t.add_row(s["name"], str(s["touches"]), f"{s['diameter_mm']:.5f}", f"{s['U_mm']:.5f}", cert,
+                  f"{1e3 * s['form_mm']:.2f}")
+    c.print(t)
+    for L in r["lengths"]:
+        c.print(f"length {L['between'][0]} – {L['between'][1]}: {L['measured_mm']:.5f} mm, certified "
+                f"{L['certified_mm']:.5f} mm")
+    b, a = r["residual_rms_before_um"], r["residual_rms_after_um"]
+    c.print(f"{r['touches']} touches; residual rms motor {b['motor']:.2f} → {a['motor']:.2f} µm, laser "
+            f"{b['laser']:.1f} → {a['laser']:.2f} µm, touches {r['touch_rms_um']:.2f} µm; χ²/dof "
+            f"{r['chi2_per_dof']:.3f} ({r['dof']} dof); effective ball {r['ball_diameter_mm']:.5f} mm "
+            f"(U {1e3 * r['ball_U_mm']:.2f} µm)")
+    _render_tail(r)
+
+
 def render_probe(r: dict) -> None:
     console().print(f"effective ball {r['effective_ball_diameter_mm']:.5f} mm (U {r['U_mm']:.5f} mm, k = 2; stated "
                     f"{r['stated_ball_diameter_mm']:g} mm) from {r['sphere']}: measured "
@@ -87,11 +130,17 @@ def render_probe(r: dict) -> None:
                     f"form {r['probing_form_mm']:.5f} mm; wrote {r['written']}")
 
 
-def noise_options(q) -> None:
+NOISE = {"motor": "the motor readings (mm; default: the simulated machine's)",
+         "laser": "the laser readings (mm; default: the simulated machine's)",
+         "ref": "the reference tips (mm; default: the simulated machine's master CMM)",
+         "probe": "one touch along the surface normal (mm; default: from the machine file's probe repeatability "
+                  "and pre-travel variation)"}
+
+
+def noise_options(q, sources=("motor", "laser", "ref")) -> None:
     """The reading noise a calibration (or its plan) assumes."""
-    for source, what in (("motor", "motor readings"), ("laser", "laser readings"), ("ref", "reference tips")):
-        q.add_argument(f"--sigma-{source}", type=positive, metavar="MM",
-                       help=f"noise σ of the {what} (mm; default: the simulated machine's)")
+    for source in sources:
+        q.add_argument(f"--sigma-{source}", type=positive, metavar="MM", help=f"noise σ of {NOISE[source]}")
 
 
 def render_pivots(r: dict) -> None:
@@ -131,16 +180,24 @@ def render_angles(r: dict) -> None:
         c.print(f"wrote {r['written']}")
 
 
-def render_kinematic(r: dict) -> None:
-    c = console()
+def render_kinematic_table(parameters: list) -> None:
     t = table("parameter", "unit", "before", "after", "σ")
-    for p in r["parameters"]:
+    for p in parameters:
         t.add_row(p["name"], p["unit"], f"{p['before']:.7g}", f"{p['after']:.7g}", f"{p['sigma']:.2g}")
-    c.print(t)
+    console().print(t)
+
+
+def render_kinematic(r: dict) -> None:
+    render_kinematic_table(r["parameters"])
     b, a = r["residual_rms_before_um"], r["residual_rms_after_um"]
-    c.print(f"{r['poses']} poses; residual rms motor {b['motor']:.1f} → {a['motor']:.2f} µm, laser "
-            f"{b['laser']:.1f} → {a['laser']:.2f} µm; χ²/dof {r['chi2_per_dof']:.3f}; condition {r['condition']:.3g}; "
-            f"largest |correlation| {r['max_abs_correlation']:.3f}")
+    console().print(f"{r['poses']} poses; residual rms motor {b['motor']:.1f} → {a['motor']:.2f} µm, laser "
+                    f"{b['laser']:.1f} → {a['laser']:.2f} µm; χ²/dof {r['chi2_per_dof']:.3f}; condition "
+                    f"{r['condition']:.3g}; largest |correlation| {r['max_abs_correlation']:.3f}")
+    _render_tail(r)
+
+
+def _render_tail(r: dict) -> None:
+    c = console()
     for line in r["not_identifiable"]:
         c.print(f"[yellow]not identifiable: {line}[/yellow]")
     for line in r.get("warnings", []):

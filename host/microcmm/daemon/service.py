@@ -249,7 +249,8 @@ class Daemon:
     @staticmethod
     def _point_json(p: Point) -> dict:
         return {"id": p.id, "time_s": p.time_s, "point_mm": list(p.P), "cov_mm2": list(p.cov),
-                "estimator": p.estimator, "program": p.program, "feature": p.feature, "trigger_tick": p.trigger_tick}
+                "estimator": p.estimator, "program": p.program, "feature": p.feature, "trigger_tick": p.trigger_tick,
+                **{k: p.extra[k] for k in ("motors_mm", "lasers_mm") if k in p.extra}}
 
     def _on_info(self, query) -> None:
         with self.lock:
@@ -522,7 +523,8 @@ class Daemon:
         if req.verb == "record":
             steps = tuple(link.fresh("state").steps)
             p = Point(tuple(P), tuple(cov.ravel()), seq.estimator, self.machine.sha256, steps=steps,
-                      program=req.args["program"], feature=req.args["feature"], extra={"lasers_mm": r.tolist()})
+                      program=req.args["program"], feature=req.args["feature"],
+                      extra={"motors_mm": z.tolist(), "lasers_mm": r.tolist()})
             if self.journal is not None:
                 self.journal.record(p)
             out.update(self._point_json(p), hit=True)

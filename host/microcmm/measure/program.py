@@ -87,6 +87,7 @@ class Derived:
     nominal: float | None
     line: int
     tolerance: tuple | None = None  # (lower, upper) deviation limits, mm
+    certified: tuple | None = None  # (value, expanded U k = 2) mm of a calibrated artefact's length (a ball bar)
 
 
 @dataclass
@@ -390,8 +391,14 @@ def _derived(t: _Entry, names: list[str], kinds: list[str]) -> Derived:
     tolerance = _limits(t, "tolerance_mm", t.raw("tolerance_mm")) if "tolerance_mm" in t.data else None
     if tolerance is not None and nominal is None:
         t.fail("tolerance_mm", "a tolerance needs the nominal_mm it is about")
+    certified = None
+    if "certified_mm" in t.data:
+        certified = (t.number("certified_mm", positive=True),
+                     t.number("certified_u_mm", lo=0.0) if "certified_u_mm" in t.data else 0.0)
+    elif "certified_u_mm" in t.data:
+        t.fail("certified_u_mm", "an uncertainty needs the certified_mm it is about")
     t.finish()
-    return Derived(name, kind, tuple(between), nominal, t.lines.entry("derived", t.index), tolerance)
+    return Derived(name, kind, tuple(between), nominal, t.lines.entry("derived", t.index), tolerance, certified)
 
 
 def check_reach(program: Program, machine) -> None:

@@ -34,7 +34,8 @@ class DaemonProber:
         r = self.client.probe(point, direction, prepos_mm, overtravel_mm, feature, self.program, self.strategy)
         if not r["hit"]:
             return Measured(False, None, None)
-        return Measured(True, np.array(r["point_mm"]), np.array(r["cov_mm2"]).reshape(3, 3), r["id"])
+        readings = np.array(r["motors_mm"] + r["lasers_mm"]) if "motors_mm" in r else None
+        return Measured(True, np.array(r["point_mm"]), np.array(r["cov_mm2"]).reshape(3, 3), r["id"], readings)
 
     def home(self, timeout_s: float = 300.0):
         """Home all axes; returns once the daemon reports the machine homed."""

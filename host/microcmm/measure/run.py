@@ -32,6 +32,7 @@ class Measured:
     point: np.ndarray | None  # (3,) mm, surface point (ball radius compensated)
     cov: np.ndarray | None  # (3, 3) mm²
     journal_id: int | None = None
+    readings: np.ndarray | None = None  # (6,) mm: motor and laser readings at the trigger, where the prober gives them
 
 
 @dataclass
@@ -42,6 +43,7 @@ class FeatureResult:
     missed: int
     fit: object | None
     error: str | None = None
+    readings: np.ndarray | None = None  # (n, 6) mm: each hit's motor and laser readings, where the prober gave them
 
 
 @dataclass
@@ -81,7 +83,7 @@ class LocalProber:
         if self.journal is not None:
             jid = self.journal.record(probed_point(r, self.seq.estimator, self.seq.m.sha256, self.program,
                                                    feature))
-        return Measured(True, r.point, r.cov, jid)
+        return Measured(True, r.point, r.cov, jid, None if r.readings is None else np.concatenate(r.readings))
 
 
 def path_is_clear(a, b, solids, ball_r: float) -> bool:
@@ -133,7 +135,7 @@ def travel(prober, here, target, program, feature, ball_r):
 def probe_feature(prober, program, feature, here, ball_r, on_point=None):
     """Probe every point of ``feature`` (``repeats`` times); returns (FeatureResult, where the tip is)."""
     s = program.settings
-    pts, covs, missed = [], [], 0
+    pts, covs, readings, missed = [], [], [], 0
     for _ in range(s.repeats):
         for p, n in zip(feature.points, feature.normals, strict=True):
             start, _ = approach(p, -n, ball_r, s.prepos_mm, s.overtravel_mm)
@@ -143,16 +145,18 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
             if m.hit:
                 pts.append(m.point)
                 covs.append(m.cov)
+                readings.append(m.readings)
             else:
                 missed += 1
             if on_point:
                 on_point(feature, m)
     P, C = np.array(pts).reshape(-1, 3), np.array(covs).reshape(-1, 3, 3)
+    R = np.array(readings).reshape(-1, 6) if all(r is not None for r in readings) else None
     try:
         fit = KINDS[feature.kind].fit(P, C, feature.nominal)
-        return FeatureResult(feature, P, C, missed, fit), here
+        return FeatureResult(feature, P, C, missed, fit, readings=R), here
     except UnderConstrained as exc:
-        return FeatureResult(feature, P, C, missed, None, str(exc)), here
+        return FeatureResult(feature, P, C, missed, None, str(exc), R), here
 
 
 def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_feature=None, operator=None,
@@ -172,6 +176,9 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_
         out.append(r)
         if on_feature:
             on_feature(r)
+    safe = program.settings.safe_z_mm
+    if safe is not None and here[2] < safe:  # leave the probe clear of the table for whatever comes next
+        prober.move(np.array([here[0], here[1], safe]), TRAVEL_TOL)
     res = evaluate(program, out, error_model)
     if error_model is not None:
         machine, estimator, budget = error_model

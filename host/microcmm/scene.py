@@ -25,6 +25,46 @@ TRUTH = {"reference sphere/diameter": SPHERE_DIAMETER, "reference sphere/form": 
          "gauge block length/distance": BLOCK_HI[0] - BLOCK_LO[0]}
 
 
+# the demo's block faces as its program states them (point, outward normal): their true positions
+FACES = {"block face A": ([25.0, -217.7315, -35.5], [-1.0, 0.0, 0.0]),
+         "block face B": ([35.0, -217.7315, -35.5], [1.0, 0.0, 0.0])}
+
+
+def truth_in(frame) -> dict:
+    """:data:`TRUTH` in another frame ``(R (3, 3), t (3,))`` (the plant's point ``p`` is ``R p + t`` there):
+    the sphere's centre moves with it, a face's position along its nominal normal by the motion of its
+    nominal point; sizes, forms and lengths stay."""
+    R, t = (np.asarray(a, dtype=float) for a in frame)
+    out = dict(TRUTH)
+    c = R @ np.asarray(SPHERE_CENTRE) + t
+    out.update({f"reference sphere/centre {a}": float(v) for a, v in zip("xyz", c, strict=True)})
+    for name, (p, n) in FACES.items():
+        p = np.asarray(p)
+        out[f"{name}/position along the normal"] = float((R @ p + t - p) @ np.asarray(n))
+    return out
+
+
+def calibrated_frame(machine, calibrated, budget: str = "prototype"):
+    """``(R, t)``: the plant's frame in the frame of ``calibrated`` (a calibration of ``machine`` on the
+    virtual board of ``budget``): the rigid motion between the tips the plant really has and those the
+    calibrated machine reports from the plant's readings, over the envelope. Only a simulation knows
+    it; a machine calibrated from artefacts defines its own frame."""
+    from .calibration import planning, simulate
+
+    true, _ = true_machine(machine, scale=SCALE[budget])
+    _, frame = simulate.tip_errors(machine, vector(calibrated), vector(true), planning.candidates(machine, 200, seed=0))
+    return frame
+
+
+# calibration from artefacts (microcmm/programs/artefacts.toml): beside the demo's artefacts a 3-D
+# ball artefact, seven 10 mm balls: four on the table at the corners of a 70 mm square, three on
+# 25 mm risers above the middles of its sides
+BALL_CENTRES = [[-20.6, -252.7, -35.0], [-20.6, -182.7, -35.0], [49.4, -252.7, -35.0], [49.4, -182.7, -35.0],
+                [14.4, -252.7, -10.0], [14.4, -182.7, -10.0], [49.4, -217.7, -10.0]]
+BALL_DIAMETER = 10.0
+ARTEFACT_WORKPIECES = [*WORKPIECES, *({"kind": "sphere", "centre": c, "radius": BALL_DIAMETER / 2}
+                                      for c in BALL_CENTRES)]
+
 # every feature kind (microcmm/programs/kinds.toml): the demo's artefacts, a ring gauge's bore and
 # a 60° cone pointing up from the table
 RING_CENTRE, RING_DIAMETER = [10.0, -245.0], 12.0
@@ -72,24 +112,29 @@ DESIGN_SCALE = 0.101 / 238.588
 def true_machine(machine, seed: int = 5, scale: float = 1.0):
     """``(true machine, power-up heights (3,) mm)``: the plant's geometry, ``scale`` times the
     calibration's perturbation away from ``machine``, and where its carriages stand above the
-    home sensors at power-up (2 mm and the home-sensor errors).
+    home sensors at power-up (2 mm and the drawn motor offsets).
 
-    The plant's lasers have no scale or offset error, so those parameters stay nominal.
+    The plant's lasers have no scale or offset error, so those parameters stay nominal; its home
+    sensors sit at the home height, so once homed its motors read without offset and the true
+    machine's motor offsets are zero (the drawn ones only move the carriages at power-up).
     """
     nominal = vector(machine)
     theta = nominal + scale * (true_theta(machine, seed=seed) - nominal)
-    for k in range(3):
-        theta[NAMES.index(f"laser_scale {'abc'[k]}")] = 1.0
-        theta[NAMES.index(f"laser_offset {'abc'[k]}")] = 0.0
     offset = np.array([theta[NAMES.index(f"motor_offset {k}")] for k in "abc"])
+    for k in "abc":
+        for name, value in (("laser_scale", 1.0), ("laser_offset", 0.0), ("motor_offset", 0.0)):
+            theta[NAMES.index(f"{name} {k}")] = value
     return apply(machine, theta), 2.0 + offset
+
+
+SCALE = {"prototype": 1.0, "design": DESIGN_SCALE}  # a budget's machine: how far from its file
 
 
 def virtual_config(machine, budget: str = "prototype", workpieces=WORKPIECES, time_scale: float = 5.0,
                    **plant) -> dict:
     """The virtual board's configuration for a machine built to the ``budget``'s error sizes; ``plant``:
     more of :func:`~microcmm.board.virtual.sim_config`'s settings (the probe's true ball, its pre-travel)."""
-    scale = {"prototype": 1.0, "design": DESIGN_SCALE}[budget]
+    scale = SCALE[budget]
     true, power_up = true_machine(machine, scale=scale)
     return sim_config(true, workpieces=list(workpieces), laser_noise=max(0.002 * scale, 1e-6),
                       time_scale=time_scale, power_up=power_up.tolist(), **plant)

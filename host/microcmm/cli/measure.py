@@ -19,7 +19,7 @@ from .args import (
 )
 from .output import console, table
 
-DEMO_TIME_SCALE = 5.0  # microcmm.demo.TIME_SCALE, here for the help text without loading the chain
+DEMO_TIME_SCALE = 8.0  # microcmm.demo.TIME_SCALE, here for the help text without loading the chain
 
 
 def register(sub) -> None:
@@ -236,6 +236,15 @@ def render_results(r: dict) -> None:
     for f in r["features"]:
         c.print(f"  {f['name']}: {f['points']} points" + (f", {f['missed']} missed" if f["missed"] else "")
                 + (f" — {f['error']}" if f["error"] else f", rms residual {1e3 * f['rms_mm']:.1f} µm"))
+    if "before" in r:
+        head, cells = report.comparison(r["rows"], truth, r["before"]["rows"], r["before"]["truth"])
+        t = table(*head, title="before and after calibration from artefacts (mm)")
+        for row in cells:
+            t.add_row(*row)
+        c.print(t)
+        cal = r["calibration"]
+        c.print(f"  calibrated from {cal['touches']} touches: χ²/dof {cal['chi2_per_dof']:.2f}, effective ball "
+                f"{cal['ball_diameter_mm']:.5f} mm (U {1e3 * cal['ball_U_mm']:.2f} µm); {cal['written']}")
     if "report" in r:
         c.print(f"report: {r['report']['markdown']} and {r['report']['html']} (figures, CSV, QIF beside)")
     if "qif" in r:

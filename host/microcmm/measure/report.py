@@ -45,6 +45,33 @@ def headers(truth: bool) -> list[str]:
     return h + (["true", "error", "|error| ≤ U"] if truth else []) + ["note"]
 
 
+def comparison(rows: list[dict], truth: dict | None, before: list[dict], before_truth: dict | None):
+    """``(head, cells)``: each characteristic measured before and after calibration, with U (k = 2) and,
+    where a true value is known, the error (each against the truth in its own machine's frame)."""
+    was = {(r["feature"], r["characteristic"]): r for r in before}
+    head = ["feature", "characteristic", "before", "U before", "after", "U after"]
+    if truth is not None:
+        head += ["error before", "error after"]
+    out = []
+    for r in rows:
+        b = was.get((r["feature"], r["characteristic"]))
+        if b is None or r["measured"] is None:
+            continue
+        cells = [r["feature"], r["characteristic"], _num(b["measured"]), _num(b["U95"]), _num(r["measured"]),
+                 _num(r["U95"])]
+        if truth is not None:
+            key = f"{r['feature']}/{r['characteristic']}"
+            errors = [None if t is None or x["measured"] is None else x["measured"] - t
+                      for x, t in ((b, (before_truth or {}).get(key)), (r, truth.get(key)))]
+            cells += [_num(e, sign=True) for e in errors]
+        out.append(cells)
+    return head, out
+
+
+def _md_table(head, body) -> list[str]:
+    return [md_row(head), "|" + "---|" * len(head), *(md_row(c) for c in body)]
+
+
 def md_row(cells) -> str:
     """A Markdown table row; a ``|`` inside a cell (``|error| ≤ U``) is escaped, or the row breaks."""
     return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
@@ -156,10 +183,11 @@ def write_csv(res, out_dir: Path) -> tuple[str, str]:
 
 
 def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEFAULT_ESTIMATOR,
-          truth: dict | None = None) -> dict:
+          truth: dict | None = None, before: tuple | None = None) -> dict:
     """Write report.md, report.html, the PNGs and the CSVs into ``out_dir``, and where the results
     carry their header (who, when, on what) ``results.qif`` (QIF 3.0) and ``points.xyz``; returns
-    their paths."""
+    their paths. ``before``: ``(Results, truth)`` of the same program measured before the machine was
+    calibrated, for a table of both."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     hits = np.concatenate([f.points for f in res.features]) if res.features else np.zeros((0, 3))
@@ -180,14 +208,23 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
     facts = res.header.lines() if res.header is not None else []
     files = "Points: [points.csv](points.csv), results: [results.csv](results.csv)" + (
         ", QIF 3.0: [results.qif](results.qif), x y z i j k: [points.xyz](points.xyz)" if res.header else "")
+    both = None if before is None else comparison([r.as_dict() for r in res.rows], truth,
+                                                  [r.as_dict() for r in before[0].rows], before[1])
+    compared = [] if both is None else [
+        "## Before and after calibration", "", f"The same program measured with the machine file as built "
+        f"(`{before[0].header.machine if before[0].header else 'uncalibrated'}`) and calibrated (`{machine.name}`). "
+        "Values and U (k = 2) in mm; each error against the true value in its machine's own frame.", "",
+        *_md_table(*both), ""]
     md = [f"# {res.program.name}", "", f"Machine `{machine.name}` (file sha256 `{machine.sha256[:12]}…`), "
           f"estimator `{estimator}`, uncertainty from the `{budget}` error budget. Values in mm; angles in deg.", "",
           *([md_row(["", ""]), "|---|---|", *(md_row([f"**{k}**", v]) for k, v in facts), ""] if facts else []),
-          *(f"- {s}" for s in summary), "", md_row(head), "|" + "---|" * len(head), *(md_row(c) for c in body), "",
-          *([DECISION_RULE, ""] if rule else []),
+          *(f"- {s}" for s in summary), "", *_md_table(head, body), "",
+          *([DECISION_RULE, ""] if rule else []), *compared,
           *(f"![{k}]({Path(p).name})" for k, p in figs.items()), "", files]
     (out / "report.md").write_text("\n".join(md) + "\n")
     cells = lambda tag, row: "".join(f"<{tag}>{html.escape(c)}</{tag}>" for c in row)  # noqa: E731
+    table = lambda h, b: ("<table><tr>" + cells("th", h) + "</tr>"  # noqa: E731
+                          + "".join("<tr>" + cells("td", c) + "</tr>" for c in b) + "</table>")
     page = ["<!doctype html><meta charset='utf-8'>", f"<title>{html.escape(res.program.name)}</title>",
             "<style>body{font-family:sans-serif;max-width:70em;margin:auto}td,th{padding:2px 8px;"
             "border-bottom:1px solid #ddd;text-align:right}td:first-child,td:nth-child(2){text-align:left}"
@@ -196,8 +233,9 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
             *(["<table class='facts'>" + "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
                                                   for k, v in facts) + "</table>"] if facts else []),
             "<ul>" + "".join(f"<li>{html.escape(s)}</li>" for s in summary) + "</ul>",
-            "<table><tr>" + cells("th", head) + "</tr>" + "".join("<tr>" + cells("td", c) + "</tr>" for c in body)
-            + "</table>", *([f"<p>{DECISION_RULE.replace('*', '')}</p>"] if rule else []),
+            table(head, body), *([f"<p>{DECISION_RULE.replace('*', '')}</p>"] if rule else []),
+            *([f"<h2>{html.escape(compared[0][3:])}</h2>", f"<p>{html.escape(compared[2])}</p>",
+               table(*both)] if both else []),
             *(f"<p><img src='data:image/png;base64,{base64.b64encode(Path(p).read_bytes()).decode()}' alt='{k}'></p>"
               for k, p in figs.items())]  # the figures inside: one file to file, mail or serve
     (out / "report.html").write_text("\n".join(page) + "\n")

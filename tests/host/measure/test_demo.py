@@ -1,6 +1,8 @@
 """The main job end to end on the virtual board: ``microcmm demo`` flashes the board, runs its
-daemon, measures the sphere and the gauge block through it while a monitor watches, and every
-result with a true value lies within its stated U; the journal holds every point."""
+daemon, measures the sphere and the gauge block through it while a monitor watches, calibrates the
+machine from artefacts, restarts the daemon with the calibrated file and measures again: every
+result with a true value lies within its stated U, before (U ≈ 0.2 mm) and after (U ≤ 10 µm); the
+journal holds every point and the monitor saw every one live."""
 
 from __future__ import annotations
 
@@ -12,7 +14,10 @@ import sys
 import threading
 import time
 
+import pytest
+
 from microcmm.board.virtual import free_port
+from microcmm.cli.calibrate import render_artefacts
 from microcmm.journal import Journal
 
 
@@ -27,7 +32,7 @@ def wait_port(port: int, timeout: float = 60.0) -> None:
     raise AssertionError(f"nothing listens on {port}")
 
 
-def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_path):
+def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_path, capsys):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     demo = subprocess.Popen([sys.executable, "-m", "microcmm", "demo", "--json", "--out", str(tmp_path),
@@ -50,19 +55,34 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
                 p.kill()
     assert demo.returncode == 0
     r = json.loads(out)
-    truth = r["truth"]
-    checked = 0
-    for row in r["rows"]:
-        key = f"{row['feature']}/{row['characteristic']}"
-        if key in truth and row["U95"] is not None:
-            assert abs(row["measured"] - truth[key]) <= row["U95"], row
-            checked += 1
-    assert checked == 7  # diameter, centre x y z, both faces' positions, the block's length
+    # Before calibration U is the whole budget and covers every error with room to spare. After it U
+    # is honest: at k = 2 one row in twenty may lie outside it, so seven rows of one run are held to
+    # 1.5 U (about k = 3); the coverage over many machines is test_artefacts' and the benchmark's.
+    for run, k in ((r["before"], 1.0), (r, 1.5)):  # the after-truth is in the calibrated machine's own frame
+        truth, checked = run["truth"], 0
+        for row in run["rows"]:
+            key = f"{row['feature']}/{row['characteristic']}"
+            if key in truth and row["U95"] is not None:
+                assert abs(row["measured"] - truth[key]) <= k * row["U95"], (row, truth[key])
+                checked += 1
+        assert checked == 7  # diameter, centre x y z, both faces' positions, the block's length
+    u = {run_name: {(row["feature"], row["characteristic"]): row["U95"] for row in run["rows"]}
+         for run_name, run in (("before", r["before"]), ("after", r))}
+    for key in (("reference sphere", "diameter"), ("gauge block length", "distance")):
+        assert u["before"][key] > 0.1 and u["after"][key] <= 0.010, (key, u["before"][key], u["after"][key])
+    cal = r["calibration"]
+    assert cal["ball_diameter_mm"] == pytest.approx(4.0 - 2e-3, abs=3 * cal["ball_U_mm"] + 1e-4), cal  # pre-travel
+    assert 0.5 < cal["chi2_per_dof"] < 2.0, cal["warnings"]
+    render_artefacts(cal)  # what `microcmm calibrate artefacts` prints of it
+    printed = capsys.readouterr().out
+    assert "effective ball" in printed and "ball 7" in printed and "laser_offset a" in printed, printed
     forms = {row["feature"]: row["measured"] for row in r["rows"] if row["characteristic"] in ("form", "flatness")}
     assert 0 < forms["reference sphere"] < 0.05  # the probing error P_FTU of the virtual machine
     with Journal(r["journal"]) as j:
         pts = j.points()
-    assert len(pts) == 33 and {p.program for p in pts} == {r["program"]}
+    assert len(pts) == 33 + cal["touches"] + 33
+    assert {p.program for p in pts} == {r["program"], "calibration: reference sphere and 3-D ball artefact"}
+    assert all(p.extra["motors_mm"] and p.extra["lasers_mm"] for p in pts)  # the readings a calibration fits
     kinds = {m["kind"] for m in seen}
     assert {"state", "point", "action"} <= kinds, kinds
     ids = {m["data"]["id"] for m in seen if m["kind"] == "point"}
@@ -74,8 +94,10 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     assert "gauge block length" in page and "ISO 14253-1" in page
     assert "<img src='data:image/png;base64," in page  # the figures inside: one file to file
     verdicts = {(row["feature"], row["characteristic"]): row["verdict"] for row in r["rows"]}
-    assert verdicts[("gauge block length", "distance")] == "pass", r["rows"]  # ±0.5 mm, U about 0.23 mm
-    assert verdicts[("reference sphere", "diameter")] == "inconclusive"  # ±50 µm cannot be proven with U ≈ 0.21 mm
+    assert verdicts[("gauge block length", "distance")] == "pass", r["rows"]  # ±0.5 mm, U about 5 µm
+    assert verdicts[("reference sphere", "diameter")] == "pass"  # ±50 µm: provable now that U ≈ 5 µm
+    before = {(row["feature"], row["characteristic"]): row["verdict"] for row in r["before"]["rows"]}
+    assert before[("reference sphere", "diameter")] == "inconclusive"  # it was not with U ≈ 0.21 mm
     assert verdicts[("reference sphere", "form")] == "pass"
     md = (tmp_path / "report.md").read_text().splitlines()
     head = next(ln for ln in md if ln.startswith("| feature"))
@@ -85,6 +107,8 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     assert all(ln.count(" | ") == head.count(" | ") for ln in table if "---" not in ln)
     facts = dict(re.findall(r"^\| \*\*(.+?)\*\* \| (.*) \|$", "\n".join(md), re.M))  # the header a lab files
     assert {"program", "operator", "measured", "machine", "calibration", "probe", "temperature"} <= set(facts), facts
-    assert r["header"]["program_sha256"][:16] in facts["program"] and facts["calibration"] == "uncalibrated"
+    assert r["header"]["program_sha256"][:16] in facts["program"]
+    assert facts["calibration"].startswith("calibrated"), facts["calibration"]
+    assert "Before and after calibration" in "\n".join(md)
     assert (tmp_path / "results.qif").read_text().count("CharacteristicMeasurement id=") >= 7
     assert len((tmp_path / "points.xyz").read_text().split("\n")) > 33

@@ -3,7 +3,8 @@
 The readings (motor heights from step counts, laser readings, mm) go through the machine
 file's reading model (motor and laser scale and offset, identity until calibrated), then the
 estimator; the covariance is the error model's AM at that pose under the chosen budget,
-plus the calibration's parameter covariance where the machine file has one.
+plus the calibration's parameter covariance where the machine file has one, through the same
+estimator.
 """
 
 from __future__ import annotations
@@ -41,5 +42,5 @@ def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget:
     if not with_covariance:
         return f(machine, pose, zeros(z.shape[:-1]), sv), None
     am = analytical(f, machine, pose, sv)  # evaluates the estimator itself: its P is the tip
-    cal = calibration_covariance(machine, Pose(am.P, z, l, r))
+    cal = calibration_covariance(machine, Pose(am.P, z, l, r), estimator, sv)
     return am.P, am.cov if cal is None else am.cov + cal

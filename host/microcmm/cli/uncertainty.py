@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .args import ESTIMATOR_NAMES, add_common, count, folder, machine, triple
+from .args import DEFAULT_ESTIMATOR, ESTIMATOR_NAMES, add_common, count, folder, machine, triple
 from .output import console, table
 
 
@@ -14,7 +14,8 @@ def register(sub) -> None:
         add_common(q)
         q.add_argument("--budget", default="prototype", help="budget in the machine file (default %(default)s)")
         if estimator:
-            q.add_argument("--estimator", default="trilateration", choices=ESTIMATOR_NAMES)
+            q.add_argument("--estimator", default=DEFAULT_ESTIMATOR, choices=ESTIMATOR_NAMES,
+                           help="how tips are computed from the readings (default %(default)s, as measurements do)")
         figures = q.add_mutually_exclusive_group() if plots == "optional" else q
         if plots:
             figures.add_argument("--out", default="out/errors", type=folder,
@@ -44,7 +45,8 @@ def register(sub) -> None:
 
     q = esub.add_parser("table8", help="prototype against design budget, the thesis's Table 8 beside")
     add_common(q)
-    q.add_argument("--estimator", default="trilateration", choices=ESTIMATOR_NAMES)
+    q.add_argument("--estimator", default="trilateration", choices=ESTIMATOR_NAMES,
+                   help="default %(default)s: the thesis's Table 8 is for all three heights trusted")
     q.set_defaults(run=run_table8, render=render_table8)
 
     q = esub.add_parser("map", help="error maps over the envelope for each estimator (PNG slices)")

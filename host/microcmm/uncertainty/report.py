@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from scipy.stats import qmc
@@ -17,9 +18,9 @@ from ..calibration.parameters import NAMES, Geometry, vector
 from ..errors import UnknownNameError
 from ..kinematics.reference_motor import singular_height
 from .analytical import analytical
-from .estimators import ESTIMATORS, pose_at
+from .estimators import ESTIMATORS, Pose, pose_at
 from .montecarlo import adaptive, simulate
-from .sources import LABELS, SourceVector
+from .sources import LABELS, SourceVector, zeros
 
 UM = 1e3
 AGREEMENT = 0.03  # AM and MC sigmas agree within 3 % where the first-order model holds
@@ -70,11 +71,14 @@ def singular_distance(machine, z, ref: int):
     return np.min(np.abs(z[..., others] - star), axis=-1)
 
 
-def calibration_covariance(machine, pose):
+def calibration_covariance(machine, pose, estimator: str = "trilateration", sv=None):
     """Tip covariance ``(..., 3, 3)`` mm² from the uncertainty of a calibration's parameters, or None.
 
     The machine file of a kinematic calibration carries the 30 parameters' covariance; it
-    propagates through the tips the machine reports from its readings (complex step).
+    propagates through the tips ``estimator`` reports from the pose's readings (complex step over
+    the parameters: the readings stay, the geometry they are read with moves). ``sv``: the
+    estimator's source vector (the fused one weighs by it), by default the machine's calibrated
+    prototype budget.
     """
     cal = machine.calibration
     if not cal or list(cal.get("parameters", [])) != list(NAMES):
@@ -83,9 +87,31 @@ def calibration_covariance(machine, pose):
     keep = np.flatnonzero(np.diag(C) > 0)
     g = Geometry(theta, machine.motor.home)
     z, l = np.atleast_2d(pose.z), np.atleast_2d(pose.l)
-    out = tip_covariance(theta, keep, C[np.ix_(keep, keep)], machine.motor.home, g.motor_reading(z),
-                         g.laser_reading(l))
+    if estimator == "trilateration":
+        out = tip_covariance(theta, keep, C[np.ix_(keep, keep)], machine.motor.home, g.motor_reading(z),
+                             g.laser_reading(l))
+    else:
+        out = _estimator_covariance(machine, estimator, sv or sources(machine, "prototype"), theta, keep,
+                                    C[np.ix_(keep, keep)], g.motor_reading(z), g.laser_reading(l))
     return out.reshape(np.shape(pose.P)[:-1] + (3, 3))
+
+
+def _estimator_covariance(machine, estimator: str, sv, theta, keep, C, z_read, r_read):
+    """``J C Jᵀ`` with ``J = ∂P/∂θ[keep]`` of ``estimator`` at fixed readings, by complex step: the
+    estimators read only the geometry (origin, slope, β) and the calibration from the machine."""
+    f, step, cols = ESTIMATORS[estimator], 1e-30, []
+    zero, b = zeros(np.shape(z_read)[:-1]), NAMES.index("beta ab")
+    for k in keep:
+        t = theta.astype(complex)
+        t[k] += 1j * step
+        g = Geometry(t, machine.motor.home)
+        geometry = SimpleNamespace(origin=g.origin, slope=g.slope, beta=t[b:b + 3],
+                                   calibration=machine.calibration)
+        r = r_read + 0j
+        pose = Pose(np.full(np.shape(z_read), np.nan), g.pivot_height(z_read), g.leg_length(r), r)
+        cols.append(f(geometry, pose, zero, sv).imag / step)
+    J = np.stack(cols, axis=-1)  # (N, 3, p)
+    return np.einsum("nik,kl,njl->nij", J, C, J)
 
 
 def point(machine, P, budget="prototype", est="trilateration", n=20_000, use_adaptive=False, seed=0) -> dict:
@@ -96,7 +122,7 @@ def point(machine, P, budget="prototype", est="trilateration", n=20_000, use_ada
     mc = adaptive(f, machine, pose, sv, seed=seed) if use_adaptive else simulate(f, machine, pose, sv, n, seed)
     k, semi, axes = mc.ellipsoid()
     shares = am.grouped_shares()
-    cal = calibration_covariance(machine, pose)
+    cal = calibration_covariance(machine, pose, est, sv)
     return {
         "point_mm": np.asarray(P, dtype=float).tolist(), "estimator": est, "budget": budget,
         "am_sigma_um": (am.sigma * UM).tolist(), "mc_sigma_um": (mc.sigma * UM).tolist(),

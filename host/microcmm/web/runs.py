@@ -145,9 +145,10 @@ class Runs:
 
         prober = DaemonProber(self.hub.session, machine_id, program.name)
         try:
+            estimator = prober.client.info().get("estimator", DEFAULT_ESTIMATOR)  # the points are the daemon's
             res = measure(program, prober, self.machine.probe.ball_diameter / 2, on_point,
-                          error_model=(self.machine, DEFAULT_ESTIMATOR, self.budget), on_feature=on_feature)
-            paths = report.write(res, self.machine, folder, budget=self.budget)
+                          error_model=(self.machine, estimator, self.budget), on_feature=on_feature)
+            paths = report.write(res, self.machine, folder, budget=self.budget, estimator=estimator)
             base = f"/reports/{machine_id}/{n}/"
             links = {k: base + Path(paths[k]).name for k in ("html", "markdown", "points_csv", "results_csv")}
             out = res.as_dict()

@@ -63,3 +63,39 @@ def test_the_plan_predicts_with_the_noise_it_is_given(calibrated):
     loud = steps.plan(machine, 30)
     assert quiet["noise_mm"]["laser"] == 1e-3 and loud["noise_mm"] == simulate.NOISE
     assert quiet["predicted"]["sigma_vol_mean_mm"] < 0.3 * loud["predicted"]["sigma_vol_mean_mm"]
+
+
+@pytest.mark.parametrize("estimator", ["fused", "reference_a"])
+def test_the_calibration_covariance_goes_through_the_estimator_in_use(calibrated, estimator):
+    """J C Jᵀ with J the estimator's own ∂P/∂θ at fixed readings: against central differences."""
+    from microcmm.calibration.parameters import NAMES, apply, vector
+    from microcmm.uncertainty import ESTIMATORS
+    from microcmm.uncertainty.estimators import Pose
+    from microcmm.uncertainty.report import calibration_covariance, sources
+    from microcmm.uncertainty.sources import zeros
+
+    _, _, cal = calibrated
+    P = planning.candidates(cal, 3, seed=2)
+    z, l = cal.inverse(P, check=False)
+    r = (l - cal.dead_distance - np.asarray(cal.readings.laser_offset)) / np.asarray(cal.readings.laser_scale)
+    pose = Pose(P, z, l, r)
+    sv = sources(cal, "prototype")
+    C = calibration_covariance(cal, pose, estimator, sv)
+    theta, cov = vector(cal), np.asarray(cal.calibration["covariance"])
+    motor = cal.motor_reading(z)
+
+    def tips(t):
+        m = apply(cal, t)
+        return ESTIMATORS[estimator](m, Pose(P, m.pivot_height(motor), m.dead_distance + np.asarray(
+            m.readings.laser_offset) + np.asarray(m.readings.laser_scale) * r, r), zeros(P.shape[:-1]), sv)
+
+    cols = []
+    for k in range(len(NAMES)):
+        h = 1e-7 * max(1.0, abs(theta[k]))
+        d = np.zeros(len(NAMES))
+        d[k] = h
+        cols.append((tips(theta + d) - tips(theta - d)) / (2 * h))
+    J = np.stack(cols, axis=-1)
+    expected = np.einsum("nik,kl,njl->nij", J, cov, J)
+    assert np.allclose(C, expected, rtol=1e-4, atol=1e-12), (C[0], expected[0])
+    assert not np.allclose(C, calibration_covariance(cal, pose, "trilateration"), rtol=1e-2)

@@ -47,6 +47,7 @@ def register(sub) -> None:
                    f"(default {DEMO_TIME_SCALE:g})")
     p.add_argument("--home", action="store_true", help="with --board: home the machine first if it needs it "
                    "(a virtual board is always homed)")
+    p.add_argument("--out", type=folder, help="write the acceptance report here (acceptance.md, acceptance.json)")
     add_common(p)
     p.set_defaults(run=run_accept, render=render_accept)
 
@@ -181,7 +182,9 @@ def run_accept(args) -> dict:
                                           args.sim or args.home))
         with bar:
             out = acceptance.run(program, LocalProber(seq), m.probe.ball_diameter / 2, on_point)
-    out.update(budget=args.budget, board="virtual" if args.sim else args.board)
+    out.update(budget=args.budget, board="virtual" if args.sim else args.board, machine=m.name)
+    if args.out:
+        out["report"] = acceptance.write(out, args.out)
     return out
 
 
@@ -195,28 +198,31 @@ def run_demo(args) -> dict:
 
 def render_accept(r: dict) -> None:
     c = console()
-    verdict = lambda ok: "[green]pass[/]" if ok else "[red]FAIL[/]"  # noqa: E731
+    verdict = lambda v: {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]"}.get(v, "[yellow]inconclusive[/]")  # noqa: E731
     c.print(f"[bold]{r['program']}[/] ({r['board']} board, {r['budget']} budget)")
     for p in r["probing"]:
         form = "—" if p["P_FTU_mm"] is None else f"{1e3 * p['P_FTU_mm']:.1f} µm"
         c.print(f"  probing error P_FTU ({p['feature']}, {p['points']} points): {form}, "
-                f"MPE {1e3 * p['MPE_mm']:.1f} µm: {verdict(p['pass'])}")
+                f"MPE {1e3 * p['MPE_mm']:.1f} µm: {verdict(p['verdict'])}")
     t = table(title="length measuring errors (µm)")
     for h in ("length", "repeat", "measured / mm", "error", "U (k=2)", "MPE", "verdict"):
         t.add_column(h, justify="left" if h == "length" else "right")
     for x in r["lengths"]:
         if x["error_mm"] is None:
-            t.add_row(x["length"], str(x["repeat"]), "—", "—", "—", "—", verdict(False))
+            t.add_row(x["length"], str(x["repeat"]), "—", "—", "—", "—", verdict(x["verdict"]))
             continue
         t.add_row(x["length"], str(x["repeat"]), f"{x['measured_mm']:.4f}", f"{1e3 * x['error_mm']:+.1f}",
-                  f"{1e3 * x['U95_mm']:.1f}", f"±{1e3 * x['MPE_mm']:.1f}", verdict(x["pass"]))
+                  f"{1e3 * x['U95_mm']:.1f}", f"±{1e3 * x['MPE_mm']:.1f}", verdict(x["verdict"]))
     c.print(t)
     p = r["points"]
     c.print(f"  {p['n']} points against the nominal surfaces: mean |error| {1e3 * p['mean_abs_error_mm']:.1f} µm "
             f"(thesis, 30 points against a master CMM: < {1e3 * p['thesis_mean_error_mm']:.0f} µm), rms "
             f"{1e3 * p['rms_error_mm']:.1f} µm, max {1e3 * p['max_abs_error_mm']:.1f} µm; the error model's mean σ "
             f"{1e3 * p['mean_predicted_sigma_mm']:.1f} µm, {100 * p['within_2_sigma']:.0f} % within 2σ")
-    c.print(f"  verdict: {verdict(r['pass'])}")
+    c.print(f"  verdict: {verdict(r['verdict'])} (ISO 14253-1: |E| + U ≤ MPE proves a length, |E| − U > MPE "
+            f"fails it)")
+    if "report" in r:
+        c.print(f"  report: {r['report']['markdown']}")
 
 
 def render_results(r: dict) -> None:

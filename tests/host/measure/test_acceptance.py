@@ -1,6 +1,8 @@
 """Acceptance tests on the virtual board, as a user runs them on a real machine: the shipped
-ISO 10360 program with the prototype's error sizes passes its MPE statement, and every probed
-point's error is covered by the error model's prediction."""
+ISO 10360 program on an uncalibrated prototype-sized machine cannot be accepted (its errors are
+within the MPE, but its U is larger than the MPE: ISO 14253-1 leaves that inconclusive), a
+design-sized one passes, a failed one exits non-zero; every probed point's error is covered by
+the error model's prediction; the report says it all."""
 
 from __future__ import annotations
 
@@ -9,23 +11,28 @@ import json
 from microcmm.cli import main
 
 
-def run_accept(capsys, *args):
-    assert main(["accept", "--sim", "--json", *args]) == 0
+def run_accept(capsys, *args, rc=0):
+    assert main(["accept", "--sim", "--json", *args]) == rc
     return json.loads(capsys.readouterr().out)
 
 
-def test_iso10360_on_a_prototype_sized_virtual_machine(capsys):
-    r = run_accept(capsys)
+def test_iso10360_on_a_prototype_sized_virtual_machine(capsys, tmp_path):
+    r = run_accept(capsys, "--out", str(tmp_path), rc=1)  # not accepted: a script sees it
     (p,) = r["probing"]
-    assert p["points"] == 25 and 0 < p["P_FTU_mm"] <= p["MPE_mm"]
+    assert p["points"] == 25 and 0 < p["P_FTU_mm"] <= p["MPE_mm"] and p["verdict"] == "pass"
     assert len(r["lengths"]) == 9 and {x["repeat"] for x in r["lengths"]} == {1, 2, 3}
     for x in r["lengths"]:
         assert abs(x["error_mm"]) <= x["MPE_mm"] and abs(x["error_mm"]) <= x["U95_mm"], x
+        # ISO 14253-1: the errors are inside the MPE, but U (the whole uncalibrated budget) is larger
+        assert x["U95_mm"] > x["MPE_mm"] and x["verdict"] == "inconclusive", x
     pts = r["points"]
     assert pts["n"] == 25 + 9 * 2
     assert pts["mean_abs_error_mm"] < pts["thesis_mean_error_mm"]  # the thesis's validation, Table C-2
     assert pts["within_2_sigma"] >= 0.9  # the error model covers the machine's real errors
-    assert r["pass"]
+    assert r["verdict"] == "inconclusive" and r["pass"] is False
+    md = (tmp_path / "acceptance.md").read_text()
+    assert "Verdict: **INCONCLUSIVE**" in md and "ISO 14253-1" in md and md.count("| inconclusive |") == 9, md
+    assert json.loads((tmp_path / "acceptance.json").read_text())["verdict"] == "inconclusive"
 
 
 def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
@@ -47,7 +54,8 @@ def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
     prog.write_text(text[:cut])
     r = run_accept(capsys, str(prog), "--budget", "design")
     assert r["probing"][0]["points"] == 12 and r["probing"][0]["P_FTU_mm"] < 0.02
-    assert len(r["lengths"]) == 2 and r["pass"]
+    assert len(r["lengths"]) == 2 and r["pass"] and r["verdict"] == "pass"
+    assert all(abs(x["error_mm"]) + x["U95_mm"] <= x["MPE_mm"] for x in r["lengths"]), r["lengths"]
     assert r["points"]["mean_abs_error_mm"] < 0.01  # the prototype's is tens of micrometres
 
 
@@ -62,4 +70,4 @@ def test_a_failed_acceptance_exits_non_zero(capsys, tmp_path):
     prog.write_text(text[:text.index('[[derived]]\nname = "length 20 mm, y"')])
     assert main(["accept", "--sim", "--json", str(prog)]) == 1
     r = json.loads(capsys.readouterr().out)
-    assert r["pass"] is False and r["probing"][0]["P_FTU_mm"] > 0.00001
+    assert r["pass"] is False and r["verdict"] == "fail" and r["probing"][0]["P_FTU_mm"] > 0.00001

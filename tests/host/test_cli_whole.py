@@ -124,6 +124,8 @@ BAD = [
     (["calibrate", "probe", "{demo}", "--out", "{d}/q.toml"], "--board URL or --daemon"),
     (["calibrate", "artefacts", "{demo}", "--board", "socket://127.0.0.1:1"], "probes spheres"),  # before any motion
     (["calibrate", "artefacts", "{artefacts}"], "--board URL or --daemon"),
+    (["calibrate", "artefacts", "{artefacts}", "--from-journal", "{d}/none.db"], "no such journal"),
+    (["calibrate", "artefacts", "{artefacts}", "--from-journal", "{d}/none.db", "--board", "x"], "without --board"),
     (["calibrate", "plan", "--poses", "3"], "--poses 3: 3 poses give 18 readings for the 27 parameters"),
     (["calibrate", "plan", "--sigma-laser", "0"], "must be > 0"),
     (["calibrate", "simulate", "--out", "{d}/a-file"], "not a folder"),

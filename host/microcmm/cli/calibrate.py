@@ -50,6 +50,8 @@ def register(sub) -> None:
     q.add_argument("program", help="program (TOML) of spheres, with certified_diameter_mm on at least one and "
                                    "certified_mm on a distance between two")
     q.add_argument("--out", metavar="FILE", help="write the calibrated, qualified machine file here")
+    q.add_argument("--from-journal", metavar="JOURNAL", help="fit the program's newest run in this journal again "
+                   "(another noise statement, say) instead of measuring")
     noise_options(q, ("motor", "laser", "probe"))
     add_machine_options(q)
     add_common(q)
@@ -99,7 +101,15 @@ def run_artefacts(args) -> dict:
     m = machine(args)
     program = load(args.program, m)
     artefacts.check(program)  # before any motor moves
-    res = run_program(args, m, program)
+    if args.from_journal:
+        from ..errors import MicroCMMError
+        from ..measure import replay
+
+        if args.board or args.daemon:
+            raise MicroCMMError("--from-journal fits a run measured before: give it without --board or --daemon")
+        res = replay.from_file(args.from_journal, program, m, args.budget)
+    else:
+        res = run_program(args, m, program)
     return _steps().artefact_fit(m, res, args.sigma_motor, args.sigma_laser, args.sigma_probe, args.out)
 
 

@@ -29,15 +29,11 @@ def run_export(args) -> dict:
     from pathlib import Path
 
     from ..errors import MicroCMMError
-    from ..journal import Journal, JournalError
     from ..measure import load, qif, replay, report
 
     m = machine(args)
     program = load(args.program, m)
-    if not Path(args.journal).is_file():
-        raise JournalError(f"{args.journal}: no such journal")
-    with Journal(args.journal) as j:
-        res = replay.results(program, j, m, args.budget, args.operator, args.serial)
+    res = replay.from_file(args.journal, program, m, args.budget, args.operator, args.serial)
     out = {"program": program.name, "points": sum(len(f.points) for f in res.features),
            "header": res.header.as_dict()}
     if args.format == "qif":

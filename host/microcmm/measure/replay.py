@@ -5,10 +5,13 @@ file can be made from the record, not only while measuring."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..errors import MicroCMMError
 from ..fit import UnderConstrained
+from ..journal import Journal, JournalError
 from . import header
 from .kinds import KINDS
 from .run import FeatureResult, evaluate
@@ -53,11 +56,22 @@ def results(program, journal, machine, budget: str = "prototype", operator=None,
         P = np.array([p.P for p in run[f.name]], dtype=float).reshape(-1, 3)
         C = np.array([p.cov for p in run[f.name]], dtype=float).reshape(-1, 3, 3)
         missed = program.settings.repeats * len(f.points) - len(P)
+        raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) for p in run[f.name]]
+        R = np.array(raw, dtype=float).reshape(-1, 6) if all(len(r) == 6 for r in raw) else None
         try:
-            frs.append(FeatureResult(f, P, C, missed, KINDS[f.kind].fit(P, C, f.nominal)))
+            frs.append(FeatureResult(f, P, C, missed, KINDS[f.kind].fit(P, C, f.nominal), readings=R))
         except UnderConstrained as exc:
-            frs.append(FeatureResult(f, P, C, missed, None, str(exc)))
+            frs.append(FeatureResult(f, P, C, missed, None, str(exc), R))
     res = evaluate(program, frs, (machine, estimator, budget))
     times = [p.time_s for p in pts]
     res.header = header.make(program, machine, min(times), max(times), operator, serial, estimator, budget)
     return res
+
+
+def from_file(path, program, machine, budget: str = "prototype", operator=None, serial: str = ""):
+    """:func:`results` from the journal file at ``path``; JournalError where there is none (opening
+    one would make an empty journal)."""
+    if not Path(path).is_file():
+        raise JournalError(f"{path}: no such journal")
+    with Journal(path) as j:
+        return results(program, j, machine, budget, operator, serial)

@@ -261,7 +261,12 @@ def test_a_collision_is_an_unsolicited_error_and_clear_all_errors_recovers(serve
         for line in ("00001 StartSession()", "00002 Home()", f"00003 GoTo(X({cx}), Y({cy}), Z(20))"):
             assert c.transact(line).lines[-1].endswith("%"), line
         lines = c.transact(f"00004 GoTo(X({cx}), Y({cy + 15}), Z(45))").lines  # through the ring's wall
-        lines += c.lines(2.0)  # the fault's event and the move's end come by two zenoh keys: either first
+        # the fault's event and the move's end come by two zenoh keys, either first; one read returns
+        # whatever has arrived, so read until both are here
+        wanted = ('E0000 ! Error(3, 1000, "HealthCheck"', "00004 ! Error(2, 1011")
+        deadline = time.monotonic() + 10.0
+        while not all(any(x.startswith(w) for x in lines) for w in wanted) and time.monotonic() < deadline:
+            lines += c.lines(0.5)
         assert any(x.startswith('E0000 ! Error(3, 1000, "HealthCheck"') for x in lines), lines
         assert any(x.startswith("00004 ! Error(2, 1011") for x in lines), lines
         assert c.transact("00005 GetErrStatusE()").lines[1] == "00005 # ErrStatus(1)"

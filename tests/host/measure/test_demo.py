@@ -16,7 +16,9 @@ import time
 
 import pytest
 
+from microcmm import programs
 from microcmm.board.virtual import free_port
+from microcmm.cli import main
 from microcmm.cli.calibrate import render_artefacts
 from microcmm.journal import Journal
 
@@ -76,6 +78,14 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     render_artefacts(cal)  # what `microcmm calibrate artefacts` prints of it
     printed = capsys.readouterr().out
     assert "effective ball" in printed and "ball 7" in printed and "laser_offset a" in printed, printed
+    # the same fit again from the journal's record of the run (the readings are journaled with every point)
+    noise = [f"--sigma-{k}={v!r}" for k, v in cal["noise_mm"].items()]
+    assert main(["calibrate", "artefacts", str(programs.path("artefacts")), "--from-journal", r["journal"],
+                 "--json", *noise]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["ball_diameter_mm"] == pytest.approx(cal["ball_diameter_mm"], abs=1e-9), again
+    assert [p["after"] for p in again["parameters"]] == pytest.approx([p["after"] for p in cal["parameters"]],
+                                                                      abs=1e-9)
     forms = {row["feature"]: row["measured"] for row in r["rows"] if row["characteristic"] in ("form", "flatness")}
     assert 0 < forms["reference sphere"] < 0.05  # the probing error P_FTU of the virtual machine
     with Journal(r["journal"]) as j:

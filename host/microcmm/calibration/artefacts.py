@@ -117,12 +117,14 @@ class Problem:
                                       np.full(m + 1, RADIUS_SCALE)))
 
     def start(self, theta0) -> np.ndarray:
-        """``x`` from the machine file's θ: tips as it reports them, spheres fitted to them."""
+        """``x`` from the machine file's θ: tips as it reports them, spheres fitted to them (each radius the
+        mean distance of its tips less the stated ball's)."""
         t = self.t
         P = estimate_tips(theta0, self.home, t.z_read, t.r_read)
-        fits = [fit_sphere(P[t.sphere == k]) for k in range(t.m)]
-        centres = np.array([f.params["centre"] for f in fits])
-        return np.concatenate((theta0, P.ravel(), centres.ravel(), np.full(t.m, np.nan), [t.ball_radius_mm]))
+        centres = np.array([fit_sphere(P[t.sphere == k]).params["centre"] for k in range(t.m)])
+        radii = [np.mean(np.linalg.norm(P[t.sphere == k] - centres[k], axis=-1)) - t.ball_radius_mm
+                 for k in range(t.m)]
+        return np.concatenate((theta0, P.ravel(), centres.ravel(), radii, [t.ball_radius_mm]))
 
     def unpack(self, x):
         n, m = self.t.n, self.t.m
@@ -233,9 +235,7 @@ def calibrate(machine, t: Touches, max_nfev: int = 100) -> ArtefactCalibration:
     theta0 = vector(machine)
     x0 = prob.start(theta0)
     _places(t, x0[prob.centres].reshape(t.m, 3))
-    P0, c0 = x0[prob.tips].reshape(t.n, 3), x0[prob.centres].reshape(t.m, 3)
-    x0[prob.radii] = [np.mean(np.linalg.norm(P0[t.sphere == k] - c0[k], axis=-1)) for k in range(t.m)]
-    x0[prob.radii] -= t.ball_radius_mm
+    P0 = x0[prob.tips].reshape(t.n, 3)
     J0 = prob.jacobian(x0)
     G = frame_directions(prob, x0) * np.median(np.linalg.norm(J0, axis=0))  # rows as strong as the data's
     nuisance = list(range(SIZE, prob.size))
@@ -259,14 +259,14 @@ def calibrate(machine, t: Touches, max_nfev: int = 100) -> ArtefactCalibration:
                         jac=lambda y: np.vstack((prob.jacobian(at(y))[:, keep], Gk.T)), method="lm", xtol=1e-12,
                         ftol=1e-12, gtol=1e-12, max_nfev=max_nfev)
     x = at(sol.x)
-    J = prob.jacobian(x)[:, keep]
+    data = len(sol.fun) - Gk.shape[1]  # the last rows are the frame's constraints
+    J = sol.jac[:data]  # the Jacobian at the solution, as the optimiser last evaluated it
     sv = np.linalg.svd(np.vstack((J, Gk.T)), compute_uv=False)
     # the inner-constraint covariance: the pseudo-inverse of JᵀJ, whose null space is the frame
     gg = Gk @ Gk.T
     cov = (np.linalg.inv(J.T @ J + gg) - gg / np.linalg.norm(G[:, 0]) ** 4) * np.outer(scale, scale)
     dof = J.shape[0] - (J.shape[1] - G.shape[1])
-    fun = prob.residuals(x)
-    chi2 = float(fun @ fun) / dof
+    chi2 = float(sol.fun[:data] @ sol.fun[:data]) / dof
     is_theta = keep < SIZE
     theta = x[:SIZE]
     before, after = (prob.measured - np.concatenate(predict_readings(th, prob.home, P, t.z_read), axis=-1)

@@ -8,7 +8,8 @@ Keys, under ``microcmm/<machine-id>/``:
   monitor never stalls the serial path); ``telemetry/laser``: the raw laser batches, when
   enabled (``raw_lasers``), DROP too; ``telemetry/stats``: the controller's stats message
   (loop timing, link counters) beside the host link's counters (frames rejected, lost, resent);
-- ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing);
+- ``events/<kind>``: fault, move_done, probe_event, link (up / down / needs homing); these and
+  ``points`` go out through the ``Outbox`` (BLOCK, above the telemetry's priority, off the link thread);
 - ``cmd/<verb>`` (queryables): status, where, record, point, stop, clear_fault, home, jog, move, probe — each
   replies on its own concrete key with JSON ``{"ok": ...}`` or ``{"error": text, "code": ...}``
   (codes: bad_payload with its ``field``, busy, not_homed, unreachable, link_down, timeout,
@@ -46,6 +47,7 @@ from ..journal import Journal, Point, probed_point
 from ..link import Link, LinkError
 from ..sequencer import MotionError, Sequencer, all_homed, approach
 from . import schema
+from .outbox import Outbox
 from .schema import SCHEMA, PayloadError
 from .states import ActionSlot, LinkState, PositionState, StateError
 
@@ -213,6 +215,7 @@ class Daemon:
         self.pub_state = session.declare_publisher(f"{self.prefix}/telemetry/state", congestion_control=drop)
         self.pub_stats = session.declare_publisher(f"{self.prefix}/telemetry/stats", congestion_control=drop)
         self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser", congestion_control=drop)
+        self.outbox = Outbox(session, self.say)  # events and points: these must arrive
         queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info),
                       session.declare_queryable(f"{self.prefix}/points/history", self._on_history)]
         for verb in ("status", "where", "record", "point", "stop", "clear_fault", *ACTIONS):
@@ -224,6 +227,7 @@ class Daemon:
             ready()
         stop.wait()
         worker.join(timeout=2)
+        self.outbox.close()  # after the link thread's last word ("link down")
         for q in queryables:
             q.undeclare()
         self.claim.undeclare()
@@ -240,7 +244,7 @@ class Daemon:
         self.claim = session.liveliness().declare_token(key)
 
     def _publish_event(self, kind: str, payload: dict) -> None:
-        self.session.put(schema.event_key(self.id, kind), json.dumps(payload))
+        self.outbox.put(schema.event_key(self.id, kind), json.dumps(payload))
 
     def _on_history(self, query) -> None:
         pts = self.journal.points()[-100:] if self.journal else []
@@ -528,7 +532,7 @@ class Daemon:
             if self.journal is not None:
                 self.journal.record(p)
             out.update(self._point_json(p), hit=True)
-            self.session.put(f"{self.prefix}/points", json.dumps(out))
+            self.outbox.put(f"{self.prefix}/points", json.dumps(out))
         return out
 
     def _report(self, action, state: str, **extra) -> None:
@@ -596,5 +600,5 @@ class Daemon:
             if self.journal is not None:
                 self.journal.record(p)  # in the journal before anyone is told
             result.update(self._point_json(p))
-            self.session.put(f"{self.prefix}/points", json.dumps(result))
+            self.outbox.put(f"{self.prefix}/points", json.dumps(result))
         return result

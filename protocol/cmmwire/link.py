@@ -72,6 +72,11 @@ class HostLink:
                 out.append(msg)
         return out
 
+    @property
+    def rx_seq(self):
+        """The newest controller frame number taken in order (any message, acks included), or None."""
+        return self._rx_seq
+
     def _in_sequence(self, seq):
         last = self._rx_seq
         self._rx_seq = seq

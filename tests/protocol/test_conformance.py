@@ -107,7 +107,7 @@ def test_conformance_with_injected_faults(micropython, seed):
     s = host.all_stats()
     # the counters account for every fault on the controller -> host direction
     in_sequence = s["rx_frames"] - s["duplicates"] - s["late"]
-    last_seq = max(m.seq for m in received)  # every frame counts, acks and identity included
+    last_seq = host.rx_seq  # every frame counts: acks (never handed to the caller) may come after the last state
     assert in_sequence + s["lost"] == last_seq + 1
     trailing = report["stats"]["tx_frames_total"] - 1 - last_seq  # lost after the last one seen
     destroyed = sum(c2h.count[k] for k in ("drop", "flip", "drop_byte", "truncate", "reorder"))
@@ -133,4 +133,4 @@ def test_clean_link_loses_nothing(micropython):
     assert check_states(received) == 200
     s = host.all_stats()
     assert s["lost"] == s["late"] == s["duplicates"] == host.decoder.rejected() == 0
-    assert report["stats"]["tx_frames_total"] == max(m.seq for m in received) + 1
+    assert report["stats"]["tx_frames_total"] == host.rx_seq + 1

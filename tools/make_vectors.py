@@ -21,8 +21,8 @@ from cmmwire.framing import HEADER, MAX_PAYLOAD, whiten
 from cmmwire.stuffing import stuff
 
 SAMPLES = [
-    ("identify", 0, {"session": 0xBEEF, "version": 1, "table_hash": cmmwire.TABLE_HASH}),
-    ("identity", 0, {"session": 0xBEEF, "version": 1, "table_hash": cmmwire.TABLE_HASH,
+    ("identify", 0, {"session": 0xBEEF, "version": cmmwire.PROTOCOL_VERSION, "table_hash": cmmwire.TABLE_HASH}),
+    ("identity", 0, {"session": 0xBEEF, "version": cmmwire.PROTOCOL_VERSION, "table_hash": cmmwire.TABLE_HASH,
                      "tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
                      "max_payload": 240, "config_crc": 0x12345678, "board": "sim", "build": "0.1.0+dev",
                      "boot": 0x0EC0FFEE, "event_seq": 3}),
@@ -59,6 +59,7 @@ SAMPLES = [
     ("stats", 105, {"tick": 4_000_000, "loop_avg_us": 180, "loop_max_us": 950, "irq_latency_max_us": 22,
                     "gc_max_us": 400, "underruns": 0, "queue": 1, "rx_frames": 1000, "rx_errors": 3,
                     "duplicates": 2, "out_of_order": 1, "tx_frames": 5000, "tx_dropped": 0}),
+    ("temperature", 107, {"tick": 6_000_000, "milli_c": [20_125, -1_500, -0x80000000]}),
 ]
 
 

@@ -45,6 +45,7 @@ from cmmwire.table import (
     STATE_HOMING,
     STATE_MOVING,
     STATE_TRIGGERED,
+    TEMPERATURE_NONE,
 )
 
 from . import BUILD
@@ -262,6 +263,7 @@ class Controller:
         if now - self.last_stats >= 1000000:
             self.last_stats = now
             self.send_stats(now)
+            self.send_temperature(now)
         out = self.link.data_to_send()
         if out:
             if board.serial_room() >= len(out):
@@ -453,6 +455,13 @@ class Controller:
             "out_of_order": st["out_of_order"] & cap, "tx_frames": st["tx_frames"] & 0xFFFFFFFF,
             "tx_dropped": s["tx_dropped"] & cap})
         s["loop_sum"] = s["loop_n"] = s["loop_max"] = 0
+
+    def send_temperature(self, now):
+        # once a second: a temperature changes in minutes, and a one-wire conversion takes 750 ms
+        temps = self.board.temperatures()
+        if temps:
+            self.link.send("temperature", {"tick": now & 0xFFFFFFFF, "milli_c": [
+                TEMPERATURE_NONE if t is None else int(round(t * 1000)) for t in temps]})
 
     def run(self):
         """The loop: one tick every LOOP_US of board time; GC only in a tick's slack, never mid-tick."""

@@ -29,14 +29,15 @@ def geometry_from_readings(machine, motor_mm, laser_mm):
 
 
 def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype",
-        with_covariance: bool = True):
-    """``(P (..., 3) mm, cov (..., 3, 3) mm² or None)`` from readings ``(..., 3)`` mm."""
+        with_covariance: bool = True, leg_thermal_mm: float = 0.0):
+    """``(P (..., 3) mm, cov (..., 3, 3) mm² or None)`` from readings ``(..., 3)`` mm (laser readings
+    corrected to the reference temperature; ``leg_thermal_mm``: what that correction leaves, σ mm)."""
     if estimator not in ESTIMATORS:
         raise UnknownNameError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
     if budget not in machine.budgets:
         raise UnknownNameError(f"unknown budget {budget!r} (known: {', '.join(machine.budgets)})")
     z, l, r = geometry_from_readings(machine, motor_mm, laser_mm)
-    sv = sources(machine, budget)  # as the machine's calibration leaves the budget
+    sv = sources(machine, budget, leg_thermal_mm)  # as the machine's calibration leaves the budget
     f = ESTIMATORS[estimator]
     pose = Pose(np.full(z.shape, np.nan), z, l, r)  # the estimators read z, l, r only
     if not with_covariance:

@@ -46,6 +46,18 @@ class Point:
     time_s: float | None = None
 
 
+# a point's temperatures (°C) and the correction its laser readings got (mm: lasers_mm has it added)
+THERMAL_KEYS = ("leg_C", "part_C", "leg_correction_mm")
+
+
+def journal_thermal(th: dict) -> dict:
+    """The journal's record of a temperature correction (:meth:`Sequencer.thermal`), where one was made."""
+    if th.get("leg_C") is None:
+        return {}
+    return {"leg_C": th["leg_C"], "part_C": th["part_C"],
+            "leg_correction_mm": [float(v) for v in th["leg_correction_mm"]]}
+
+
 def probed_point(probed, estimator: str, machine_sha256: str, program: str = "", feature: str = "") -> Point:
     """The journal's record of a hit (``sequencer.Probed``): the point, its covariance, the raw
     readings it came from, and the trigger's host time by the clock model (s) where known."""
@@ -55,6 +67,8 @@ def probed_point(probed, estimator: str, machine_sha256: str, program: str = "",
         extra = {"trigger_host_time_s": t, "trigger_host_time_u_s": u}
     if probed.readings is not None:  # what a calibration from artefacts fits: the readings, not the tip
         extra.update(motors_mm=[float(v) for v in probed.readings[0]], lasers_mm=[float(v) for v in probed.readings[1]])
+    if probed.thermal is not None:
+        extra.update(journal_thermal(probed.thermal))
     return Point(tuple(probed.point), tuple(probed.cov.ravel()), estimator, machine_sha256, probed.trigger_tick,
                  tuple(probed.raw["steps"]), tuple(probed.raw["samples"]), program=program, feature=feature,
                  extra=extra)

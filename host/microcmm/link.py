@@ -24,6 +24,7 @@ HEARTBEAT_S = 0.05
 IDENTIFY_S = 0.1
 CLOCK_S = 0.25  # a clock query this often: the model follows a drifting controller clock
 INBOX_MAX = 4096  # messages kept for waiters; older ones go (a waiter looks only at recent ones)
+LATEST_ONLY = ("temperature",)  # only the newest matters: Link.latest, never the inbox
 
 
 class LinkError(MicroCMMError, ConnectionError):
@@ -47,6 +48,7 @@ class Link:
         self._last_query = 0.0
         self.urgent: list = []  # (name, fields) from other threads, sent at the next poll: stop, estop
         self.handlers: dict[str, list] = {}
+        self.latest: dict = {}  # the newest message of each kind kept out of the inbox (temperature)
 
     def now_us(self) -> int:
         return int((time.monotonic() - self.t0) * 1e6)
@@ -117,7 +119,10 @@ class Link:
         for m in msgs:
             for handler in self.handlers.get(m.name, []) + self.handlers.get("*", []):
                 handler(m)
-        self.inbox.extend(m for m in msgs if m.name not in ("heartbeat_reply", "clock"))
+        for m in msgs:
+            if m.name in LATEST_ONLY:
+                self.latest[m.name] = m
+        self.inbox.extend(m for m in msgs if m.name not in ("heartbeat_reply", "clock", *LATEST_ONLY))
         if len(self.inbox) > INBOX_MAX:
             del self.inbox[:len(self.inbox) - INBOX_MAX]
         for seq, code in self.proto.results():

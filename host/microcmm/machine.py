@@ -24,6 +24,7 @@ from .kinematics.pivots import pivot_positions
 from .kinematics.reference_motor import tip_from_reference
 from .kinematics.rigid import constraint_jacobians, leg_lengths
 from .kinematics.trilateration import trilaterate
+from .thermal import Thermal
 from .vec3 import inv3, norm
 
 # name -> kind of its epsilon; thesis Table 6 / 7 symbols in the comments
@@ -140,7 +141,8 @@ class Machine:
 
     def __init__(self, *, name, description, origin, slope, beta, dead_distance, leg_min,
                  leg_max, motor, laser, probe, swing_limit, envelope_size, budgets,
-                 readings=Readings(), calibration=None, ipp_origin=None, source="<memory>", sha256=""):
+                 readings=Readings(), calibration=None, ipp_origin=None, thermal=None, source="<memory>",
+                 sha256=""):
         self.name, self.description = name, description
         self.origin = np.asarray(origin, dtype=float)  # (3, 3): (g_i, m_i, 0)
         self.slope = np.asarray(slope, dtype=float)  # (3, 3): (h_i, n_i, 1)
@@ -155,6 +157,7 @@ class Machine:
         self.readings: Readings = readings
         self.calibration: dict | None = calibration  # identified parameters, covariance, provenance
         self.ipp_origin = None if ipp_origin is None else np.asarray(ipp_origin, dtype=float)  # (3,) mm or None
+        self.thermal: Thermal | None = thermal  # temperature correction to 20 °C; None: none made
         self.source, self.sha256 = source, sha256
 
     def copy_with(self, **changes) -> Machine:
@@ -162,7 +165,7 @@ class Machine:
         args = {name: getattr(self, name) for name in (
             "name", "description", "origin", "slope", "beta", "dead_distance", "leg_min", "leg_max", "motor",
             "laser", "probe", "swing_limit", "envelope_size", "budgets", "readings", "calibration", "ipp_origin",
-            "source", "sha256")}
+            "thermal", "source", "sha256")}
         args.update(changes)
         return Machine(**args)
 
@@ -418,6 +421,8 @@ def _parse(root: machinefile.Table) -> dict:
         rd.finish()
     if "calibration" in root.data:
         args["calibration"] = _calibration(root.table("calibration"))
+    if "thermal" in root.data:
+        args["thermal"] = _thermal(root.table("thermal"))
     for table in (piv, tet, mot, las, prb, jnt, env):
         table.finish()
     root.finish()
@@ -457,6 +462,18 @@ def _calibration(table: machinefile.Table) -> dict:
     for key in list(table.data):
         if key not in out:
             out[key] = table.raw(key)
+    return out
+
+
+def _thermal(th: machinefile.Table) -> Thermal:
+    """``[thermal]``: the legs' expansion coefficient and the sensor channels that read them."""
+    leg = int(th.number("leg_sensor", lo=0, hi=254))
+    out = Thermal(leg_cte_per_K=th.number("leg_cte_per_K", lo=0.0, hi=1e-3),
+                  leg_cte_u_per_K=th.number("leg_cte_u_per_K", lo=0.0, hi=1e-3), leg_sensor=leg,
+                  part_sensor=int(th.number("part_sensor", lo=0, hi=254)) if "part_sensor" in th.data else leg,
+                  sensor_u_K=th.number("sensor_u_K", lo=0.0, hi=50.0),
+                  reference_C=th.number("reference_C", lo=-50.0, hi=100.0) if "reference_C" in th.data else 20.0)
+    th.finish()
     return out
 
 

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import time
 from binascii import crc32
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -27,9 +28,10 @@ from cmmwire.table import (
     DONE_STOPPED,
     SEGMENT_PROBE,
     STATE_HOMED_A,
+    TEMPERATURE_NONE,
 )
 
-from . import estimate
+from . import estimate, thermal
 from .errors import MicroCMMError
 from .link import Link
 
@@ -41,6 +43,7 @@ SOFT_MARGIN_MM = 0.5
 DONE_REASONS = {DONE_PROBE: "probe triggered", DONE_STOPPED: "stopped", DONE_FAULT: "fault", DONE_EXPIRED: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
 HOME_SLACK_S = 40.0  # homing's back-off and slow second approach, and margin, beyond the travel at speed
+TEMPERATURE_WAIT_S = 3.0  # the controller reports its sensors once a second: the first report after a connection
 
 
 class MotionError(MicroCMMError, RuntimeError):
@@ -66,6 +69,8 @@ class Probed:
     raw: dict | None
     trigger_time: tuple | None = None  # host time (s, time.monotonic) of the trigger and its uncertainty (s)
     readings: tuple | None = None  # (motor (3,), laser (3,)) readings (mm) at the trigger, before the reading model
+    # (the lasers' corrected to the reference temperature)
+    thermal: dict | None = None  # the temperatures (°C) and the leg correction (mm) it was made with
 
 
 def approach(point, direction, ball_radius: float, prepos_mm: float, overtravel_mm: float):
@@ -240,19 +245,44 @@ class Sequencer:
             raise MotionError(f"{what} ended early ({DONE_REASONS.get(done.reason, done.reason)}){why}")
 
     def read(self, frames: int = 25):
-        """Motor and laser readings (mm) at rest: the state's steps, lasers averaged over ``frames``."""
+        """Motor and laser readings (mm) at rest: the state's steps, lasers averaged over ``frames``
+        and corrected to the reference temperature (:meth:`thermal`)."""
         self.link.fresh("laser_batch")
         codes = []
         while len(codes) < frames:
             b = self.link.wait_for("laser_batch")
             codes += [b.samples[k:k + 3] for k in range(0, len(b.samples), 3)]
         r = laser_mm(np.array(codes[:frames]), self.m.laser).mean(axis=0)
-        return self.motor_mm(self.link.fresh("state").steps), r
+        return self.motor_mm(self.link.fresh("state").steps), r + self.thermal()["leg_correction_mm"]
+
+    def thermal(self) -> dict:
+        """The leg correction now: ``{"leg_C", "part_C" (°C or None), "leg_correction_mm" (3,), "leg_sigma_mm"}``,
+        from the controller's newest temperature report; zero where the machine file has no ``[thermal]``."""
+        th = self.m.thermal
+        if th is None:
+            return {"leg_C": None, "part_C": None, "leg_correction_mm": np.zeros(3), "leg_sigma_mm": 0.0}
+        deadline = time.monotonic() + TEMPERATURE_WAIT_S
+        while "temperature" not in self.link.latest and time.monotonic() < deadline:
+            self.link.poll(0.01)
+        msg = self.link.latest.get("temperature")
+        if msg is None:
+            raise thermal.ThermalError(f"the machine file corrects for temperature ([thermal] in {self.m.source}) but "
+                                       f"the controller reported none in {TEMPERATURE_WAIT_S:g} s")
+        t = thermal.from_message(msg, TEMPERATURE_NONE)
+        leg = t.channel(th.leg_sensor, "legs")
+        part = t.channel(th.part_sensor, "part")
+        return {"leg_C": leg, "part_C": part, "leg_correction_mm": thermal.leg_correction_mm(self.m, leg),
+                "leg_sigma_mm": thermal.leg_sigma_mm(self.m, leg)}
+
+    def tip(self, z, r, thermal_now: dict | None = None):
+        """``(P (3,) mm, cov (3, 3) mm²)`` from readings (lasers corrected), with what the correction leaves."""
+        sigma = (thermal_now or self.thermal())["leg_sigma_mm"]
+        return estimate.tip(self.m, z, r, self.estimator, self.budget, leg_thermal_mm=sigma)
 
     def where(self):
         """The tip (mm) and its covariance as the machine measures it now."""
         z, r = self.read()
-        return estimate.tip(self.m, z, r, self.estimator, self.budget)
+        return self.tip(z, r)
 
     # -------------------------------------------------------------- moves
     def _segment(self, steps, speed_mm_s, flags=0):
@@ -366,11 +396,13 @@ class Sequencer:
             return Probed(False, None, None, None, None, None)
         ev = self.link.wait_for("probe_event", timeout=5)
         z_trig = self.motor_mm(ev.steps)
-        r_trig = self.laser_at(ev, ev.trigger_tick)
-        centre, cov = estimate.tip(self.m, z_trig, r_trig, self.estimator, self.budget)
+        th = self.thermal()
+        r_trig = self.laser_at(ev, ev.trigger_tick) + th["leg_correction_mm"]
+        centre, cov = self.tip(z_trig, r_trig, th)
         self.move_coordinated(start, tol=RETRACT_TOL)  # straight back off the surface, whatever the strategy
         when = self.link.clock.host_time(ev.trigger_tick) if self.link.clock.ready else None
-        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when, (z_trig, r_trig))
+        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when, (z_trig, r_trig),
+                      {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in th.items()})
 
     def laser_at(self, ev, tick: int):
         """Laser readings (mm) at ``tick``, interpolated between the frames around the trigger.

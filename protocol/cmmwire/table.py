@@ -10,7 +10,7 @@
 
 from binascii import crc32
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: the temperature message
 
 H2C = "h2c"
 C2H = "c2h"
@@ -144,7 +144,11 @@ MESSAGES = (
         ("out_of_order", "u16", "reliable frames received ahead of sequence (dropped)"),
         ("tx_frames", "u32", "frames sent"),
         ("tx_dropped", "u16", "frames not sent for lack of room"))),
+    (0x26, "temperature", C2H, DATAGRAM, (
+        ("tick", "u32", "us, when the sensors were read"),
+        ("milli_c", "i32[]", "milli-degrees Celsius, one per sensor in the board order; INT32_MIN: no reading"))),
 )
+TEMPERATURE_NONE = -0x80000000  # a sensor that gave no reading (absent, failed CRC)
 
 # result codes in ack (0 = accepted), by name for both ends and the tests
 OK = 0

@@ -63,3 +63,20 @@ def test_workpiece_clearances(tmp_path):
     h = np.sqrt(0.5)
     np.testing.assert_allclose(c["cone"], [-5 * h - 2, (5 - 8) * h - 2, np.sqrt(15**2 + 125) - 2,
                                            (np.hypot(5, 10) - 5) * h - 2, -2, -10 * h - 2], atol=1e-9)
+
+
+def test_a_warming_plant_expands_its_legs_and_workpieces(tmp_path):
+    m, out = run_plant(tmp_path, lag_frames=0, thermal={"start_C": 19.0, "ramp_K_per_h": 2.0, "part_cte_per_K": 1e-5,
+                                                        "sensor_offset_K": 0.25})
+    cold, warm = out["thermal"]
+    assert (cold["T"], warm["T"]) == (19.0, 21.0)
+    assert cold["sensors"] == [19.25, 19.25] and warm["sensors"] == [21.25, 21.25]  # each channel, its offset
+    a = m.thermal.leg_cte_per_K
+    np.testing.assert_allclose(warm["dead"], m.dead_distance * (1 + a * 1.0), rtol=1e-12)
+    np.testing.assert_allclose(cold["dead"], m.dead_distance * (1 - a * 1.0), rtol=1e-12)
+    np.testing.assert_allclose(warm["legs"], cold["legs"], atol=1e-12)  # the tip hangs where it did
+    # the lasers read the legs less their (longer) fixed parts: 2 K · α · d ≈ 17.6 µm less, in 14-bit codes
+    shorter_codes = 2 * a * m.dead_distance / m.laser.range / 1.02 * 16368
+    np.testing.assert_allclose(np.subtract(cold["codes"], warm["codes"]), shorter_codes, atol=1)
+    # the sphere (radius 10 at 20 °C) grew by 2 K · 1e-5 · 10 mm: the ball 15 mm from its centre is nearer it
+    np.testing.assert_allclose(cold["clearance"] - warm["clearance"], 10 * 1e-5 * 2, rtol=1e-9)

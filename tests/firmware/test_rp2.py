@@ -34,3 +34,4 @@ def test_rp2_board_runs_against_stand_ins():
     assert out["dir"][:2] == [1, 0]
     assert out["latch"][0] == [40, -10, 0]  # the IRQ latched the step counts of that instant
     assert out["frames"] >= 1 and all(0 <= v <= 16383 for v in out["codes"])
+    assert out["temperatures"] == [pytest.approx(27.0, abs=0.05)]  # the chip's sensor, by RP2040 datasheet 4.9.5

@@ -47,13 +47,13 @@ def test_split_feeding_is_equivalent(chunks, seed):
 
 def test_each_reject_reason_is_counted():
     dec = cmmwire.Decoder(accept=cmmwire.table.H2C)
-    hb = struct.pack("<BBH", 1, 0x03, 0) + struct.pack("<H", 5)
+    hb = struct.pack("<BBH", cmmwire.PROTOCOL_VERSION, 0x03, 0) + struct.pack("<H", 5)
     cases = {
         "bad_stuffing": b"\x00\x05\x03\x00",
         "short": frame_of(b"\x01\x03"),
         "bad_crc": GOOD[:-3] + bytes([GOOD[-3] ^ 0x40]) + GOOD[-2:],
         "bad_version": frame_of(b"\x09" + hb[1:]),
-        "unknown_id": frame_of(struct.pack("<BBH", 1, 0x7A, 0)),
+        "unknown_id": frame_of(struct.pack("<BBH", cmmwire.PROTOCOL_VERSION, 0x7A, 0)),
         "bad_payload": frame_of(hb + b"\x01"),
         "wrong_direction": cmmwire.encode("state", 0, {"tick": 0, "steps": [0, 0, 0], "flags": 0, "queue": 0,
                                                        "segment_id": 0, "event_seq": 0}),
@@ -85,11 +85,12 @@ def test_handshake_mismatch_names_both_versions():
     host.receive_data(cmmwire.encode("identity", 0, identity), 0)
     assert host.identity is None
     err = host.handshake_error()
-    assert "0xdeadbeef" in err and f"0x{cmmwire.TABLE_HASH:08x}" in err and "v1" in err
+    assert "0xdeadbeef" in err and f"0x{cmmwire.TABLE_HASH:08x}" in err and "protocol v1 " in err
 
     host = cmmwire.HostLink(session=5)
     frame = cmmwire.encode("identity", 0, dict(identity, table_hash=cmmwire.TABLE_HASH))
     body = bytearray(whiten(unstuff(frame[1:-1]))[:-4])
-    body[0] = 2
+    body[0] = cmmwire.PROTOCOL_VERSION + 1
     host.receive_data(frame_of(bytes(body)), 0)
-    assert host.handshake_error() == f"controller speaks protocol v2, host v{cmmwire.PROTOCOL_VERSION}"
+    assert host.handshake_error() == \
+        f"controller speaks protocol v{cmmwire.PROTOCOL_VERSION + 1}, host v{cmmwire.PROTOCOL_VERSION}"

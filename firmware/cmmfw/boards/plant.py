@@ -5,7 +5,8 @@
 # Motors: step counts -> carriage height with scale error, backlash and a smooth position
 # error; lasers: true leg lengths -> raw 14-bit codes with noise, resolution, linearity,
 # pipeline lag, range limits and error codes; probe: contact with workpieces after
-# pre-travel, with its overtravel limit.
+# pre-travel, with its overtravel limit; temperature: a drifting air temperature that expands the
+# legs' fixed parts (the dead distances) and the workpieces, read by sensors with their own errors.
 
 import math
 
@@ -59,7 +60,22 @@ class Workpiece:
 
     def __init__(self, spec):
         self.kind = spec["kind"]
-        self.spec = spec
+        self.spec = self.cold = spec
+
+    def expand(self, k):
+        """Every size times ``k`` about the workpiece's own centre (a sphere's, a bore's axis, a block's
+        centre); a plane and a cone (about its apex) are unchanged by a uniform expansion."""
+        c = self.cold
+        s = dict(c)
+        if self.kind in ("sphere", "ring"):
+            s["radius"] = c["radius"] * k
+            if "outer" in c:
+                s["outer"] = c["outer"] * k
+        elif self.kind == "block":
+            mid = [0.5 * (c["lo"][i] + c["hi"][i]) for i in range(3)]
+            s["lo"] = [mid[i] + (c["lo"][i] - mid[i]) * k for i in range(3)]
+            s["hi"] = [mid[i] + (c["hi"][i] - mid[i]) * k for i in range(3)]
+        self.spec = s
 
     def clearance(self, P, ball_r):
         s = self.spec
@@ -122,12 +138,42 @@ class Plant:
         p = cfg["probe"]
         self.ball_r, self.pretravel, self.overtravel = p["ball_diameter"] / 2, p["pretravel"], p["overtravel"]
         self.workpieces = [Workpiece(w) for w in cfg.get("workpieces", [])]
+        th = cfg.get("thermal") or {}
+        # air temperature (°C) at board time t (s): start + rate · t; the legs' fixed parts (dead
+        # distances, given at 20 °C) and the workpieces expand with it
+        self.thermal = th
+        self.dead20 = list(self.dead)
+        self.T = None if th else 20.0
         self.rng = Noise(seed)
         self.steps = [0, 0, 0]
         self.last_dir = [1, 1, 1]
         self.l = None
         self.history = []  # true leg lengths at the last laser frames: the sensors' pipeline lag
+        self.warm(0.0)
         self.update()
+
+    # temperature ------------------------------------------------------------
+    def warm(self, t_s):
+        """The temperature at board time ``t_s`` (s), and what it does to the legs and the workpieces."""
+        th = self.thermal
+        if not th:
+            return
+        T = th.get("start_C", 20.0) + th.get("rate_K_per_s", 0.0) * t_s
+        if T == self.T:
+            return
+        self.T = T
+        a = th.get("leg_cte_per_K", 0.0)
+        self.dead = [d * (1.0 + a * (T - 20.0)) for d in self.dead20]
+        k = 1.0 + th.get("part_cte_per_K", 0.0) * (T - 20.0)
+        for w in self.workpieces:
+            w.expand(k)
+
+    def sensors(self):
+        """What the temperature sensors read (°C): the temperature, each sensor's offset, its noise."""
+        out = []
+        for s in self.thermal.get("sensors", []):
+            out.append(self.T + s.get("offset_K", 0.0) + self.rng.gauss(0.0, s.get("noise_K", 0.0)))
+        return out
 
     # motors -----------------------------------------------------------------
     def carriage(self, axis):

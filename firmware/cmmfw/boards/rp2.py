@@ -11,7 +11,9 @@
 # Serial: the USB CDC REPL port, read without blocking; 0x03 is data (kbd_intr(-1)): only
 # mpremote's interrupt sequence (cmmfw.console) reaches the REPL. Watchdog: machine.WDT,
 # stopped for that REPL through the RP2040's WATCHDOG_CTRL (MicroPython's rp2 WDT has no
-# deinit). Configuration: board.json on the flash.
+# deinit). Temperature: the RP2040's own sensor (ADC 4; datasheet 4.9.5: 27 °C at 0.706 V,
+# -1.721 mV/K, about ±2 K without a one-point calibration: it says how warm the controller's box
+# is, not the legs, which need sensors on the machine). Configuration: board.json on the flash.
 
 import json
 import select
@@ -74,6 +76,8 @@ class Rp2Board:
             self.sm.append(sm)
         self.home = [machine.Pin(p, machine.Pin.IN, machine.Pin.PULL_UP) for p in pins["home"]]
         self.adc = [machine.ADC(ch) for ch in pins.get("adc", (0, 1, 2))]
+        self.chip_sensor = machine.ADC(4)
+        self.chip_offset_K = float(cfg.get("chip_temperature_offset_K", 0.0))  # a one-point calibration
         self.positions = [0, 0, 0]
         self.frame = 0
         self.next_frame = 0
@@ -172,6 +176,10 @@ class Rp2Board:
             self.frame += 1
             self.next_frame += self.laser_period_us
         return out
+
+    def temperatures(self):
+        volts = self.chip_sensor.read_u16() * 3.3 / 65535
+        return [27.0 - (volts - 0.706) / 0.001721 + self.chip_offset_K]
 
 
 def load():

@@ -144,6 +144,7 @@ class SimBoard:
         """Apply the tick's steps; a trigger edge on the way is latched at its interpolated instant,
         with the step counts of that instant (an IRQ's), however long the tick was."""
         before, now = self.last_pen, self.ticks_us()
+        self.plant.warm(now / 1e6)
         start, legs = list(self.plant.steps), list(self.plant.l)
         self.plant.move(targets)
         pen = self.plant.penetration()
@@ -193,6 +194,7 @@ class SimBoard:
         gets the lengths interpolated along the tick's move (a loop that ran late, a starved
         process, jumps far in one tick; the sensors do not wait for it)."""
         now = self.ticks_us()
+        self.plant.warm(now / 1e6)
         out = []
         t0, l0, t1, l1 = self.span
         moved = l0 is not None and l0 != l1
@@ -206,6 +208,9 @@ class SimBoard:
             self.frame += 1
             self.next_frame_tick += self.laser_period_us
         return out
+
+    def temperatures(self):
+        return self.plant.sensors()
 
     # ground truth ---------------------------------------------------------------
     def serve_truth(self):
@@ -232,6 +237,7 @@ class SimBoard:
             p = self.plant
             c.send(json.dumps({"tick": self.ticks_us(), "tip": p.P, "legs": p.l, "pivots": p.p, "steps": p.steps,
                                "penetration": p.penetration(), "max_penetration": self.max_penetration,
+                               "temperature_C": p.T,
                                "frame": self.frame}).encode() + b"\n")
 
 

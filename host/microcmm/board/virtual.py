@@ -66,14 +66,15 @@ def firmware_files() -> list[tuple[Path, str]]:
 def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None, laser_linearity=0.0,
                lag_frames=None, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
                runout=(0.0, 0.0, 0.0), max_accel=None, power_up=(0.0, 0.0, 0.0), truth_port=None,
-               dead_home_sensors=(), ball_diameter=None, pretravel=1e-3) -> dict:
+               dead_home_sensors=(), ball_diameter=None, pretravel=1e-3, thermal=None) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
     The true machine's pivot paths, angles and dead distances are the plant's; its
     ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     ``ball_diameter``: the stylus ball the plant really has (default the machine file's); ``pretravel``:
-    how far (mm) the ball goes into the surface before the probe triggers.
+    how far (mm) the ball goes into the surface before the probe triggers. ``thermal``: the plant's
+    temperature, :func:`plant_thermal`'s settings (default: 20 °C, steady).
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
     ``{"kind": "block", "lo", "hi"[, "turn_deg"]}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
     ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
@@ -97,7 +98,24 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
         "probe": {"ball_diameter": m.probe.ball_diameter if ball_diameter is None else ball_diameter,
                   "pretravel": pretravel, "overtravel": m.probe.overtravel_z},
         "workpieces": list(workpieces), "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
+        "thermal": plant_thermal(m, **(thermal or {})),
     }
+
+
+STEEL_CTE = 11.5e-6  # 1/K: gauge blocks and balls
+
+
+def plant_thermal(machine, start_C: float = 20.0, ramp_K_per_h: float = 0.0, part_cte_per_K: float = STEEL_CTE,
+                  sensor_noise_K: float = 0.0, sensor_offset_K: float = 0.0) -> dict:
+    """The plant's temperature: ``start_C`` rising by ``ramp_K_per_h`` (K per hour of board time), the
+    legs' fixed parts expanding by the machine file's coefficient (none without ``[thermal]``), the
+    workpieces by ``part_cte_per_K``; as many sensors as the file's channels need (two without one),
+    each reading with ``sensor_offset_K`` and noise ``sensor_noise_K`` (σ)."""
+    th = machine.thermal
+    n = 1 + max(th.leg_sensor, th.part_sensor) if th is not None else 2
+    return {"start_C": start_C, "rate_K_per_s": ramp_K_per_h / 3600.0,
+            "leg_cte_per_K": th.leg_cte_per_K if th is not None else 0.0, "part_cte_per_K": part_cte_per_K,
+            "sensors": [{"offset_K": sensor_offset_K, "noise_K": sensor_noise_K}] * n}
 
 
 WORKPIECES = {"sphere": {"centre": 3, "radius": 1}, "plane": {"point": 3, "normal": 3},

@@ -43,7 +43,7 @@ import cmmwire
 from .. import __version__, estimate
 from ..errors import MicroCMMError, ReachError, UnknownNameError
 from ..estimate import geometry_from_readings
-from ..journal import Journal, Point, probed_point
+from ..journal import THERMAL_KEYS, Journal, Point, journal_thermal, probed_point
 from ..link import Link, LinkError
 from ..sequencer import MotionError, Sequencer, all_homed, approach
 from . import schema
@@ -254,7 +254,7 @@ class Daemon:
     def _point_json(p: Point) -> dict:
         return {"id": p.id, "time_s": p.time_s, "point_mm": list(p.P), "cov_mm2": list(p.cov),
                 "estimator": p.estimator, "program": p.program, "feature": p.feature, "trigger_tick": p.trigger_tick,
-                **{k: p.extra[k] for k in ("motors_mm", "lasers_mm") if k in p.extra}}
+                **{k: p.extra[k] for k in ("motors_mm", "lasers_mm", *THERMAL_KEYS) if k in p.extra}}
 
     def _on_info(self, query) -> None:
         with self.lock:
@@ -520,15 +520,15 @@ class Daemon:
         heights and laser legs, mm); ``record`` also journals it as a point (the operator's "record
         the last reading") and publishes it on ``points`` after the journal has it."""
         seq = self._sequencer(link)
+        th = seq.thermal()
         z, r = seq.read()
-        P, cov = estimate.tip(self.machine, z, r, seq.estimator, seq.budget)
-        out = {"tip_mm": P.tolist(), "cov_mm2": cov.tolist(), "motors_mm": z.tolist(), "lasers_mm": r.tolist(),
-               "estimator": seq.estimator}
+        P, cov = seq.tip(z, r, th)
+        readings = {"motors_mm": z.tolist(), "lasers_mm": r.tolist(), **journal_thermal(th)}
+        out = {"tip_mm": P.tolist(), "cov_mm2": cov.tolist(), **readings, "estimator": seq.estimator}
         if req.verb == "record":
             steps = tuple(link.fresh("state").steps)
             p = Point(tuple(P), tuple(cov.ravel()), seq.estimator, self.machine.sha256, steps=steps,
-                      program=req.args["program"], feature=req.args["feature"],
-                      extra={"motors_mm": z.tolist(), "lasers_mm": r.tolist()})
+                      program=req.args["program"], feature=req.args["feature"], extra=readings)
             if self.journal is not None:
                 self.journal.record(p)
             out.update(self._point_json(p), hit=True)

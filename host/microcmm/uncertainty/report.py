@@ -37,10 +37,16 @@ def estimator(name: str):
         raise UnknownNameError(f"unknown estimator {name!r} (known: {', '.join(ESTIMATORS)})") from None
 
 
-def sources(machine, budget: str) -> SourceVector:
+def sources(machine, budget: str, leg_thermal_mm: float = 0.0) -> SourceVector:
     """The budget by name as a source vector (as a calibration leaves it: :func:`calibrated_budget`),
-    or a clear error listing the known ones."""
-    return SourceVector(calibrated_budget(machine, budget))
+    or a clear error listing the known ones; ``leg_thermal_mm``: the standard uncertainty a temperature
+    correction leaves on each leg (:func:`microcmm.thermal.leg_sigma_mm`), added to the dead distances'."""
+    b = calibrated_budget(machine, budget)
+    if leg_thermal_mm > 0:
+        dead = b.sources["dead_distance"]
+        sigma = float(np.hypot(dead.sigma, leg_thermal_mm))  # independent: in quadrature, as a normal entry
+        b = replace(b, sources={**b.sources, "dead_distance": replace(dead, epsilon=3 * sigma, distribution="normal")})
+    return SourceVector(b)
 
 
 def calibrated_budget(machine, budget: str):

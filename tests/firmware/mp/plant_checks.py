@@ -23,4 +23,12 @@ w = {"sphere": Workpiece({"kind": "sphere", "centre": [0, 0, 0], "radius": 10}),
                         "t0": 0, "t1": 30})}
 pts = [[0, 0, 15], [3, 4, 12], [5, 10, 35], [5, 10, 15], [20, 0, 0], [0, 0, 10]]
 out["clearance"] = {k: [v.clearance(p, 2.0) for p in pts] for k, v in w.items()}
+# temperature: the same pose at board time 0 and an hour later; a sphere on the table at both
+plant.workpieces, plant.T = [w["sphere"]], None  # a new workpiece: warm it from scratch
+out["thermal"] = []
+for t_s in (0.0, 3600.0):
+    plant.warm(t_s)
+    plant.update()
+    out["thermal"].append({"T": plant.T, "sensors": plant.sensors(), "legs": plant.l, "codes": plant.laser_codes(),
+                           "dead": plant.dead, "clearance": w["sphere"].clearance([0, 0, 15], 2.0)})
 print(json.dumps(out))

@@ -19,8 +19,9 @@ board.set_steps([40, -10, 0])
 board.next_frame = board.ticks_us() - 1
 frames = board.laser_frames()
 machine.Pin.pins[15].fire()
+board.chip_sensor.u16 = round(0.706 / 3.3 * 65535)  # 27 °C by the datasheet's line
 latch = board.probe_latch()
 print(json.dumps({"program": len(stepper), "words": [rp2.StateMachine.machines[k].words for k in range(3)],
                   "dir": [machine.Pin.pins[p].v for p in (3, 5, 7)], "latch": [latch[1], latch[2]],
                   "frames": len(frames), "codes": frames[0][2] if frames else None,
-                  "board": ctl.link.identity["board"]}))
+                  "board": ctl.link.identity["board"], "temperatures": board.temperatures()}))

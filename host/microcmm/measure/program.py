@@ -43,6 +43,7 @@ class Settings:
     overtravel_mm: float = 1.5  # how far past the nominal contact the probe searches (mm)
     safe_z_mm: float | None = None  # clearance height for moves between features (mm, tip z)
     repeats: int = 1
+    part_cte_per_K: float | None = None  # the part's expansion (1/K): sizes come back to 20 °C by it
 
 
 @dataclass
@@ -249,6 +250,8 @@ def _settings(root: _Entry) -> Settings:
         s.overtravel_mm = t.number("overtravel_mm", positive=True)
     if "safe_z_mm" in t.data:
         s.safe_z_mm = t.number("safe_z_mm")
+    if "part_cte_per_K" in t.data:
+        s.part_cte_per_K = t.number("part_cte_per_K", lo=0.0, hi=1e-3)
     if "repeats" in t.data:
         v = t.raw("repeats")
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:

@@ -10,11 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MicroCMMError
-from ..fit import UnderConstrained
-from ..journal import Journal, JournalError
+from ..journal import THERMAL_KEYS, Journal, JournalError
 from . import header
-from .kinds import KINDS
-from .run import FeatureResult, evaluate
+from .run import evaluate, feature_result
 
 
 class ReplayError(MicroCMMError, ValueError):
@@ -53,15 +51,13 @@ def results(program, journal, machine, budget: str = "prototype", operator=None,
     (estimator,) = estimators
     frs = []
     for f in program.features:
-        P = np.array([p.P for p in run[f.name]], dtype=float).reshape(-1, 3)
-        C = np.array([p.cov for p in run[f.name]], dtype=float).reshape(-1, 3, 3)
-        missed = program.settings.repeats * len(f.points) - len(P)
-        raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) for p in run[f.name]]
+        pts = run[f.name]
+        raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) for p in pts]
         R = np.array(raw, dtype=float).reshape(-1, 6) if all(len(r) == 6 for r in raw) else None
-        try:
-            frs.append(FeatureResult(f, P, C, missed, KINDS[f.kind].fit(P, C, f.nominal), readings=R))
-        except UnderConstrained as exc:
-            frs.append(FeatureResult(f, P, C, missed, None, str(exc), R))
+        temps = [{k: p.extra[k] for k in THERMAL_KEYS} if all(k in p.extra for k in THERMAL_KEYS) else None
+                 for p in pts]
+        frs.append(feature_result(program, f, [p.P for p in pts], [p.cov for p in pts],
+                                  program.settings.repeats * len(f.points) - len(pts), R, temps))
     res = evaluate(program, frs, (machine, estimator, budget))
     times = [p.time_s for p in pts]
     res.header = header.make(program, machine, min(times), max(times), operator, serial, estimator, budget)

@@ -15,8 +15,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import thermal
 from ..fit import UnderConstrained
-from ..journal import probed_point
+from ..journal import journal_thermal, probed_point
 from ..sequencer import approach
 from . import alignment, header, results
 from .derived import DERIVED
@@ -33,6 +34,7 @@ class Measured:
     cov: np.ndarray | None  # (3, 3) mm²
     journal_id: int | None = None
     readings: np.ndarray | None = None  # (6,) mm: motor and laser readings at the trigger, where the prober gives them
+    thermal: dict | None = None  # "leg_C", "part_C" (°C), "leg_correction_mm" (3,): where the machine corrects
 
 
 @dataclass
@@ -44,6 +46,8 @@ class FeatureResult:
     fit: object | None
     error: str | None = None
     readings: np.ndarray | None = None  # (n, 6) mm: each hit's motor and laser readings, where the prober gave them
+    # each hit's "leg_C", "part_C" (n,) °C, "leg_correction_mm" (n, 3), "part_scale" (n,): where corrected
+    thermal: dict | None = None
 
 
 @dataclass
@@ -57,6 +61,7 @@ class Results:
 
     def as_dict(self) -> dict:
         return {"program": self.program.name, "header": None if self.header is None else self.header.as_dict(),
+                "thermal": thermal_summary(self.features),
                 "rows": [r.as_dict() for r in self.rows],
                 "features": [{"name": f.feature.name, "kind": f.feature.kind, "points": len(f.points),
                               "missed": f.missed, "error": f.error,
@@ -83,7 +88,8 @@ class LocalProber:
         if self.journal is not None:
             jid = self.journal.record(probed_point(r, self.seq.estimator, self.seq.m.sha256, self.program,
                                                    feature))
-        return Measured(True, r.point, r.cov, jid, None if r.readings is None else np.concatenate(r.readings))
+        return Measured(True, r.point, r.cov, jid, None if r.readings is None else np.concatenate(r.readings),
+                        journal_thermal(r.thermal or {}) or None)
 
 
 def path_is_clear(a, b, solids, ball_r: float) -> bool:
@@ -135,7 +141,7 @@ def travel(prober, here, target, program, feature, ball_r):
 def probe_feature(prober, program, feature, here, ball_r, on_point=None):
     """Probe every point of ``feature`` (``repeats`` times); returns (FeatureResult, where the tip is)."""
     s = program.settings
-    pts, covs, readings, missed = [], [], [], 0
+    pts, covs, readings, temps, missed = [], [], [], [], 0
     for _ in range(s.repeats):
         for p, n in zip(feature.points, feature.normals, strict=True):
             start, _ = approach(p, -n, ball_r, s.prepos_mm, s.overtravel_mm)
@@ -146,17 +152,51 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
                 pts.append(m.point)
                 covs.append(m.cov)
                 readings.append(m.readings)
+                temps.append(m.thermal)
             else:
                 missed += 1
             if on_point:
                 on_point(feature, m)
-    P, C = np.array(pts).reshape(-1, 3), np.array(covs).reshape(-1, 3, 3)
     R = np.array(readings).reshape(-1, 6) if all(r is not None for r in readings) else None
+    return feature_result(program, feature, pts, covs, missed, R, temps), here
+
+
+def feature_result(program, feature, points, covs, missed: int, readings=None, temps=()) -> FeatureResult:
+    """The feature fitted from its hits ``points (n, 3)`` mm, ``covs (n, 3, 3)`` mm², brought to 20 °C
+    first where the program gives the part's coefficient (``[settings] part_cte_per_K``) and every hit
+    its part temperature (``temps``: each hit's thermal record, :data:`journal.THERMAL_KEYS`)."""
+    P, C = np.array(points, dtype=float).reshape(-1, 3), np.array(covs, dtype=float).reshape(-1, 3, 3)
+    th = None
+    if len(temps) and all(t for t in temps):
+        th = {"leg_C": np.array([t["leg_C"] for t in temps]), "part_C": np.array([t["part_C"] for t in temps]),
+              "leg_correction_mm": np.array([t["leg_correction_mm"] for t in temps])}
+        cte = program.settings.part_cte_per_K
+        th["part_scale"] = np.ones(len(P)) if cte is None else thermal.part_scale(th["part_C"], cte)
+        c = part_centre(program)  # the part expands about its middle: sizes, distances and forms scale
+        P = c + (P - c) * th["part_scale"][:, None]
     try:
-        fit = KINDS[feature.kind].fit(P, C, feature.nominal)
-        return FeatureResult(feature, P, C, missed, fit, readings=R), here
+        return FeatureResult(feature, P, C, missed, KINDS[feature.kind].fit(P, C, feature.nominal), readings=readings,
+                             thermal=th)
     except UnderConstrained as exc:
-        return FeatureResult(feature, P, C, missed, None, str(exc), R), here
+        return FeatureResult(feature, P, C, missed, None, str(exc), readings, th)
+
+
+def part_centre(program) -> np.ndarray:
+    """``(3,)`` mm: the middle of every nominal point of the program, about which the part expands."""
+    return np.concatenate([np.asarray(f.points, dtype=float).reshape(-1, 3) for f in program.features]).mean(axis=0)
+
+
+def thermal_summary(features: list[FeatureResult]) -> dict | None:
+    """The temperatures over a run and the corrections they brought (ranges over its hits), or None
+    where nothing was corrected: legs and part (°C), the laser correction (µm), the part's scale (ppm)."""
+    th = [f.thermal for f in features if f.thermal is not None and len(f.points)]
+    if not th:
+        return None
+    cat = {k: np.concatenate([t[k].ravel() for t in th]) for k in th[0]}
+    span = lambda v: [float(np.min(v)), float(np.max(v))]  # noqa: E731
+    return {"leg_C": span(cat["leg_C"]), "part_C": span(cat["part_C"]),
+            "leg_correction_um": span(1e3 * cat["leg_correction_mm"]),
+            "part_scale_ppm": span(1e6 * (cat["part_scale"] - 1))}
 
 
 def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_feature=None, operator=None,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import socket
 import threading
+import time
 
 from . import grammar
 from .core import Core
@@ -43,6 +44,7 @@ class Server:
                     conn, peer = self.listener.accept()
                 except TimeoutError:
                     continue
+                self._let_closed_client_go()
                 with self.lock:
                     busy = self.conn is not None
                     if not busy:
@@ -58,6 +60,22 @@ class Server:
             self.listener.close()
             with self.wake:
                 self.wake.notify_all()
+
+    def _let_closed_client_go(self, wait_s: float = 1.0) -> None:
+        """A client that closed its end just before the next one connected is gone, though its reader
+        (which polls every 0.2 s) has not said so yet: wait for it, so the next is not refused."""
+        old = self.conn
+        if old is None:
+            return
+        try:
+            closed = old.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except BlockingIOError:
+            closed = False  # open, nothing to read: a live client
+        except OSError:
+            closed = True
+        deadline = time.monotonic() + wait_s
+        while closed and self.conn is old and time.monotonic() < deadline:
+            time.sleep(0.01)
 
     def _refuse(self, conn: socket.socket, peer) -> None:
         self.say(f"client {peer[0]}:{peer[1]} refused: another client is connected")

@@ -221,6 +221,15 @@ def test_a_second_client_is_refused_and_a_vanished_client_stops_the_machine(serv
         assert c.transact("09999 EndSession()").lines[-1] == "09999 %"
 
 
+def test_a_client_that_reconnects_at_once_is_served(server):
+    """Closing and connecting again at once (a CMM program's next run) is not a second client, however
+    soon the new connection comes after the old one's close."""
+    for k in range(5):
+        with Client("127.0.0.1", server["port"]) as c:
+            assert c.transact("00001 StartSession()").lines[-1] == "00001 %", k
+            assert c.transact("09999 EndSession()").lines[-1] == "09999 %", k
+
+
 def test_bad_bytes_over_tcp_get_their_errors_and_the_server_serves_on(server):
     with Client("127.0.0.1", server["port"]) as c:
         assert c.transact("00001 Get(X())").lines[1] == '00001 ! Error(3, 0008, "Get", "Protocol error")'

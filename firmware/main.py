@@ -1,17 +1,10 @@
-# Boot: pick the board and run the controller. On the unix port that is the sim board
-# (configured by sim.json beside this file); on a Raspberry Pi Pico the rp2 board.
+# Boot: the board the flash names (board.json; cmmfw.boards), then the controller on it.
 # mpremote's interrupt (KeyboardInterrupt) holds the motors and stops the watchdog for the REPL;
 # any other death of the loop is reported as FAULT_INTERNAL, then the watchdog restarts it.
-import sys
-
+from cmmfw import boards
 from cmmfw.app import Controller
 
-if sys.platform == "rp2":
-    from cmmfw.boards import rp2 as board_module
-else:
-    from cmmfw.boards import sim as board_module
-
-board = board_module.load()
+board = boards.load()  # a BoardError names the file and the field: nothing runs on a board it cannot name
 controller = Controller(board)
 try:
     controller.run()

@@ -1,10 +1,49 @@
-# Boards: what the controller needs from hardware (time, serial, steps, lasers, probe latch).
-#
-# A board provides: name, step_fm (3), travel_min/max (steps, 3), speed_max, accel_max
-# (steps/s, steps/s^2), laser_period_us; ticks_us() (a monotonic integer), sleep_until(tick);
-# serial_read() -> bytes, serial_write(data), serial_room(); step_positions() -> 3 ints,
-# set_steps(targets), hold(), zero(axis), home_sensor(axis) -> bool; laser_frames() -> list of
-# (frame index, tick, (3 raw codes)); probe_latch() -> (tick, steps, frame index) or None.
-# temperatures() -> list of °C (None for a sensor without a reading), [] for none, read once a second;
-# watchdog_start(ms), watchdog_feed() (every tick), watchdog_stop() (before the REPL mpremote asked
-# for: the REPL must not be reset under it).
+# Boards: what the controller needs from hardware, written down once in base.Board; each board is
+# a subclass in its own module (sim: the virtual board under the unix port; rp2: a Raspberry Pi
+# Pico with stepper drivers and the lasers' analogue outputs). Which one runs is named on the
+# flash: board.json {"board": NAME, ...its settings}; without one, the sim board on the unix port
+# (its settings in sim.json, written by the launcher) and the rp2 board on a Pico.
+import json
+import os
+import sys
+
+CONFIG = "board.json"
+
+
+def _sim(cfg):
+    from .sim import SimBoard
+    return SimBoard(cfg)
+
+
+def _rp2(cfg):
+    from .rp2 import Rp2Board
+    return Rp2Board(cfg)
+
+
+# imported only when chosen: a board's module needs its hardware's modules (machine, rp2)
+BOARDS = {"sim": _sim, "rp2": _rp2}
+
+
+class BoardError(Exception):
+    pass
+
+
+def config(files, platform):
+    """(board name, its settings) from the flash's files (names) and sys.platform."""
+    if CONFIG in files:
+        with open(CONFIG) as f:
+            cfg = json.load(f)
+        name = cfg.get("board") if isinstance(cfg, dict) else None
+        if name not in BOARDS:
+            raise BoardError("%s: field 'board': one of %s, got %r" % (CONFIG, ", ".join(sorted(BOARDS)), name))
+        return name, cfg
+    if platform == "rp2":
+        raise BoardError("%s missing: it names the board and its pins" % CONFIG)
+    with open("sim.json") as f:
+        return "sim", json.load(f)
+
+
+def load():
+    """The board this flash names, built from its settings."""
+    name, cfg = config(os.listdir(), sys.platform)
+    return BOARDS[name](cfg)

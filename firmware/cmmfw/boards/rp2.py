@@ -15,7 +15,6 @@
 # -1.721 mV/K, about ±2 K without a one-point calibration: it says how warm the controller's box
 # is, not the legs, which need sensors on the machine). Configuration: board.json on the flash.
 
-import json
 import select
 import sys
 import time
@@ -25,6 +24,7 @@ import micropython
 import rp2
 
 from ..console import Interrupt
+from .base import Board
 
 SYS_HZ = 125_000_000
 PIO_HZ = 2_000_000  # 0.5 us per PIO cycle
@@ -55,7 +55,7 @@ WATCHDOG_CTRL = 0x40058000  # RP2040 datasheet 4.7: WATCHDOG_BASE + CTRL
 WATCHDOG_ENABLE = 1 << 30
 
 
-class Rp2Board:
+class Rp2Board(Board):
     name = "rp2"
 
     def __init__(self, cfg):
@@ -114,6 +114,8 @@ class Rp2Board:
         out = bytearray()
         while len(out) < 256 and self.poll.poll(0):
             b = sys.stdin.buffer.read(1)
+            if not b:
+                break  # nothing after all (a USB reconnect): the next tick reads again
             if self.interrupt.byte(b[0], time.ticks_us()):
                 raise KeyboardInterrupt  # mpremote asks for the REPL (cmmfw.console)
             out.extend(b)
@@ -179,9 +181,5 @@ class Rp2Board:
 
     def temperatures(self):
         volts = self.chip_sensor.read_u16() * 3.3 / 65535
-        return [27.0 - (volts - 0.706) / 0.001721 + self.chip_offset_K]
-
-
-def load():
-    with open("board.json") as f:
-        return Rp2Board(json.load(f))
+        t = 27.0 - (volts - 0.706) / 0.001721 + self.chip_offset_K
+        return [t if -40.0 <= t <= 85.0 else None]  # outside the chip's rated range: a broken reading, no number

@@ -17,6 +17,7 @@ import sys
 import time
 
 from ..console import Interrupt
+from .base import Board
 from .plant import Plant
 
 CHUNK = 512
@@ -25,7 +26,7 @@ SERIAL_ROOM = 4096  # bytes a write may take when the pty reports room (POLLOUT)
 FEED_US = 50000
 
 
-class SimBoard:
+class SimBoard(Board):
     name = "sim"
 
     def __init__(self, cfg):
@@ -239,11 +240,6 @@ class SimBoard:
                                "penetration": p.penetration(), "max_penetration": self.max_penetration,
                                "temperature_C": p.T,
                                "frame": self.frame}).encode() + b"\n")
-
-
-def load():
-    with open("sim.json") as f:
-        return SimBoard(json.load(f))
 
 
 def _between(a, b, f):

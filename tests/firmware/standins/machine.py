@@ -45,9 +45,17 @@ class WDT:
         self.feeds += 1
 
 
-class _Mem32(dict):
-    def __missing__(self, addr):
-        return 0
+class _Mem32:
+    """Registers, 0 until written (MicroPython's dict has no __missing__)."""
+
+    def __init__(self):
+        self.regs = {}
+
+    def __getitem__(self, addr):
+        return self.regs.get(addr, 0)
+
+    def __setitem__(self, addr, value):
+        self.regs[addr] = value
 
 
 mem32 = _Mem32()

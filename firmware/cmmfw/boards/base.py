@@ -1,0 +1,81 @@
+# The board contract: everything the controller asks of hardware. A board subclasses Board and
+# provides each method not given here; the board conformance test (tests/firmware/test_boards.py)
+# runs every board against it on the unix port, hardware modules stood in.
+#
+# Units: steps (microsteps), us (ticks), raw 14-bit laser codes (the ILD 13xx's code space; codes
+# from 16370 are the sensors' error codes), °C.
+
+
+class Board:
+    name = "?"
+    # set by the board's __init__: femtometres per microstep (3 ints), hard travel in steps (3 ints
+    # each, min < max, 0 at the home sensor once homed), top speed (steps/s) and acceleration
+    # (steps/s^2), and the lasers' frame period (us)
+    step_fm = travel_min = travel_max = speed_max = accel_max = None
+    laser_period_us = 0
+
+    # time
+    def ticks_us(self):
+        """A monotonic integer count of microseconds (never wraps in practice)."""
+        raise NotImplementedError
+
+    def sleep_until(self, tick):
+        """Wait until ticks_us() reaches tick (return at once if it has)."""
+        raise NotImplementedError
+
+    # serial: the host link
+    def serial_read(self):
+        """The bytes that have arrived, without blocking (b"" for none)."""
+        raise NotImplementedError
+
+    def serial_write(self, data):
+        raise NotImplementedError
+
+    def serial_room(self):
+        """How many bytes serial_write takes now without blocking."""
+        raise NotImplementedError
+
+    # motors
+    def step_positions(self):
+        """The three step counts now (a list of 3 ints)."""
+        raise NotImplementedError
+
+    def set_steps(self, targets):
+        """Go to these step counts within this tick (the controller's profile keeps each step small)."""
+        raise NotImplementedError
+
+    def hold(self):
+        """Stop every motor where it is now (steps in flight abandoned)."""
+        raise NotImplementedError
+
+    def zero(self, axis):
+        """Homing found the home sensor of motor axis (0 = a): its step count becomes 0 here."""
+        raise NotImplementedError
+
+    def home_sensor(self, axis):
+        """Whether motor axis's home sensor is active."""
+        raise NotImplementedError
+
+    # lasers and probe
+    def laser_frames(self):
+        """Every laser frame since the last call, oldest first: (frame index, tick, [3 raw codes])."""
+        raise NotImplementedError
+
+    def probe_latch(self):
+        """The probe's trigger since the last call, latched at its edge: (tick, [3 step counts], the
+        newest laser frame index at that tick), or None."""
+        raise NotImplementedError
+
+    def temperatures(self):
+        """The temperature sensors' readings (°C, None for one without a reading): none here."""
+        return []
+
+    # watchdog: the controller starts it, feeds it every tick, stops it for the REPL
+    def watchdog_start(self, ms):
+        pass
+
+    def watchdog_feed(self):
+        pass
+
+    def watchdog_stop(self):
+        pass

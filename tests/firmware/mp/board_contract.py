@@ -1,0 +1,40 @@
+# The board contract (cmmfw/boards/base.py) exercised on one board under the unix port, in the
+# folder that holds its board.json or sim.json; hardware modules from the stand-ins. Usage:
+# micropython board_contract.py STANDINS FIRMWARE PROTOCOL FOLDER. Prints JSON: what each part of
+# the contract returned, for the CPython test to judge.
+import json
+import os
+import sys
+
+sys.path.insert(0, sys.argv[1])
+sys.path.insert(0, sys.argv[2])
+sys.path.insert(0, sys.argv[3])
+os.chdir(sys.argv[4])
+from cmmfw import boards  # noqa: E402
+from cmmfw.boards.base import Board  # noqa: E402
+
+b = boards.load()
+out = {"name": b.name, "is_board": isinstance(b, Board)}
+missing = [k for k in dir(Board) if not k.startswith("_") and not hasattr(b, k)]
+out["missing"] = missing
+out["step_fm"], out["travel_min"], out["travel_max"] = b.step_fm, b.travel_min, b.travel_max
+out["speed_max"], out["accel_max"], out["laser_period_us"] = b.speed_max, b.accel_max, b.laser_period_us
+t0 = b.ticks_us()
+b.sleep_until(t0 + 3000)
+out["slept_us"] = b.ticks_us() - t0
+out["home"] = [b.home_sensor(k) for k in range(3)]
+b.set_steps([120, -40, 7])
+out["steps"] = b.step_positions()
+b.hold()
+b.zero(1)
+out["zeroed"] = b.step_positions()
+frames = b.laser_frames()
+out["frames"] = [[f[0], f[1], list(f[2])] for f in frames]
+out["latch"] = b.probe_latch()
+out["room"] = b.serial_room()
+out["read"] = len(b.serial_read())
+out["temperatures"] = b.temperatures()
+b.watchdog_start(5000)
+b.watchdog_feed()
+b.watchdog_stop()
+print(json.dumps(out))

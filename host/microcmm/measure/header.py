@@ -11,7 +11,8 @@ from dataclasses import asdict, dataclass, field
 
 from ..estimate import DEFAULT_ESTIMATOR
 
-NO_TEMPERATURE = "not measured: the controller has no temperature sensor; the machine file's geometry is taken at 20 °C"
+NO_TEMPERATURE = ("not measured (no [thermal] in the machine file, or no sensor): the machine file's geometry "
+                  "is taken at 20 °C")
 
 
 def iso_utc(t_s: float) -> str:
@@ -79,13 +80,28 @@ class Header:
 
 
 def make(program, machine, started_s: float, ended_s: float, operator: str | None = None, serial: str = "",
-         estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype") -> Header:
+         estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype", thermal: dict | None = None) -> Header:
     """The header of one run of ``program`` on ``machine`` between two Unix times (s); the operator
-    defaults to the login name."""
+    defaults to the login name; ``thermal``: the run's temperatures (``run.thermal_summary``), if measured."""
     return Header(program.name, program.source, program.sha256, program.part, serial,
                   operator or getpass.getuser(), iso_utc(started_s), iso_utc(ended_s), machine.name, machine.source,
                   machine.sha256, calibration_state(machine), probe_state(machine), estimator, budget,
-                  coordinates(program))
+                  coordinates(program), thermal_line(thermal, program.settings.part_cte_per_K) or NO_TEMPERATURE)
+
+
+def thermal_line(th: dict | None, part_cte_per_K: float | None) -> str:
+    """The report's line on temperature: what the sensors read over the run and what was corrected."""
+    if th is None:
+        return ""
+    def rng(v, fmt):
+        lo, hi = f"{v[0]:{fmt}}", f"{v[1]:{fmt}}"
+        return lo if lo == hi else f"{lo} … {hi}"
+
+    part = (f"sizes scaled to 20 °C by {rng(th['part_scale_ppm'], '+.1f')} ppm (part_cte_per_K {part_cte_per_K:g})"
+            if part_cte_per_K is not None else "no part coefficient given: sizes as measured at that temperature")
+    return (f"temperature: legs {rng(th['leg_C'], '.2f')} °C (drift {th['leg_C'][1] - th['leg_C'][0]:.2f} K), "
+            f"laser readings corrected to 20 °C by {rng(th['leg_correction_um'], '+.1f')} µm; "
+            f"part {rng(th['part_C'], '.2f')} °C, {part}")
 
 
 def coordinates(program) -> str:

@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import MicroCMMError
 from ..journal import THERMAL_KEYS, Journal, JournalError
 from . import header
-from .run import evaluate, feature_result
+from .run import evaluate, feature_result, thermal_summary
 
 
 class ReplayError(MicroCMMError, ValueError):
@@ -60,7 +60,8 @@ def results(program, journal, machine, budget: str = "prototype", operator=None,
                                   program.settings.repeats * len(f.points) - len(pts), R, temps))
     res = evaluate(program, frs, (machine, estimator, budget))
     times = [p.time_s for p in pts]
-    res.header = header.make(program, machine, min(times), max(times), operator, serial, estimator, budget)
+    res.header = header.make(program, machine, min(times), max(times), operator, serial, estimator, budget,
+                             thermal_summary(frs))
     return res
 
 

@@ -15,7 +15,7 @@ from ..estimate import DEFAULT_ESTIMATOR
 from ..uncertainty import analytical
 from ..uncertainty.estimators import ESTIMATORS, pose_at
 from ..uncertainty.report import pyplot, save_figure, sources
-from . import qif
+from . import header, qif
 from .run import thermal_summary
 
 UM = 1e3
@@ -183,21 +183,6 @@ def write_csv(res, out_dir: Path) -> tuple[str, str]:
     return pts, str(table)
 
 
-def thermal_line(th: dict | None, part_cte_per_K: float | None) -> str:
-    """The report's line on temperature: what the sensors read over the run and what was corrected."""
-    if th is None:
-        return ""
-    def rng(v, fmt):
-        lo, hi = f"{v[0]:{fmt}}", f"{v[1]:{fmt}}"
-        return lo if lo == hi else f"{lo} … {hi}"
-
-    part = (f"sizes scaled to 20 °C by {rng(th['part_scale_ppm'], '+.1f')} ppm (part_cte_per_K {part_cte_per_K:g})"
-            if part_cte_per_K is not None else "no part coefficient given: sizes as measured at that temperature")
-    return (f"temperature: legs {rng(th['leg_C'], '.2f')} °C (drift {th['leg_C'][1] - th['leg_C'][0]:.2f} K), "
-            f"laser readings corrected to 20 °C by {rng(th['leg_correction_um'], '+.1f')} µm; "
-            f"part {rng(th['part_C'], '.2f')} °C, {part}")
-
-
 def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEFAULT_ESTIMATOR,
           truth: dict | None = None, before: tuple | None = None) -> dict:
     """Write report.md, report.html, the PNGs and the CSVs into ``out_dir``, and where the results
@@ -221,8 +206,8 @@ def write(res, machine, out_dir, budget: str = "prototype", estimator: str = DEF
     summary = [f"{f.feature.name}: {len(f.points)} points" + (f", {f.missed} missed" if f.missed else "")
                + (f", rms residual {f.fit.rms * UM:.1f} µm" if f.fit is not None else f" — {f.error}")
                for f in res.features]
-    warm = thermal_line(thermal_summary(res.features), res.program.settings.part_cte_per_K)
-    if warm:
+    warm = header.thermal_line(thermal_summary(res.features), res.program.settings.part_cte_per_K)
+    if warm and res.header is None:  # else the header's temperature line says it
         summary.append(warm)
     facts = res.header.lines() if res.header is not None else []
     files = "Points: [points.csv](points.csv), results: [results.csv](results.csv)" + (

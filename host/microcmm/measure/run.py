@@ -222,7 +222,8 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_
     res = evaluate(program, out, error_model)
     if error_model is not None:
         machine, estimator, budget = error_model
-        res.header = header.make(program, machine, started, time.time(), operator, serial, estimator, budget)
+        res.header = header.make(program, machine, started, time.time(), operator, serial, estimator, budget,
+                                 thermal_summary(out))
     return res
 
 

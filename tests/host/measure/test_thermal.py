@@ -17,7 +17,7 @@ from microcmm.board.virtual import STEEL_CTE
 from microcmm.calibration import io, planning, simulate, steps
 from microcmm.calibration.parameters import vector
 from microcmm.estimate import DEFAULT_ESTIMATOR
-from microcmm.measure import LocalProber, load, measure, report
+from microcmm.measure import LocalProber, header, load, measure, report, run
 from microcmm.measure.kinds import KINDS
 from microcmm.sequencer import session
 
@@ -70,7 +70,7 @@ def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrat
     assert {"reference sphere/diameter", "reference sphere/centre z", "gauge block length/distance"} <= set(checked)
     print("  " + "; ".join(f"{k}: {e * 1e3:+.2f} µm (U {u * 1e3:.2f})" for k, (e, u) in checked.items()))
     assert max(u for _, u in checked.values()) < 0.03, checked  # a calibrated machine's U: a warm leg's error counts
-    line = report.thermal_line(report.thermal_summary(res.features), STEEL_CTE)
+    line = header.thermal_line(run.thermal_summary(res.features), STEEL_CTE)
     assert "laser readings corrected to 20 °C by" in line and "sizes scaled to 20 °C by" in line, line
     paths = report.write(res, cal, d / "report")
     assert line in (d / "report" / "report.md").read_text() and paths["markdown"]

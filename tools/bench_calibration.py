@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Calibration: its time from 30 master-CMM poses and from the shipped artefact program, the error
-model's rate on a calibrated machine beside the uncalibrated one, and how honest the calibrated
-uncertainty is over many simulated machines (coverage of the stated 95 % region).
+model's rate on a calibrated machine beside the uncalibrated one, how honest the calibrated
+uncertainty is over many simulated machines (coverage of the stated 95 % region) without and with
+the devices' faults, and what calibration leaves of each fault (the fault study).
 
     .venv/bin/python tools/bench_calibration.py [--machines 100] [--points 20] [--json]
 """
@@ -58,12 +59,20 @@ def main() -> None:
         _, t_unc = timed(lambda: estimate.tip(machine, zt, lr))
         _, t_cal = timed(lambda: estimate.tip(calibrated, zt, lr))
     study = coverage.artefact_study(machine, program, args.machines, args.points, NOISE, 0.3e-3)
+    # machines as built: every device fault at the machine file's sizes, the motors' noise their repeatability
+    noisy = {**NOISE, "motor": float(np.hypot(NOISE["motor"], machine.motor.repeatability / 2))}
+    built = coverage.artefact_study(machine, program, args.machines, args.points, noisy, 0.3e-3, faults_scale=1.0)
+    faults = coverage.fault_study(machine, program, machines=8, noise=noisy)
     out = {"kinematic_30_poses_s": t_kin, "kinematic_nfev": kin.nfev,
            "artefacts_s": t_art, "artefact_touches": touches.n, "artefacts_nfev": art.calibration.nfev,
            "error_model_points_per_s": {"uncalibrated": len(P) / t_unc, "calibrated": len(P) / t_cal},
            "coverage": {k: v for k, v in study.items() if not k.startswith("rms_")},
            "rms_after_um": {"mean": float(np.mean(study["rms_after_um"])), "max": float(np.max(study["rms_after_um"]))},
-           "rms_before_um": {"mean": float(np.mean(study["rms_before_um"]))}}
+           "rms_before_um": {"mean": float(np.mean(study["rms_before_um"]))},
+           "with_faults": {"coverage": {k: v for k, v in built.items() if not k.startswith("rms_")},
+                           "rms_after_um": float(np.mean(built["rms_after_um"])),
+                           "rms_before_um": float(np.mean(built["rms_before_um"]))},
+           "fault_study": faults}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -79,6 +88,16 @@ def main() -> None:
     print(f"tip error over the envelope (frame taken out): {out['rms_before_um']['mean']:.1f} µm uncalibrated, "
           f"{out['rms_after_um']['mean']:.2f} µm calibrated (worst machine {out['rms_after_um']['max']:.2f} µm); "
           f"{c['seconds_per_calibration']:.2f} s per calibration")
+    w = out["with_faults"]
+    c = w["coverage"]
+    print(f"with every device fault (machine file sizes): {100 * c['inside']:.1f} % inside, stated σ_vol "
+          f"{c['stated_sigma_vol_um']:.2f} µm against a true RMS of {c['true_rms_um']:.2f} µm "
+          f"({c['sigma_ratio']:.2f}x); tip error {w['rms_before_um']:.1f} → {w['rms_after_um']:.2f} µm")
+    a = faults["rms_after_um"]
+    print(f"fault study ({faults['machines']} machines, the fused tips), µm RMS after calibration: "
+          f"all {a['all']:.1f}, none {a['none']:.1f}")
+    for src in ("linearity", "position_error", "backlash", "repeatability", "runout"):
+        print(f"  {src:15s} alone {a['only ' + src]:5.1f}   all but it {a['without ' + src]:5.1f}")
 
 
 if __name__ == "__main__":

@@ -17,12 +17,10 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
 from . import programs, scene
 from .board import VirtualBoard
 from .board.flash import flash
-from .calibration import artefacts, steps
+from .calibration import artefacts, coverage, faults, steps
 from .daemon import Daemon, open_session, zenoh_config
 from .errors import MicroCMMError
 from .estimate import DEFAULT_ESTIMATOR
@@ -37,6 +35,7 @@ MACHINE_ID = "demo"
 # counts (a microstep's quantisation); the lasers' 2 µm per frame, interpolated to a moving trigger,
 # scatter by 2.5 µm (the χ²/dof of calibrations on the board)
 LASER_SIGMA_MM = 2.5e-3
+TWIN_SEED = 5  # the virtual machine's device faults (microcmm.calibration.faults), drawn from the machine file's data
 
 
 def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=None, progress=None) -> dict:
@@ -46,13 +45,15 @@ def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=
     program = load(programs.path("demo"), machine)
     artefact_program = load(programs.path("artefacts"), machine)
     artefacts.check(artefact_program)
-    cfg = scene.virtual_config(machine, "prototype", scene.ARTEFACT_WORKPIECES, time_scale)
+    cfg = scene.virtual_config(machine, "prototype", scene.ARTEFACT_WORKPIECES, time_scale,
+                               faults=faults.draw(machine, TWIN_SEED))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     journal = out / "journal.db"
     journal.unlink(missing_ok=True)
     say(f"1 virtual board: the firmware on the MicroPython unix port, a simulated machine that differs from "
-        f"{machine.name} as a built machine does; its clock runs {time_scale:g}x real time")
+        f"{machine.name} as a built machine does (its geometry, and its devices' faults drawn from the machine "
+        f"file's data); its clock runs {time_scale:g}x real time")
     with VirtualBoard(cfg, deploy=False) as board, open_session(zenoh_config(listen=[listen], mode="router")):
         say(f"2 flashing {board.url} with mpremote …")
         f = flash(board.url)
@@ -68,7 +69,7 @@ def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=
             before, _ = _measure(session, program, machine, progress, error_model=True)
             say(f"6 calibrating from artefacts ({artefact_program.name}): {artefact_program.n_points} points")
             cal_res, _ = _measure(session, artefact_program, machine, progress)
-            cal = steps.artefact_fit(machine, cal_res, machine.motor.microstep / np.sqrt(12), LASER_SIGMA_MM,
+            cal = steps.artefact_fit(machine, cal_res, coverage.device_noise(machine)["motor"], LASER_SIGMA_MM,
                                      out=out / "calibrated.toml")
         calibrated = Machine.load(cal["written"])
         say(f"  calibrated: {out / 'calibrated.toml'} (effective ball {cal['ball_diameter_mm']:.5f} mm, "

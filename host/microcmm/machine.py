@@ -53,6 +53,9 @@ class Motor:
     microstep: float
     max_speed: float
     max_accel: float
+    accuracy: float = 0.0  # mm: position error over the travel (the datasheet's unidirectional accuracy)
+    backlash: float = 0.0  # mm
+    repeatability: float = 0.0  # mm (2σ)
 
 
 @dataclass(frozen=True)
@@ -141,8 +144,8 @@ class Machine:
 
     def __init__(self, *, name, description, origin, slope, beta, dead_distance, leg_min,
                  leg_max, motor, laser, probe, swing_limit, envelope_size, budgets,
-                 readings=Readings(), calibration=None, ipp_origin=None, thermal=None, source="<memory>",
-                 sha256=""):
+                 readings=Readings(), calibration=None, ipp_origin=None, thermal=None, joint_runout=0.0,
+                 source="<memory>", sha256=""):
         self.name, self.description = name, description
         self.origin = np.asarray(origin, dtype=float)  # (3, 3): (g_i, m_i, 0)
         self.slope = np.asarray(slope, dtype=float)  # (3, 3): (h_i, n_i, 1)
@@ -152,6 +155,7 @@ class Machine:
         self.leg_min, self.leg_max = leg_min, leg_max
         self.motor, self.laser, self.probe = motor, laser, probe
         self.swing_limit = swing_limit
+        self.joint_runout = joint_runout  # mm: how far a joint's centre wanders with its angle
         self.envelope_size = envelope_size
         self.budgets: dict[str, Budget] = budgets
         self.readings: Readings = readings
@@ -165,7 +169,7 @@ class Machine:
         args = {name: getattr(self, name) for name in (
             "name", "description", "origin", "slope", "beta", "dead_distance", "leg_min", "leg_max", "motor",
             "laser", "probe", "swing_limit", "envelope_size", "budgets", "readings", "calibration", "ipp_origin",
-            "thermal", "source", "sha256")}
+            "thermal", "joint_runout", "source", "sha256")}
         args.update(changes)
         return Machine(**args)
 
@@ -373,6 +377,8 @@ def _parse(root: machinefile.Table) -> dict:
         microstep=mot.quantity("microstep", "length", positive=True),
         max_speed=mot.quantity("max_speed", "speed", positive=True),
         max_accel=mot.quantity("max_accel", "acceleration", positive=True),
+        **{k: mot.quantity(k, "length", lo=0.0) for k in ("accuracy", "backlash", "repeatability")
+           if mot.has_quantity(k)},
     )
     if not motor.travel_min < motor.travel_max:
         mot.fail("travel_max_mm", "must be above travel_min")
@@ -405,6 +411,7 @@ def _parse(root: machinefile.Table) -> dict:
         ),
         probe=_probe(prb),
         swing_limit=jnt.quantity("swing_limit", "angle", positive=True, hi=math.pi / 2),
+        joint_runout=jnt.quantity("runout", "length", lo=0.0) if jnt.has_quantity("runout") else 0.0,
         envelope_size=env.quantity("size", "length", positive=True),
         budgets=_budgets(root.table("budget")),
     )

@@ -116,6 +116,10 @@ class Table:
             self.fail(key, f"wrong unit: '{key[len(stem) + 1:]}' is a {unit_kind}, this field is a {kind}")
         return key, factor
 
+    def has_quantity(self, stem: str) -> bool:
+        """Whether the table gives ``stem`` in some unit (``stem_<unit>``): for optional quantities."""
+        return any(k.startswith(stem + "_") and k[len(stem) + 1:] in UNITS for k in self.data)
+
     def quantity(self, stem: str, kind: str, positive=False, lo=None, hi=None) -> float:
         """A number with its unit in the key, converted to internal units (bounds in internal units,
         a refusal in the unit the file wrote: ``epsilon_um = -50`` is "must be ≥ 0, got -50")."""

@@ -131,10 +131,13 @@ SCALE = {"prototype": 1.0, "design": DESIGN_SCALE}  # a budget's machine: how fa
 
 
 def virtual_config(machine, budget: str = "prototype", workpieces=WORKPIECES, time_scale: float = 5.0,
-                   **plant) -> dict:
-    """The virtual board's configuration for a machine built to the ``budget``'s error sizes; ``plant``:
-    more of :func:`~microcmm.board.virtual.sim_config`'s settings (the probe's true ball, its pre-travel)."""
+                   faults=None, **plant) -> dict:
+    """The virtual board's configuration for a machine built to the ``budget``'s error sizes; ``faults``:
+    its devices' faults (:class:`~microcmm.calibration.faults.Faults`, e.g. ``faults.draw(machine, seed)``;
+    None: none); ``plant``: more of :func:`~microcmm.board.virtual.sim_config`'s settings (the probe's
+    true ball, its pre-travel)."""
     scale = SCALE[budget]
     true, power_up = true_machine(machine, scale=scale)
     return sim_config(true, workpieces=list(workpieces), laser_noise=max(0.002 * scale, 1e-6),
-                      time_scale=time_scale, power_up=power_up.tolist(), **plant)
+                      time_scale=time_scale, power_up=power_up.tolist(), **({} if faults is None else faults.plant()),
+                      **plant)

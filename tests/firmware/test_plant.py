@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import numpy as np
 from microcmm import Machine
 from microcmm.board import sim_config
 from microcmm.board.virtual import FIRMWARE, micropython
+from microcmm.calibration import faults
 
 HERE = Path(__file__).resolve().parent
 
@@ -80,3 +82,19 @@ def test_a_warming_plant_expands_its_legs_and_workpieces(tmp_path):
     np.testing.assert_allclose(np.subtract(cold["codes"], warm["codes"]), shorter_codes, atol=1)
     # the sphere (radius 10 at 20 °C) grew by 2 K · 1e-5 · 10 mm: the ball 15 mm from its centre is nearer it
     np.testing.assert_allclose(cold["clearance"] - warm["clearance"], 10 * 1e-5 * 2, rtol=1e-9)
+
+
+def test_the_plants_laser_linearity_is_the_hosts_fault_model(tmp_path):
+    """One fault model on both sides: the plant's lasers (MicroPython) read what
+    ``Faults.readings`` (the host's simulations) says they read, per laser, amplitude and phase."""
+    f = faults.none()
+    f = replace(f, linearity_mm=np.array([0.2, -0.05, 0.1]), linearity_phase=np.array([0.3, 2.0, 4.0]))
+    m, out = run_plant(tmp_path, lag_frames=0, **{k: v for k, v in f.plant().items()
+                                                  if k in ("laser_linearity", "linearity_phase")})
+    for pose in out["poses"]:
+        r = np.array(pose["legs"]) - m.dead_distance
+        _, r_read = f.readings(m, np.zeros(3), r, np.random.default_rng(0))
+        inside = (r_read >= 0) & (r_read <= m.laser.range)
+        expect = np.round((r_read / m.laser.range + 0.01) / 1.02 * 16368)
+        assert np.all(np.array(pose["codes"])[inside] == expect[inside]), (pose["codes"], expect)
+        assert np.any(np.abs(expect - np.round((r / m.laser.range + 0.01) / 1.02 * 16368)) > 10)  # it matters

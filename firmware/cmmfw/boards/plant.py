@@ -133,7 +133,12 @@ class Plant:
         # spherical-joint run-out (mm): the pivot centre wanders with the joint's angle, repeatably
         self.runout = m.get("runout", [0.0, 0.0, 0.0])
         las = cfg["laser"]
-        self.range, self.noise, self.lin = las["range"], las["noise"], las["linearity"]
+        self.range, self.noise = las["range"], las["noise"]
+        lin = las["linearity"]  # amplitude (mm) of one sine period over the range, per laser, with its phase
+        self.lin = lin if isinstance(lin, list) else [lin] * 3
+        self.lin_phase = las.get("linearity_phase", [0.0, 0.0, 0.0])
+        self.repeatability = m.get("repeatability", 0.0)  # σ (mm) of where a carriage stops, drawn per move
+        self.stop_error = [0.0, 0.0, 0.0]
         self.lag = las["lag_frames"]
         p = cfg["probe"]
         self.ball_r, self.pretravel, self.overtravel = p["ball_diameter"] / 2, p["pretravel"], p["overtravel"]
@@ -181,7 +186,7 @@ class Plant:
         nominal = self.steps[axis] * self.microstep
         z = self.home + self.power_up[axis] + nominal * self.motor_scale[axis]
         z -= self.last_dir[axis] * self.backlash[axis] / 2
-        return z + self.position_error[axis] * math.sin((z - self.home) / 300.0 * math.pi)
+        return z + self.position_error[axis] * math.sin((z - self.home) / 300.0 * math.pi) + self.stop_error[axis]
 
     def at_home(self, axis):
         """The magnetic home sensor: the carriage at or below the home height."""
@@ -199,6 +204,8 @@ class Plant:
             if d:
                 self.last_dir[axis] = 1 if d > 0 else -1
                 self.steps[axis] = targets[axis]
+                if self.repeatability:
+                    self.stop_error[axis] = self.rng.gauss(0.0, self.repeatability)
         self.update()
 
     def place(self, steps):
@@ -275,7 +282,8 @@ class Plant:
         out = []
         for i in range(3):
             r = l[i] - self.dead[i]
-            r += self.lin * math.sin(2 * math.pi * r / self.range) + self.rng.gauss(0.0, self.noise)
+            r += self.lin[i] * math.sin(2 * math.pi * r / self.range + self.lin_phase[i])
+            r += self.rng.gauss(0.0, self.noise)
             if not 0.0 <= r <= self.range:
                 out.append(ERROR_CODE)
                 continue

@@ -66,7 +66,8 @@ def firmware_files() -> list[tuple[Path, str]]:
 def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None, laser_linearity=0.0,
                lag_frames=None, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
                runout=(0.0, 0.0, 0.0), max_accel=None, power_up=(0.0, 0.0, 0.0), truth_port=None,
-               dead_home_sensors=(), ball_diameter=None, pretravel=1e-3, thermal=None) -> dict:
+               dead_home_sensors=(), ball_diameter=None, pretravel=1e-3, thermal=None, linearity_phase=(0.0, 0.0, 0.0),
+               motor_repeatability=0.0) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
     The true machine's pivot paths, angles and dead distances are the plant's; its
@@ -74,7 +75,11 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     ``ball_diameter``: the stylus ball the plant really has (default the machine file's); ``pretravel``:
     how far (mm) the ball goes into the surface before the probe triggers. ``thermal``: the plant's
-    temperature, :func:`plant_thermal`'s settings (default: 20 °C, steady).
+    temperature, :func:`plant_thermal`'s settings (default: 20 °C, steady). The devices' faults (mm,
+    per leg; :meth:`microcmm.calibration.faults.Faults.plant` gives them all): ``laser_linearity`` (one
+    sine period over the range, a number or one per laser) with ``linearity_phase`` (rad),
+    ``position_error`` (a half sine over the travel), ``backlash``, ``motor_repeatability`` (σ of where
+    a carriage stops), ``runout`` (a joint's centre wandering with its angle).
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
     ``{"kind": "block", "lo", "hi"[, "turn_deg"]}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
     ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
@@ -91,9 +96,12 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                     "max_accel": m.motor.max_accel if max_accel is None else max_accel,
                     "motor_scale": list(motor_scale), "backlash": list(backlash),
                     "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout),
+                    "repeatability": motor_repeatability,
                     "dead_home_sensors": list(dead_home_sensors)},
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
-                  "linearity": laser_linearity, "lag_frames": m.laser.lag_frames if lag_frames is None else lag_frames,
+                  "linearity": list(laser_linearity) if isinstance(laser_linearity, (list, tuple)) else laser_linearity,
+                  "linearity_phase": list(linearity_phase),
+                  "lag_frames": m.laser.lag_frames if lag_frames is None else lag_frames,
                   "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter if ball_diameter is None else ball_diameter,
                   "pretravel": pretravel, "overtravel": m.probe.overtravel_z},

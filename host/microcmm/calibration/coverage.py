@@ -18,6 +18,7 @@ import numpy as np
 from .. import estimate
 from ..machine import Machine
 from . import artefacts, io, planning, simulate, steps
+from . import faults as faults_mod
 from .model import predict_readings
 from .parameters import apply, vector
 
@@ -25,10 +26,13 @@ CHI2_3DOF_95 = 7.815  # the 95 % quantile of χ² with 3 degrees of freedom
 
 
 def artefact_study(machine, program, machines: int = 100, points: int = 20, noise=None, probe_mm: float = 0.3e-3,
-                   first_seed: int = 1000) -> dict:
+                   first_seed: int = 1000, faults_scale: float | None = None) -> dict:
     """Calibrate ``machines`` simulated machines (seeds from ``first_seed``) from ``program`` (an
     artefact program, every sphere placed off its nominal by up to 0.3 mm) and compare, at
     ``points`` held-out tips each, the true errors with the stated covariance.
+
+    With ``faults_scale`` every machine also has its devices' faults (:func:`faults.draw`, that many
+    times the machine file's sizes), in the artefact touches and the held-out readings alike.
 
     Returns ``inside`` (the share of errors inside their stated 95 % region), ``sigma_ratio`` (stated
     volumetric σ over the true RMS error), the true RMS error per machine (µm) before and after,
@@ -37,24 +41,30 @@ def artefact_study(machine, program, machines: int = 100, points: int = 20, nois
     noise = simulate.NOISE if noise is None else noise
     m2, stated, true, before, after, seconds = [], [], [], [], [], []
     grid = planning.candidates(machine, 200, seed=0)
+    residue = None if faults_scale is None else calibration_residue(machine, program, noise, probe_mm,
+                                                                    scale=faults_scale)
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(machines):
             truth = simulate.true_theta(machine, seed=first_seed + k)
-            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k)
+            f = None if faults_scale is None else faults_mod.draw(machine, first_seed + k, faults_scale)
+            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
             t0 = time.perf_counter()
             cal = artefacts.calibrate(machine, t).calibration
             seconds.append(time.perf_counter() - t0)
             path = Path(tmp) / f"machine-{k}.toml"
             io.write_machine(apply(machine, cal.theta), path, "simulated calibration from artefacts", [],
-                             steps.record(cal, {"motor": noise["motor"], "laser": noise["laser"], "probe": probe_mm}))
+                             steps.record(cal, {"motor": noise["motor"], "laser": noise["laser"], "probe": probe_mm},
+                                          residue))
             calibrated = Machine.load(path)
             P = planning.candidates(machine, points, seed=first_seed + k)
             rng = np.random.default_rng(first_seed + k)
             zt, rt = predict_readings(truth, machine.motor.home, P, machine.inverse(P, check=False)[0])
+            if f is not None:
+                zt, rt = f.readings(machine, zt, rt, rng)
             P_est, cov = estimate.tip(calibrated, zt + rng.normal(0, noise["motor"], zt.shape),
                                       rt + rng.normal(0, noise["laser"], rt.shape))
-            e0, _ = simulate.tip_errors(machine, vector(machine), truth, grid)
-            e1, (R, tr) = simulate.tip_errors(machine, cal.theta, truth, grid)
+            e0, _ = simulate.tip_errors(machine, vector(machine), truth, grid, f)
+            e1, (R, tr) = simulate.tip_errors(machine, cal.theta, truth, grid, f)
             err = P_est - (P @ R.T + tr)
             m2.append(np.einsum("ni,nij,nj->n", err, np.linalg.inv(cov), err))
             stated.append(np.trace(cov, axis1=-2, axis2=-1))
@@ -70,23 +80,66 @@ def artefact_study(machine, program, machines: int = 100, points: int = 20, nois
             "seconds_per_calibration": float(np.mean(seconds))}
 
 
-def linearity_study(machine, program, amplitudes_mm, machines: int = 8, noise=None, probe_mm: float = 0.3e-3,
-                    first_seed: int = 2000) -> list[dict]:
+def device_noise(machine) -> dict:
+    """The readings' noise (σ, mm) as the devices' data give it: a motor's repeatability (2σ) with its
+    microstep's quantisation, a laser's resolution read as ±3σ (the plant's noise)."""
+    return {"motor": float(np.hypot(machine.motor.repeatability / 2, machine.motor.microstep / np.sqrt(12))),
+            "laser": machine.laser.resolution / 3}
+
+
+def fault_study(machine, program, machines: int = 8, noise=None, probe_mm: float = 0.3e-3, scale: float = 1.0,
+                first_seed: int = 2000, estimator: str = estimate.DEFAULT_ESTIMATOR) -> dict:
     """What a calibration from artefacts cannot remove: the tip error over the envelope (µm RMS, frame
-    taken out) of machines whose lasers have a linearity error of each amplitude (one sine period over
-    the range, phases drawn), before and after the calibration, mean over ``machines``."""
+    taken out, tips by ``estimator``) of machines as built (geometry and every device fault of
+    :mod:`faults`, ``scale`` times the machine file's sizes, the readings' ``noise``: default
+    :func:`device_noise`, as stated to the calibration too), before and after calibrating each from
+    ``program``; and after, with one source at a time (its share) and with every source but each
+    (what removing it would give). Means over ``machines``."""
+    noise = device_noise(machine) if noise is None else noise
     grid = planning.candidates(machine, 200, seed=0)
-    out = []
-    for a in amplitudes_mm:
-        before, after = [], []
-        for k in range(machines):
-            truth = simulate.true_theta(machine, seed=first_seed + k)
-            lin = (a, np.random.default_rng(first_seed + k).uniform(0, 2 * np.pi, 3))
-            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, lin)
+    cases = {"all": faults_mod.SOURCES, "none": (), **{f"only {s}": (s,) for s in faults_mod.SOURCES},
+             **{f"without {s}": tuple(x for x in faults_mod.SOURCES if x != s) for s in faults_mod.SOURCES}}
+    out = {k: [] for k in cases}
+    before = []
+    for k in range(machines):
+        truth = simulate.true_theta(machine, seed=first_seed + k)
+        drawn = faults_mod.draw(machine, first_seed + k, scale)
+        for name, sources in cases.items():
+            f = drawn.only(*sources)
+            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
             cal = artefacts.calibrate(machine, t).calibration
-            for theta, acc in ((vector(machine), before), (cal.theta, after)):
-                e, _ = simulate.tip_errors(machine, theta, truth, grid, lin)
-                acc.append(np.sqrt(np.mean(np.sum(e * e, axis=-1))) * 1e3)
-        out.append({"linearity_um": a * 1e3, "rms_before_um": float(np.mean(before)),
-                    "rms_after_um": float(np.mean(after))})
-    return out
+            e, _ = simulate.tip_errors(machine, cal.theta, truth, grid, f, estimator=estimator)
+            out[name].append(np.sqrt(np.mean(np.sum(e * e, axis=-1))) * 1e3)
+            if name == "all":
+                e0, _ = simulate.tip_errors(machine, vector(machine), truth, grid, f, estimator=estimator)
+                before.append(np.sqrt(np.mean(np.sum(e0 * e0, axis=-1))) * 1e3)
+    return {"machines": machines, "scale": scale, "noise_mm": noise, "rms_before_um": float(np.mean(before)),
+            "rms_after_um": {k: float(np.mean(v)) for k, v in out.items()}}
+
+
+# the sources simulated readings carry (a joint's run-out moves the pivots: the plant's alone)
+RESIDUE_GROUPS = {"motors": ("position_error", "backlash", "repeatability"), "lasers": ("linearity",)}
+
+
+def calibration_residue(machine, program, noise, probe_mm: float = 0.3e-3, machines: int = 3, first_seed: int = 7000,
+                        estimator: str = estimate.DEFAULT_ESTIMATOR, scale: float = 1.0) -> dict:
+    """What a calibration from ``program`` leaves of the devices' faults, by simulating it (a Type B
+    evaluation from the machine file's device data): ``machines`` machines as built, each calibrated
+    with and without its faults; the tip error over the envelope that the faults add, per axis
+    (``sigma_mm``, the root of the difference of mean squares over three axes), and by group of
+    sources (µm, same measure). The readings' ``noise`` (σ mm) as the calibration states it."""
+    grid = planning.candidates(machine, 200, seed=0)
+    ms = {g: [] for g in ("none", "all", *RESIDUE_GROUPS)}
+    for k in range(machines):
+        truth = simulate.true_theta(machine, seed=first_seed + k)
+        drawn = faults_mod.draw(machine, first_seed + k, scale)
+        for g, sources in {"none": (), "all": faults_mod.SOURCES, **RESIDUE_GROUPS}.items():
+            f = drawn.only(*sources)
+            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
+            cal = artefacts.calibrate(machine, t).calibration
+            e, _ = simulate.tip_errors(machine, cal.theta, truth, grid, f, estimator=estimator)
+            ms[g].append(np.mean(np.sum(e * e, axis=-1)))
+    base = np.mean(ms["none"])
+    added = {g: float(np.sqrt(max(np.mean(v) - base, 0.0) / 3)) for g, v in ms.items() if g != "none"}
+    return {"sigma_mm": added["all"], "by_group_um": {g: 1e3 * added[g] for g in RESIDUE_GROUPS},
+            "machines": machines}

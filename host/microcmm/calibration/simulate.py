@@ -86,14 +86,14 @@ def leg_points(machine, theta_true, P, n: int = 10, seed: int = 3, noise_mm: flo
 
 
 def program_touches(machine, theta_true, program, ball_radius_mm: float, seed: int = 4, noise=None,
-                    placement_mm: float = 0.3, probe_mm: float = 0.3e-3, linearity=None):
+                    placement_mm: float = 0.3, probe_mm: float = 0.3e-3, faults=None):
     """What the true machine reads running an artefact program (every feature a sphere): each sphere
     placed within ``placement_mm`` of its nominal centre, the ball's centre at ``R + r`` along each
     target's normal, each touch off by the probe's noise ``probe_mm`` (σ, along the normal).
 
     Returns ``(z_read (N, 3), r_read (N, 3), sphere (N,), true ball centres (N, 3), true sphere centres
-    (M, 3))``; readings carry the motor and laser noise of ``noise`` (default :data:`NOISE`) and, with
-    ``linearity`` ``(amplitude mm, phases (3,) rad)``, the lasers' linearity error (:func:`laser_linearity`).
+    (M, 3))``; readings carry the motor and laser noise of ``noise`` (default :data:`NOISE`) and the
+    devices' ``faults`` (:class:`~microcmm.calibration.faults.Faults`) where given.
     """
     noise = NOISE if noise is None else noise
     rng = np.random.default_rng(seed)
@@ -106,8 +106,8 @@ def program_touches(machine, theta_true, program, ball_radius_mm: float, seed: i
         sphere += [k] * len(f.normals)
     P = np.concatenate(P)
     z, r = predict_readings(theta_true, machine.motor.home, P, machine.inverse(P, check=False)[0])
-    if linearity is not None:
-        r = r + laser_linearity(r, linearity[0], machine.laser.range, linearity[1])
+    if faults is not None:
+        z, r = faults.readings(machine, z, r, rng)
     return (z + rng.normal(0, noise["motor"], z.shape), r + rng.normal(0, noise["laser"], r.shape),
             np.array(sphere), P, centres)
 
@@ -121,28 +121,29 @@ def rigid_fit(A, B):
     return R, b - R @ a
 
 
-def tip_errors(machine, theta, theta_true, P, linearity=None):
+def tip_errors(machine, theta, theta_true, P, faults=None, seed: int = 9, estimator: str | None = None):
     """Errors ``(N, 3)`` mm of the tips a machine under θ reports at the true tips ``P (N, 3)`` of the
-    machine ``theta_true`` (its lasers with ``linearity``, as :func:`program_touches` takes it), in θ's
-    own frame: the rigid motion between the two frames (which no artefact fixes) taken out. Returns
-    ``(errors, (R, t))``: true tips in θ's frame are ``R P + t``."""
+    machine ``theta_true`` (with the devices' ``faults``, as :func:`program_touches` takes them; the
+    random ones seeded), in θ's own frame: the rigid motion between the two frames (which no artefact
+    fixes) taken out. The tips by trilateration (every reading trusted), or by ``estimator`` (the
+    budget's weights). Returns ``(errors, (R, t))``: true tips in θ's frame are ``R P + t``."""
     start = machine.inverse(P, check=False)[0]
     z, r = predict_readings(theta_true, machine.motor.home, P, start)
-    if linearity is not None:
-        r = r + laser_linearity(r, linearity[0], machine.laser.range, linearity[1])
-    E = estimate_tips(theta, machine.motor.home, z, r)
+    if faults is not None:
+        z, r = faults.readings(machine, z, r, np.random.default_rng(seed))
+    if estimator is None:
+        E = estimate_tips(theta, machine.motor.home, z, r)
+    else:
+        from .. import estimate
+        from .parameters import apply
+
+        E, _ = estimate.tip(apply(machine, theta), z, r, estimator, with_covariance=False)
     R, t = rigid_fit(P, E)
     return E - (P @ R.T + t), (R, t)
 
 
-def laser_linearity(r_mm, amplitude_mm: float, range_mm: float, phase):
-    """A laser's linearity error (mm) at readings ``r_mm (..., 3)``: one sine period of ``amplitude_mm``
-    over its range, with a phase per laser ``(3,)`` rad (the plant's shape, its phase drawn)."""
-    return amplitude_mm * np.sin(2 * np.pi * np.asarray(r_mm) / range_mm + np.asarray(phase))
-
-
 def artefact_touches(machine, theta_true, program, noise=None, probe_mm: float = 0.3e-3, seed: int = 4,
-                     linearity=None):
+                     faults=None):
     """:func:`program_touches` as the calibration takes them: ``(Touches, true sphere centres (M, 3))``,
     the ball artefact's certificate stating the placed spheres' true centre distances, the noise σ as
     stated to the calibration the noise drawn, the ball the machine file's."""
@@ -151,7 +152,7 @@ def artefact_touches(machine, theta_true, program, noise=None, probe_mm: float =
     noise = NOISE if noise is None else noise
     r_ball = machine.probe.ball_diameter / 2
     z, r, sphere, _, centres = program_touches(machine, theta_true, program, r_ball, seed=seed, noise=noise,
-                                               probe_mm=probe_mm, linearity=linearity)
+                                               probe_mm=probe_mm, faults=faults)
     names, diameters, lengths = certificates(program)
     lengths = [(i, j, float(np.linalg.norm(centres[i] - centres[j])), u) for i, j, _, u in lengths]
     return Touches(z, r, sphere, names, diameters, lengths, r_ball, noise["motor"], noise["laser"], probe_mm), centres

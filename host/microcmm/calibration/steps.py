@@ -136,14 +136,25 @@ def widening(chi2_dof: float) -> float:
     return max(1.0, float(np.sqrt(chi2_dof))) if np.isfinite(chi2_dof) else 1.0
 
 
-def record(cal, noise: dict) -> dict:
+def record(cal, noise: dict, residue: dict | None = None) -> dict:
     """The machine file's calibration record: θ over all parameters, the covariance (widened by χ²/dof
-    where that is above 1: the noise was stated too small and the covariance with it), what stays."""
-    return {"parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
-            "covariance": (cal.full_covariance() * widening(cal.chi2_dof) ** 2).tolist(),
-            "not_identifiable": cal.not_identifiable(),
-            "chi2_per_dof": cal.chi2_dof, **{f"sigma_{k}_mm": v for k, v in noise.items()},
-            **replaced_budget(noise, cal.chi2_dof)}
+    where that is above 1: the noise was stated too small and the covariance with it), what stays;
+    ``residue`` (:func:`coverage.calibration_residue`): what the devices' faults leave, per tip axis."""
+    out = {"parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
+           "covariance": (cal.full_covariance() * widening(cal.chi2_dof) ** 2).tolist(),
+           "not_identifiable": cal.not_identifiable(),
+           "chi2_per_dof": cal.chi2_dof, **{f"sigma_{k}_mm": v for k, v in noise.items()},
+           **replaced_budget(noise, cal.chi2_dof)}
+    if residue is not None:
+        out.update(residue_sigma_mm=residue["sigma_mm"], residue_by_group_um=residue["by_group_um"])
+    return out
+
+
+def has_device_faults(machine) -> bool:
+    """Whether the machine file gives its devices' faults (motor accuracy, backlash, repeatability; laser
+    linearity): then a calibration states what they leave (:func:`coverage.calibration_residue`)."""
+    m = machine.motor
+    return max(m.accuracy, m.backlash, m.repeatability, machine.laser.linearity) > 0
 
 
 def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=None, out=None) -> dict:
@@ -170,9 +181,15 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
               "parameters": _parameters(cal), "not_identifiable": cal.not_identifiable(),
               "ball_diameter_mm": 2 * fit.ball_radius, "ball_U_mm": 4 * fit.ball_sigma,
               "warnings": noise_warnings(cal.chi2_dof, fit.dof, noise)}
+    residue = None
+    if has_device_faults(machine):  # a Type B term: the calibration simulated with the devices' data
+        from . import coverage  # which imports this module
+
+        residue = coverage.calibration_residue(machine, res.program, noise, noise["probe"])
+        result["residue"] = residue
     if out:
         written = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration from artefacts", [source],
-                                   record(cal, noise))
+                                   record(cal, noise, residue))
         ref = next(s for s in spheres if s["certified_diameter_mm"] is not None)
         result["written"] = io.write_probe(Machine.load(written), written, {
             "effective_ball_diameter_mm": result["ball_diameter_mm"], "U_mm": result["ball_U_mm"],

@@ -20,7 +20,7 @@ from pathlib import Path
 from . import programs, scene
 from .board import VirtualBoard
 from .board.flash import flash
-from .calibration import artefacts, coverage, faults, steps
+from .calibration import artefacts, coverage, steps
 from .daemon import Daemon, open_session, zenoh_config
 from .errors import MicroCMMError
 from .estimate import DEFAULT_ESTIMATOR
@@ -35,7 +35,6 @@ MACHINE_ID = "demo"
 # counts (a microstep's quantisation); the lasers' 2 µm per frame, interpolated to a moving trigger,
 # scatter by 2.5 µm (the χ²/dof of calibrations on the board)
 LASER_SIGMA_MM = 2.5e-3
-TWIN_SEED = 5  # the virtual machine's device faults (microcmm.calibration.faults), drawn from the machine file's data
 
 
 def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=None, progress=None) -> dict:
@@ -45,8 +44,8 @@ def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=
     program = load(programs.path("demo"), machine)
     artefact_program = load(programs.path("artefacts"), machine)
     artefacts.check(artefact_program)
-    cfg = scene.virtual_config(machine, "prototype", scene.ARTEFACT_WORKPIECES, time_scale,
-                               faults=faults.draw(machine, TWIN_SEED))
+    twin = scene.twin_faults(machine)
+    cfg = scene.virtual_config(machine, "prototype", scene.ARTEFACT_WORKPIECES, time_scale, faults=twin)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     journal = out / "journal.db"
@@ -77,7 +76,7 @@ def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=
         with serve(calibrated) as session:
             say(f"7 the daemon again, with the calibrated machine file; measuring {program.name} again")
             res, t_measure = _measure(session, program, calibrated, progress, error_model=True)
-    truth = scene.truth_in(scene.calibrated_frame(machine, calibrated))
+    truth = scene.truth_in(scene.calibrated_frame(machine, calibrated, faults=twin))
     result = res.as_dict()
     result["report"] = report.write(res, calibrated, out, truth=truth, before=(before, scene.TRUTH))
     result.update(truth=truth, before={**before.as_dict(), "truth": scene.TRUTH}, calibration=cal,

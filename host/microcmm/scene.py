@@ -44,16 +44,28 @@ def truth_in(frame) -> dict:
     return out
 
 
-def calibrated_frame(machine, calibrated, budget: str = "prototype"):
+def calibrated_frame(machine, calibrated, budget: str = "prototype", faults=None):
     """``(R, t)``: the plant's frame in the frame of ``calibrated`` (a calibration of ``machine`` on the
-    virtual board of ``budget``): the rigid motion between the tips the plant really has and those the
-    calibrated machine reports from the plant's readings, over the envelope. Only a simulation knows
-    it; a machine calibrated from artefacts defines its own frame."""
+    virtual board of ``budget``, its devices' ``faults`` where it has them): the rigid motion between
+    the tips the plant really has and those the calibrated machine reports from the plant's readings,
+    over the envelope. Only a simulation knows it; a machine calibrated from artefacts defines its own
+    frame."""
     from .calibration import planning, simulate
 
     true, _ = true_machine(machine, scale=SCALE[budget])
-    _, frame = simulate.tip_errors(machine, vector(calibrated), vector(true), planning.candidates(machine, 200, seed=0))
+    _, frame = simulate.tip_errors(machine, vector(calibrated), vector(true), planning.candidates(machine, 200, seed=0),
+                                   faults)
     return frame
+
+
+TWIN_SEED = 5  # the demo's virtual machine: its devices' faults (microcmm.calibration.faults)
+
+
+def twin_faults(machine):
+    """The demo's virtual machine's device faults, drawn from the machine file's data."""
+    from .calibration import faults
+
+    return faults.draw(machine, TWIN_SEED)
 
 
 # calibration from artefacts (microcmm/programs/artefacts.toml): beside the demo's artefacts a 3-D

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import pytest
 
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.flash import FlashError, flash
+from microcmm.calibration import faults
 from microcmm.link import Link
 
 
@@ -43,13 +45,21 @@ def test_board_sim_command_prints_url_and_stops_on_sigterm():
     import subprocess
     import sys
 
-    p = subprocess.Popen([sys.executable, "-m", "microcmm", "board", "sim", "--json"], stdout=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen([sys.executable, "-m", "microcmm", "board", "sim", "--json", "--faults", "5",
+                          "--temperature", "23.5"], stdout=subprocess.PIPE, text=True)
     try:
         info = json.loads(p.stdout.readline())
         assert info["url"].startswith("socket://127.0.0.1:")
         with Link(info["url"]) as lk:
             assert lk.identity.board == "sim"
+            deadline = time.monotonic() + 5
+            while "temperature" not in lk.latest and time.monotonic() < deadline:
+                lk.poll(0.05)
+            assert [v / 1000 for v in lk.latest["temperature"].milli_c] == [23.5, 23.5]  # legs, part
+        plant = json.loads((Path(info["flash"]) / "sim.json").read_text())
+        drawn = faults.draw(Machine.load(), 5)
+        assert plant["laser"]["linearity"] == drawn.linearity_mm.tolist()  # the machine's device faults
+        assert plant["machine"]["position_error"] == drawn.position_error_mm.tolist()
         t = time.monotonic()
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=10) == 0 and time.monotonic() - t < 5

@@ -11,6 +11,8 @@
 import math
 
 ERROR_CODE = 16371  # ILD 13xx: no valid target (out of range)
+REST_TICKS = 20  # ticks without a step after which a motor's next step starts a new move
+REPEAT_RAMP_MM = 1.0
 
 
 def sub(a, b):
@@ -137,8 +139,11 @@ class Plant:
         lin = las["linearity"]  # amplitude (mm) of one sine period over the range, per laser, with its phase
         self.lin = lin if isinstance(lin, list) else [lin] * 3
         self.lin_phase = las.get("linearity_phase", [0.0, 0.0, 0.0])
-        self.repeatability = m.get("repeatability", 0.0)  # σ (mm) of where a carriage stops, drawn per move
+        # repeatability: σ (mm) of where a carriage stops, a new error drawn as each move starts and
+        # reached over its first REPEAT_RAMP_MM (a jump at the start of a retract would touch again)
+        self.repeatability = m.get("repeatability", 0.0)
         self.stop_error = [0.0, 0.0, 0.0]
+        self.stop_from, self.stop_to, self.moved_mm, self.idle = [0.0] * 3, [0.0] * 3, [0.0] * 3, [REST_TICKS] * 3
         self.lag = las["lag_frames"]
         p = cfg["probe"]
         self.ball_r, self.pretravel, self.overtravel = p["ball_diameter"] / 2, p["pretravel"], p["overtravel"]
@@ -205,8 +210,20 @@ class Plant:
                 self.last_dir[axis] = 1 if d > 0 else -1
                 self.steps[axis] = targets[axis]
                 if self.repeatability:
-                    self.stop_error[axis] = self.rng.gauss(0.0, self.repeatability)
+                    self.repeat(axis, abs(d) * self.microstep)
+            else:
+                self.idle[axis] += 1
         self.update()
+
+    def repeat(self, axis, step_mm):
+        """The carriage's repeatability error as it moves ``step_mm`` further in this move."""
+        if self.idle[axis] >= REST_TICKS:  # it stood still: a new move, a new error to stop with
+            self.stop_from[axis], self.stop_to[axis] = self.stop_error[axis], self.rng.gauss(0.0, self.repeatability)
+            self.moved_mm[axis] = 0.0
+        self.idle[axis] = 0
+        self.moved_mm[axis] += step_mm
+        f = min(self.moved_mm[axis] / REPEAT_RAMP_MM, 1.0)
+        self.stop_error[axis] = self.stop_from[axis] + (self.stop_to[axis] - self.stop_from[axis]) * f
 
     def place(self, steps):
         """The machine as it was at these step counts on the way of the last move (the motors'

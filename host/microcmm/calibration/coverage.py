@@ -127,19 +127,24 @@ def calibration_residue(machine, program, noise, probe_mm: float = 0.3e-3, machi
     evaluation from the machine file's device data): ``machines`` machines as built, each calibrated
     with and without its faults; the tip error over the envelope that the faults add, per axis
     (``sigma_mm``, the root of the difference of mean squares over three axes), and by group of
-    sources (µm, same measure). The readings' ``noise`` (σ mm) as the calibration states it."""
+    sources (µm, same measure), and what they add to the effective ball's diameter
+    (``ball_diameter_sigma_mm``). The readings' ``noise`` (σ mm) as the calibration states it."""
     grid = planning.candidates(machine, 200, seed=0)
     ms = {g: [] for g in ("none", "all", *RESIDUE_GROUPS)}
+    ball = {"none": [], "all": []}  # squared errors (mm²) of the effective ball's diameter
     for k in range(machines):
         truth = simulate.true_theta(machine, seed=first_seed + k)
         drawn = faults_mod.draw(machine, first_seed + k, scale)
         for g, sources in {"none": (), "all": faults_mod.SOURCES, **RESIDUE_GROUPS}.items():
             f = drawn.only(*sources)
             t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
-            cal = artefacts.calibrate(machine, t).calibration
-            e, _ = simulate.tip_errors(machine, cal.theta, truth, grid, f, estimator=estimator)
+            fit = artefacts.calibrate(machine, t)
+            e, _ = simulate.tip_errors(machine, fit.calibration.theta, truth, grid, f, estimator=estimator)
             ms[g].append(np.mean(np.sum(e * e, axis=-1)))
+            if g in ball:
+                ball[g].append((2 * (fit.ball_radius - t.ball_radius_mm)) ** 2)
     base = np.mean(ms["none"])
     added = {g: float(np.sqrt(max(np.mean(v) - base, 0.0) / 3)) for g, v in ms.items() if g != "none"}
     return {"sigma_mm": added["all"], "by_group_um": {g: 1e3 * added[g] for g in RESIDUE_GROUPS},
+            "ball_diameter_sigma_mm": float(np.sqrt(max(np.mean(ball["all"]) - np.mean(ball["none"]), 0.0))),
             "machines": machines}

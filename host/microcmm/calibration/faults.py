@@ -4,8 +4,9 @@ data, and what they do to its readings. The same faults drive the virtual board'
 and its stated uncertainty are tried against a machine with all its faults.
 
 Each fault and where its size comes from (the machine file, from the devices' data):
-- laser linearity: one sine period over the range per laser, amplitude uniform in ±``[laser]
-  linearity`` (the ILD 1302's ±0.2 % FSO), phase uniform;
+- laser linearity: one sine period over the range per laser, amplitude uniform in ± the budget's
+  ``laser_reading`` ε (the prototype's 50 µm; the ILD 1302's datasheet allows ±200 µm, ``[laser]
+  linearity``: a machine with that errs beyond its budget before calibration), phase uniform;
 - motor position error: a half sine over the travel per motor, amplitude uniform in ±``[motor]
   accuracy`` (Zaber T-LSR300A: 90 µm unidirectional);
 - backlash: uniform in 0…``[motor] backlash`` per motor (the T-LSR's < 5 µm; the thesis measured
@@ -71,11 +72,13 @@ class Faults:
                 "motor_repeatability": self.repeatability_mm, "runout": self.runout_mm.tolist()}
 
 
-def draw(machine, seed: int, scale: float = 1.0) -> Faults:
-    """One machine's faults (seeded), ``scale`` times the sizes the machine file gives its devices."""
+def draw(machine, seed: int, scale: float = 1.0, budget: str = "prototype") -> Faults:
+    """One machine's faults (seeded), ``scale`` times the sizes the machine file gives its devices (the
+    lasers': its ``budget``'s laser_reading)."""
     rng = np.random.default_rng(seed)
-    m, la = machine.motor, machine.laser
-    return Faults(linearity_mm=scale * la.linearity * rng.uniform(-1, 1, 3),
+    m = machine.motor
+    linearity = machine.budgets[budget].sources["laser_reading"].epsilon
+    return Faults(linearity_mm=scale * linearity * rng.uniform(-1, 1, 3),
                   linearity_phase=rng.uniform(0, 2 * np.pi, 3),
                   position_error_mm=scale * m.accuracy * rng.uniform(-1, 1, 3),
                   backlash_mm=scale * m.backlash * rng.uniform(0, 1, 3), repeatability_mm=scale * m.repeatability / 2,

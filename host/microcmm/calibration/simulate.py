@@ -99,15 +99,18 @@ def program_touches(machine, theta_true, program, ball_radius_mm: float, seed: i
     rng = np.random.default_rng(seed)
     centres = np.array([f.nominal["centre"] for f in program.features], dtype=float)
     centres += rng.uniform(-placement_mm, placement_mm, centres.shape)
-    P, sphere = [], []
+    P, sphere, normals = [], [], []
     for k, (f, c) in enumerate(zip(program.features, centres, strict=True)):
         rho = f.nominal["diameter"] / 2 + ball_radius_mm + rng.normal(0, probe_mm, len(f.normals))
         P.append(c + rho[:, None] * f.normals)
+        normals.append(f.normals)
         sphere += [k] * len(f.normals)
-    P = np.concatenate(P)
-    z, r = predict_readings(theta_true, machine.motor.home, P, machine.inverse(P, check=False)[0])
-    if faults is not None:
-        z, r = faults.readings(machine, z, r, rng)
+    P, normals = np.concatenate(P), np.concatenate(normals)
+    z0 = machine.inverse(P, check=False)[0]
+    z, r = predict_readings(theta_true, machine.motor.home, P, z0)
+    if faults is not None:  # each motor's last direction: the one it ran in along the approach (backlash)
+        directions = np.sign(z0 - machine.inverse(P + 0.1 * normals, check=False)[0])
+        z, r = faults.readings(machine, z, r, rng, np.where(directions == 0, 1.0, directions))
     return (z + rng.normal(0, noise["motor"], z.shape), r + rng.normal(0, noise["laser"], r.shape),
             np.array(sphere), P, centres)
 

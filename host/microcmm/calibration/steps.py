@@ -187,6 +187,7 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
 
         residue = coverage.calibration_residue(machine, res.program, noise, noise["probe"])
         result["residue"] = residue
+        result["ball_U_mm"] = 2 * float(np.hypot(result["ball_U_mm"] / 2, residue["ball_diameter_sigma_mm"]))
     if out:
         written = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration from artefacts", [source],
                                    record(cal, noise, residue))

@@ -20,6 +20,13 @@ def register(sub) -> None:
     q.add_argument("--true-machine", metavar="FILE", help="machine file of the simulated machine (default: --machine)")
     q.add_argument("--workpieces", type=workpieces, default=[], metavar="JSON", help="JSON list of workpieces, e.g. "
                    "'[{\"kind\": \"sphere\", \"centre\": [14.4, -217.7, -30], \"radius\": 10}]'")
+    q.add_argument("--faults", type=int, metavar="SEED", help="give the simulated machine its devices' faults "
+                   "(laser linearity, motor accuracy, backlash, repeatability, joint run-out), drawn with this seed "
+                   "from the machine file's data")
+    q.add_argument("--temperature", type=float, default=20.0, metavar="C", help="the machine's temperature at start "
+                   "(°C, default 20): its legs and workpieces expand with it")
+    q.add_argument("--ramp", type=float, default=0.0, metavar="K_PER_H", help="temperature drift, K per hour of "
+                   "board time (default 0)")
     q.add_argument("--blank", action="store_true", help="start with an empty flash (to try microcmm flash)")
     add_common(q)
     q.set_defaults(run=run_sim, render=None)
@@ -45,6 +52,7 @@ def run_sim(args) -> None:
 
     from ..board import VirtualBoard, sim_config
     from ..board.virtual import check_workpieces
+    from ..calibration import faults
     from ..machine import Machine
 
     check_workpieces(args.workpieces, "--workpieces")
@@ -53,8 +61,10 @@ def run_sim(args) -> None:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    with VirtualBoard(sim_config(m, workpieces=args.workpieces, time_scale=args.time_scale, truth_port=truth),
-                      port=args.port or 0, deploy=not args.blank) as board:
+    plant = {} if args.faults is None else faults.draw(m, args.faults).plant()
+    cfg = sim_config(m, workpieces=args.workpieces, time_scale=args.time_scale, truth_port=truth,
+                     thermal={"start_C": args.temperature, "ramp_K_per_h": args.ramp}, **plant)
+    with VirtualBoard(cfg, port=args.port or 0, deploy=not args.blank) as board:
         info = {"url": board.url, "flash": str(board.flash), "truth_port": board.config["truth_port"]}
         print(json.dumps(info) if args.json else f"virtual board at {board.url} (flash {board.flash}, truth on "
               f"port {info['truth_port']}); Ctrl-C to stop", flush=True)

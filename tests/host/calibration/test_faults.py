@@ -23,7 +23,8 @@ def test_faults_are_drawn_within_the_devices_data_and_seeded(machine):
     assert not np.array_equal(a.linearity_mm, faults.draw(machine, 8).linearity_mm)
     draws = [faults.draw(machine, s) for s in range(200)]
     lin = np.array([d.linearity_mm for d in draws])
-    assert np.all(np.abs(lin) <= machine.laser.linearity) and lin.std() > machine.laser.linearity / 2.5  # ±ε uniform
+    eps = machine.budgets["prototype"].sources["laser_reading"].epsilon
+    assert np.all(np.abs(lin) <= eps) and lin.std() > eps / 2.5  # uniform in ±ε
     assert np.all(np.abs([d.position_error_mm for d in draws]) <= machine.motor.accuracy)
     assert np.all((np.array([d.backlash_mm for d in draws]) >= 0) & (np.array([d.backlash_mm for d in draws])
                                                                      <= machine.motor.backlash))

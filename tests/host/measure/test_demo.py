@@ -70,8 +70,10 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
         assert checked == 7  # diameter, centre x y z, both faces' positions, the block's length
     u = {run_name: {(row["feature"], row["characteristic"]): row["U95"] for row in run["rows"]}
          for run_name, run in (("before", r["before"]), ("after", r))}
+    # the virtual machine has its devices' faults: what calibration leaves of the motors' 90 µm accuracy
+    # keeps U of these near 10 µm (the fault study, tools/bench_calibration.py)
     for key in (("reference sphere", "diameter"), ("gauge block length", "distance")):
-        assert u["before"][key] > 0.1 and u["after"][key] <= 0.010, (key, u["before"][key], u["after"][key])
+        assert u["before"][key] > 0.1 and u["after"][key] <= 0.015, (key, u["before"][key], u["after"][key])
     cal = r["calibration"]
     assert cal["ball_diameter_mm"] == pytest.approx(4.0 - 2e-3, abs=3 * cal["ball_U_mm"] + 1e-4), cal  # pre-travel
     assert 0.5 < cal["chi2_per_dof"] < 2.0, cal["warnings"]

@@ -35,7 +35,12 @@ def fast_board():
         yield b
 
 
-def configure(link, deadman_ms=500, state_period_ms=10):
+# the dead-man only where a test is about it: a host stalled by a busy machine (CI runs with other
+# processes) must not latch a fault in a test of something else
+DEADMAN_MS = 2000
+
+
+def configure(link, deadman_ms=DEADMAN_MS, state_period_ms=10):
     code = link.command("configure", deadman_ms=deadman_ms, state_period_ms=state_period_ms, laser_batch=25,
                         laser_period_us=1333, travel_min=[-int(150 * MM)] * 3, travel_max=[int(150 * MM)] * 3,
                         speed_max=[int(4 * MM)] * 3, accel_max=[int(20 * MM)] * 3)

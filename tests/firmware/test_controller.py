@@ -11,7 +11,7 @@ import pytest
 import cmmwire
 from cmmwire.table import DONE_COMPLETE, DONE_FAULT, DONE_PROBE, STATE_FAULT, STATE_HOMED_A, STATE_MOVING
 from microcmm.link import Link
-from tests.firmware.conftest import MM, configure, goto, open_link
+from tests.firmware.conftest import DEADMAN_MS, MM, configure, goto, open_link
 
 
 def segment(link, steps, duration_us=1_000_000, accel_us=200_000, decel_us=200_000, flags=0, segment_id=1):
@@ -175,7 +175,7 @@ def test_a_jog_leaves_the_end_of_travel_it_stands_on_and_stops_at_the_one_it_run
     goto(link, [0.0, 0.0, 0.0])
     pos = link.fresh("state").steps
     lo = [pos[0], -int(150 * MM), -int(150 * MM)]
-    code = link.command("configure", deadman_ms=500, state_period_ms=10, laser_batch=25, laser_period_us=1333,
+    code = link.command("configure", deadman_ms=DEADMAN_MS, state_period_ms=10, laser_batch=25, laser_period_us=1333,
                         travel_min=lo, travel_max=[int(150 * MM)] * 3, speed_max=[int(4 * MM)] * 3,
                         accel_max=[int(20 * MM)] * 3)
     assert code == 0, cmmwire.ERRORS[code]

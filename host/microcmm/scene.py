@@ -61,11 +61,28 @@ def calibrated_frame(machine, calibrated, budget: str = "prototype", faults=None
 TWIN_SEED = 5  # the demo's virtual machine: its devices' faults (microcmm.calibration.faults)
 
 
-def twin_faults(machine):
-    """The demo's virtual machine's device faults, drawn from the machine file's data."""
+def twin_faults(machine, budget: str = "prototype"):
+    """The demo's virtual machine's device faults, drawn from the machine file's data (at the size of a
+    machine built to ``budget``)."""
     from .calibration import faults
 
-    return faults.draw(machine, TWIN_SEED)
+    return faults.draw(machine, TWIN_SEED, SCALE[budget])
+
+
+def as_built(machine):
+    """The machine file a virtual machine is built from: for a calibrated file the one it was derived
+    from (its record's ``base``, where that file is there and unchanged), else the file itself. A
+    calibrated file describes the same machine: accepting it on a plant made from it would make
+    another machine."""
+    from pathlib import Path
+
+    from .machine import Machine
+
+    base = (machine.calibration or {}).get("base")
+    if not base or not Path(base).is_file():
+        return machine
+    out = Machine.load(base)
+    return out if out.sha256 == machine.calibration.get("base_sha256", out.sha256) else machine
 
 
 # calibration from artefacts (microcmm/programs/artefacts.toml): beside the demo's artefacts a 3-D

@@ -40,7 +40,8 @@ def register(sub) -> None:
     how = p.add_mutually_exclusive_group(required=True)
     how.add_argument("--board", help="pyserial URL of the controller, driven directly")
     how.add_argument("--sim", action="store_true", help="on a virtual board carrying the program's artefacts, "
-                     "a machine built to the --budget's error sizes")
+                     "a machine built to the --budget's error sizes (for a calibrated file: the machine it was "
+                     "calibrated on, the demo's)")
     p.add_argument("--budget", default="prototype", choices=("prototype", "design"),
                    help="error budget of the uncertainty (and, with --sim, of the virtual machine)")
     p.add_argument("--time-scale", type=positive, help=f"with --sim: virtual board time per real time "
@@ -174,9 +175,10 @@ def run_accept(args) -> dict:
     scale = args.time_scale or DEMO_TIME_SCALE
     with contextlib.ExitStack() as stack:
         url = args.board
-        if args.sim:
-            url = stack.enter_context(VirtualBoard(scene.virtual_config(m, args.budget, scene.ISO_WORKPIECES,
-                                                                        scale))).url
+        if args.sim:  # the machine as built: a calibrated file's base, with its devices' faults
+            base = scene.as_built(m)
+            url = stack.enter_context(VirtualBoard(scene.virtual_config(
+                base, args.budget, scene.ISO_WORKPIECES, scale, faults=scene.twin_faults(base, args.budget)))).url
         # a virtual board starts unhomed: home it
         seq = stack.enter_context(session(url, m, args.budget, int(1000 * scale) if args.sim else 500,
                                           args.sim or args.home))

@@ -71,3 +71,18 @@ def test_a_failed_acceptance_exits_non_zero(capsys, tmp_path):
     assert main(["accept", "--sim", "--json", str(prog)]) == 1
     r = json.loads(capsys.readouterr().out)
     assert r["pass"] is False and r["verdict"] == "fail" and r["probing"][0]["P_FTU_mm"] > 0.00001
+
+
+def test_a_calibrated_file_is_accepted_on_the_machine_it_was_calibrated_on(tmp_path):
+    """`accept --sim` builds its virtual machine from the file a calibrated one was derived from (its
+    record's base, when that file is unchanged), not from the calibrated geometry: the same machine."""
+    from microcmm import Machine, scene
+    from microcmm.calibration import io
+
+    base = Machine.load()
+    path = io.write_machine(base, tmp_path / "cal.toml", "a test", [], {"note": "a record of provenance"})
+    cal = Machine.load(path)
+    assert cal.calibration["base_sha256"] == base.sha256
+    assert scene.as_built(cal).sha256 == base.sha256 and scene.as_built(base) is base
+    (tmp_path / "cal.toml").write_text((tmp_path / "cal.toml").read_text().replace(base.source, str(tmp_path / "x")))
+    assert scene.as_built(Machine.load(tmp_path / "cal.toml")).source == str(tmp_path / "cal.toml")  # no base: itself

@@ -23,8 +23,13 @@ def seq_diff(a, b):
 class Sender:
     """Host side. ``queue(frame_fn)`` -> seq; ``poll(now_us)`` -> frames to write; ``on_ack``."""
 
-    def __init__(self, window=8, rto_us=20000, rto_min_us=5000, rto_max_us=1000000, max_tries=8):
-        self.window, self.max_tries = window, max_tries
+    def __init__(self, window=8, rto_us=20000, rto_min_us=5000, rto_max_us=1000000, max_tries=8,
+                 give_up_us=5000000):
+        # the link is given up only after max_tries sends and give_up_us of silence both: with a
+        # measured round trip of a few ms, eight tries back off through only about a second, and a
+        # busy host or a starved relay stalls longer than that without the controller being gone
+        # (the controller's dead-man stops the machine meanwhile)
+        self.window, self.max_tries, self.give_up_us = window, max_tries, give_up_us
         self.rto_min_us, self.rto_max_us = rto_min_us, rto_max_us
         self.rto_initial_us = self.rto_us = rto_us
         self.srtt_us = None
@@ -52,7 +57,8 @@ class Sender:
         out = []
         if self.unacked and now_us - self.unacked[0][3] >= self.rto_us:
             self.stats["timeouts"] += 1
-            if self.unacked[0][4] >= self.max_tries:
+            oldest = self.unacked[0]
+            if oldest[4] >= self.max_tries and now_us - oldest[2] >= self.give_up_us:
                 self.failed = True
             self.rto_us = min(self.rto_us * 2, self.rto_max_us)
             for entry in self.unacked:

@@ -78,13 +78,33 @@ def test_window_bounds_frames_in_flight():
     assert len(again) == 4 and s.stats["retransmits"] == 4
 
 
-def test_sender_gives_up_after_max_tries():
-    s = Sender(window=2, rto_us=1000, max_tries=3)
+def test_sender_gives_up_after_max_tries_and_the_give_up_time():
+    s = Sender(window=2, rto_us=1000, max_tries=3, give_up_us=2_500_000)
     s.queue(lambda seq: b"x")
     t = 0
-    for _ in range(10):
+    for _ in range(3):  # three tries in 2 s: not yet, however many
         s.poll(t)
         t += 10**6
+    assert not s.failed
+    for _ in range(2):
+        s.poll(t)
+        t += 10**6
+    assert s.failed
+
+
+def test_a_short_round_trip_does_not_shorten_the_give_up_time():
+    """A few ms of measured round trip make the timeouts short: eight of them back off through about
+    a second; the link still waits out a busy host's stall of a few seconds."""
+    s = Sender(window=2, rto_us=5000)
+    s.queue(lambda seq: b"x")
+    t = 0
+    while t < 4_900_000:
+        s.poll(t)
+        t += 5000
+    assert not s.failed and s.unacked[0][4] > 8
+    while t < 6_100_000:  # the next retransmission after 5 s (at most one backed-off second later)
+        s.poll(t)
+        t += 5000
     assert s.failed
 
 

@@ -56,9 +56,13 @@ def _stop_on_signals():
 
 
 def run_daemon(args) -> None:
+    import faulthandler
+    import signal
+
     from ..daemon import Daemon, zenoh_config
     from ..daemon.service import machine_key
 
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID`: where every thread is, on stderr
     m = machine(args)
     # connected to a router, a daemon listens on nothing unless told: several run on one host
     default = None if args.zenoh_config or args.connect else [DEFAULT_ENDPOINT]

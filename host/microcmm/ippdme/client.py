@@ -32,6 +32,7 @@ class Client:
         self.timeout = timeout_s
         self.buf = b""
         self.faults: list[tuple[str, str]] = []  # (line, why) of replies that break the grammar
+        self._left: list[str] = []  # lines read with a transaction's end, not yet handed out
 
     def close(self) -> None:
         self.sock.close()
@@ -43,7 +44,11 @@ class Client:
         self.close()
 
     def lines(self, wait_s: float) -> list[str]:
-        """Response lines that arrive within ``wait_s`` (at least one read)."""
+        """Response lines that arrive within ``wait_s`` (at least one read), after any a transaction's
+        end left unread (lines that came in the same read as its ``%``)."""
+        if self._left:
+            out, self._left = self._left, []
+            return out
         self.sock.settimeout(max(wait_s, 0.001))
         try:
             data = self.sock.recv(65536)
@@ -71,15 +76,17 @@ class Client:
             left = t0 + self.timeout - time.monotonic()
             if left <= 0:
                 raise ClientError(f"{command!r}: no '%' within {self.timeout:g} s")
-            for line in self.lines(min(left, 0.5)):
+            batch = self.lines(min(left, 0.5))
+            for k, line in enumerate(batch):
                 ex.lines.append(line)
                 r = self.parse(line)
-                if r is not None and r.tag == tag and r.kind == "%":
+                done = r is not None and r.tag == tag and r.kind == "%"
+                # a line the server could not tag: no transaction
+                done = done or (r is not None and r.tag == "E0000" and r.kind == "!" and r.items[0].code in (1, 2, 7, 8)
+                                and not any(x.startswith(tag + " ") for x in ex.lines))
+                if done:
+                    self._left = batch[k + 1:]  # what came with it (an event, the next reply) is the next read's
                     ex.seconds = time.monotonic() - t0
-                    return ex
-                if r is not None and r.tag == "E0000" and r.kind == "!" and r.items[0].code in (1, 2, 7, 8) \
-                        and not any(x.startswith(tag + " ") for x in ex.lines):
-                    ex.seconds = time.monotonic() - t0  # a line the server could not tag: no transaction
                     return ex
 
     def replay(self, commands, linger_s: float = 0.3) -> list[Exchange]:

@@ -156,6 +156,8 @@ class Server:
 
     def _on_fault(self, err: IppError) -> None:
         with self.lock:
-            if self.conn is not None and self.core.session:
+            told = self.conn is not None and self.core.session
+            if told:
                 self.core.unsolicited(err)
                 self._flush()
+        self.say(f"E0000 {err}" + ("" if told else " (no session: not sent)"))

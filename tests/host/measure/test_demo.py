@@ -60,12 +60,15 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     # Before calibration U is the whole budget and covers every error with room to spare. After it U
     # is honest: at k = 2 one row in twenty may lie outside it, so seven rows of one run are held to
     # 1.5 U (about k = 3); the coverage over many machines is test_artefacts' and the benchmark's.
-    for run, k in ((r["before"], 1.0), (r, 1.5)):  # the after-truth is in the calibrated machine's own frame
+    # A position's truth after calibration is in the calibrated machine's own frame, which only a
+    # simulation of the plant (its faults included) estimates, to a few µm: positions are held to 2 U.
+    for run, k in ((r["before"], 1.0), (r, 1.5)):
         truth, checked = run["truth"], 0
         for row in run["rows"]:
             key = f"{row['feature']}/{row['characteristic']}"
             if key in truth and row["U95"] is not None:
-                assert abs(row["measured"] - truth[key]) <= k * row["U95"], (row, truth[key])
+                frame_bound = run is r and ("centre" in key or "position" in key)
+                assert abs(row["measured"] - truth[key]) <= (2.0 if frame_bound else k) * row["U95"], (row, truth[key])
                 checked += 1
         assert checked == 7  # diameter, centre x y z, both faces' positions, the block's length
     u = {run_name: {(row["feature"], row["characteristic"]): row["U95"] for row in run["rows"]}

@@ -58,6 +58,11 @@ def journal_thermal(th: dict) -> dict:
             "leg_correction_mm": [float(v) for v in th["leg_correction_mm"]]}
 
 
+def thermal_record(d: dict) -> dict | None:
+    """The thermal record (:data:`THERMAL_KEYS`) a journal extra or a probe reply carries, or None."""
+    return {k: d[k] for k in THERMAL_KEYS} if all(k in d for k in THERMAL_KEYS) else None
+
+
 def probed_point(probed, estimator: str, machine_sha256: str, program: str = "", feature: str = "") -> Point:
     """The journal's record of a hit (``sequencer.Probed``): the point, its covariance, the raw
     readings it came from, and the trigger's host time by the clock model (s) where known."""

@@ -244,16 +244,16 @@ class Sequencer:
             why = f": {faults[-1]}" if faults else ""
             raise MotionError(f"{what} ended early ({DONE_REASONS.get(done.reason, done.reason)}){why}")
 
-    def read(self, frames: int = 25):
+    def read(self, frames: int = 25, thermal_now: dict | None = None):
         """Motor and laser readings (mm) at rest: the state's steps, lasers averaged over ``frames``
-        and corrected to the reference temperature (:meth:`thermal`)."""
+        and corrected to the reference temperature (:meth:`thermal`, or ``thermal_now`` where given)."""
         self.link.fresh("laser_batch")
         codes = []
         while len(codes) < frames:
             b = self.link.wait_for("laser_batch")
             codes += [b.samples[k:k + 3] for k in range(0, len(b.samples), 3)]
         r = laser_mm(np.array(codes[:frames]), self.m.laser).mean(axis=0)
-        return self.motor_mm(self.link.fresh("state").steps), r + self.thermal()["leg_correction_mm"]
+        return self.motor_mm(self.link.fresh("state").steps), r + (thermal_now or self.thermal())["leg_correction_mm"]
 
     def thermal(self) -> dict:
         """The leg correction now: ``{"leg_C", "part_C" (°C or None), "leg_correction_mm" (3,), "leg_sigma_mm"}``,
@@ -281,8 +281,9 @@ class Sequencer:
 
     def where(self):
         """The tip (mm) and its covariance as the machine measures it now."""
-        z, r = self.read()
-        return self.tip(z, r)
+        th = self.thermal()
+        z, r = self.read(thermal_now=th)
+        return self.tip(z, r, th)
 
     # -------------------------------------------------------------- moves
     def _segment(self, steps, speed_mm_s, flags=0):

@@ -80,6 +80,15 @@ def artefact_study(machine, program, machines: int = 100, points: int = 20, nois
             "seconds_per_calibration": float(np.mean(seconds))}
 
 
+def _calibrated_errors(machine, program, truth, faults, noise, probe_mm: float, seed: int, grid, estimator: str):
+    """One simulated machine (θ ``truth``, its ``faults``) calibrated from ``program``: ``(touches,
+    ArtefactCalibration, tip errors (N, 3) mm over ``grid``, frame taken out)``."""
+    t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, seed, faults)
+    fit = artefacts.calibrate(machine, t)
+    e, _ = simulate.tip_errors(machine, fit.calibration.theta, truth, grid, faults, estimator=estimator)
+    return t, fit, e
+
+
 def device_noise(machine) -> dict:
     """The readings' noise (σ, mm) as the devices' data give it: a motor's repeatability (2σ) with its
     microstep's quantisation, a laser's resolution read as ±3σ (the plant's noise)."""
@@ -106,9 +115,7 @@ def fault_study(machine, program, machines: int = 8, noise=None, probe_mm: float
         drawn = faults_mod.draw(machine, first_seed + k, scale)
         for name, sources in cases.items():
             f = drawn.only(*sources)
-            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
-            cal = artefacts.calibrate(machine, t).calibration
-            e, _ = simulate.tip_errors(machine, cal.theta, truth, grid, f, estimator=estimator)
+            _, _, e = _calibrated_errors(machine, program, truth, f, noise, probe_mm, first_seed + k, grid, estimator)
             out[name].append(np.sqrt(np.mean(np.sum(e * e, axis=-1))) * 1e3)
             if name == "all":
                 e0, _ = simulate.tip_errors(machine, vector(machine), truth, grid, f, estimator=estimator)
@@ -137,9 +144,7 @@ def calibration_residue(machine, program, noise, probe_mm: float = 0.3e-3, machi
         drawn = faults_mod.draw(machine, first_seed + k, scale)
         for g, sources in {"none": (), "all": faults_mod.SOURCES, **RESIDUE_GROUPS}.items():
             f = drawn.only(*sources)
-            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
-            fit = artefacts.calibrate(machine, t)
-            e, _ = simulate.tip_errors(machine, fit.calibration.theta, truth, grid, f, estimator=estimator)
+            t, fit, e = _calibrated_errors(machine, program, truth, f, noise, probe_mm, first_seed + k, grid, estimator)
             ms[g].append(np.mean(np.sum(e * e, axis=-1)))
             if g in ball:
                 ball[g].append((2 * (fit.ball_radius - t.ball_radius_mm)) ** 2)

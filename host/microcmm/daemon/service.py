@@ -521,7 +521,7 @@ class Daemon:
         the last reading") and publishes it on ``points`` after the journal has it."""
         seq = self._sequencer(link)
         th = seq.thermal()
-        z, r = seq.read()
+        z, r = seq.read(thermal_now=th)
         P, cov = seq.tip(z, r, th)
         readings = {"motors_mm": z.tolist(), "lasers_mm": r.tolist(), **journal_thermal(th)}
         out = {"tip_mm": P.tolist(), "cov_mm2": cov.tolist(), **readings, "estimator": seq.estimator}

@@ -10,7 +10,7 @@ import numpy as np
 import zenoh
 
 from ..daemon.client import DaemonClient
-from ..journal import THERMAL_KEYS
+from ..journal import thermal_record
 from .run import Measured
 
 
@@ -36,8 +36,8 @@ class DaemonProber:
         if not r["hit"]:
             return Measured(False, None, None)
         readings = np.array(r["motors_mm"] + r["lasers_mm"]) if "motors_mm" in r else None
-        temps = {k: r[k] for k in THERMAL_KEYS} if all(k in r for k in THERMAL_KEYS) else None
-        return Measured(True, np.array(r["point_mm"]), np.array(r["cov_mm2"]).reshape(3, 3), r["id"], readings, temps)
+        return Measured(True, np.array(r["point_mm"]), np.array(r["cov_mm2"]).reshape(3, 3), r["id"], readings,
+                        thermal_record(r))
 
     def home(self, timeout_s: float = 300.0):
         """Home all axes; returns once the daemon reports the machine homed."""

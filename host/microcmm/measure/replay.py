@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import MicroCMMError
-from ..journal import THERMAL_KEYS, Journal, JournalError
+from ..journal import Journal, JournalError, thermal_record
 from . import header
 from .run import evaluate, feature_result, thermal_summary
 
@@ -54,8 +54,7 @@ def results(program, journal, machine, budget: str = "prototype", operator=None,
         pts = run[f.name]
         raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) for p in pts]
         R = np.array(raw, dtype=float).reshape(-1, 6) if all(len(r) == 6 for r in raw) else None
-        temps = [{k: p.extra[k] for k in THERMAL_KEYS} if all(k in p.extra for k in THERMAL_KEYS) else None
-                 for p in pts]
+        temps = [thermal_record(p.extra) for p in pts]
         frs.append(feature_result(program, f, [p.P for p in pts], [p.cov for p in pts],
                                   program.settings.repeats * len(f.points) - len(pts), R, temps))
     res = evaluate(program, frs, (machine, estimator, budget))

@@ -26,6 +26,7 @@ bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_fits.py
 	$(BIN)/python tools/bench_calibration.py
 	$(BIN)/python tools/bench_firmware.py
+	$(BIN)/python tools/bench_devices.py
 	$(BIN)/python tools/bench_daemon.py
 	$(BIN)/python tools/bench_lab.py
 	$(BIN)/python tools/bench_cli.py --before 158a918

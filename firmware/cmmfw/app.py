@@ -57,6 +57,7 @@ WATCHDOG_MS = 2000  # a loop stopped this long is restarted (real time); ticks a
 HOME_SLACK_US = 30000000  # the back-off and the slow second approach (about 5 s at any speed), and margin
 LASER_ERROR_CODE = 16370  # and above: the ILD 13xx's error codes (no target, out of range)
 PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
+SETTLE_US = 1000000  # a move's end waits this long at most for motor controllers to report they stand
 
 
 class Controller:
@@ -80,6 +81,7 @@ class Controller:
         self.armed_until = None
         self.triggered = None
         self.jog = None
+        self.done_pending = None  # (segment id, reason, since us): a move ended, the motors not yet settled
         self.last_rx = board.ticks_us()
         self.last_state = 0  # board tick at which the next state is due
         self.last_stats = 0
@@ -210,8 +212,11 @@ class Controller:
                 span = max(span, b.travel_max[axis] - b.travel_min[axis])
         now = b.ticks_us()
         limit = span + span // 10
-        self.homing = [msg.axes, msg.speed, now, 0, None, list(b.step_positions()), limit,
+        # phase -1: the board's motor controllers home themselves; the deadline binds them too
+        self.homing = [msg.axes, msg.speed, now, -1 if b.homes_itself else 0, None, list(b.step_positions()), limit,
                        now + limit * 1000000 // msg.speed + HOME_SLACK_US]
+        if b.homes_itself:
+            b.start_home(msg.axes)
         return OK
 
     # ------------------------------------------------------------------ safety
@@ -232,6 +237,15 @@ class Controller:
             self.move_done(seg.id if seg else 0, self.board.ticks_us(), reason)
 
     def move_done(self, segment_id, now, reason):
+        """The move's end, once the board's motors stand where they were sent (at once on step
+        drivers; a serial motor controller reports its end some ms later)."""
+        if self.board.settled():
+            self.send_done(segment_id, now, reason)
+        else:
+            self.done_pending = (segment_id, reason, now)
+
+    def send_done(self, segment_id, now, reason):
+        self.done_pending = None
         self.link.event("move_done", {"segment_id": segment_id, "tick": now & 0xFFFFFFFF,
                                       "steps": self.board.step_positions(), "reason": reason})
 
@@ -244,6 +258,11 @@ class Controller:
         trig = board.probe_latch()
         if trig is not None:
             self.on_trigger(now, trig)
+        for code, detail, text in board.faults():  # a device's own fault: stop, then latch it
+            self.stop_all(DONE_FAULT)
+            self.latch(code, detail, text)
+        if self.done_pending is not None and (board.settled() or now - self.done_pending[2] > SETTLE_US):
+            self.send_done(self.done_pending[0], now, self.done_pending[1])
         if self.armed_until is not None and now >= self.armed_until and self.triggered is None:
             self.armed_until = None
             if self.motion.current and self.motion.current.flags & SEGMENT_PROBE:
@@ -306,6 +325,9 @@ class Controller:
         axes, speed, last, phase, backoff, origin, limit, deadline = self.homing
         self.homing[2] = now
         board = self.board
+        if phase == -1:
+            self.step_own_homing(now, axes, deadline)
+            return
         pos = board.step_positions()
         for axis in range(3):
             if axes & (1 << axis) and (origin[axis] - pos[axis] > limit or pos[axis] - origin[axis] > limit):
@@ -344,6 +366,19 @@ class Controller:
                 self.homed |= 1 << axis
         self.homing = None
         self.effective_limits()  # the hard travel moved with the zero
+        self.move_done(0, now, DONE_COMPLETE)
+
+    def step_own_homing(self, now, axes, deadline):
+        board = self.board
+        waiting = [axis for axis in range(3) if axes & (1 << axis) and not board.home_done(axis)]
+        if waiting and now > deadline:
+            self.home_failed(waiting[0], "motor %s did not report home within its travel's time" % "abc"[waiting[0]])
+            return
+        if waiting:
+            return
+        self.homed |= axes
+        self.homing = None
+        self.effective_limits()
         self.move_done(0, now, DONE_COMPLETE)
 
     def home_failed(self, axis, text):
@@ -419,7 +454,7 @@ class Controller:
 
     def flags(self):
         f = 0
-        if self.motion.moving() or self.jog is not None:
+        if self.motion.moving() or self.jog is not None or self.done_pending is not None:
             f |= STATE_MOVING
         if self.armed_until is not None:
             f |= STATE_ARMED

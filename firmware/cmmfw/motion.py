@@ -79,6 +79,7 @@ class MotionQueue:
         self.last_id = 0
         self.underruns = 0
         self.end = None  # step positions at the end of everything queued
+        self.follow = None  # the commanded end of a segment another followed at once (its origin)
 
     def depth(self):
         return len(self.queue) + (1 if self.current else 0)
@@ -100,6 +101,7 @@ class MotionQueue:
         self.queue = []
         self.current = None
         self.end = None
+        self.follow = None
 
     def moving(self):
         return self.current is not None or bool(self.queue)
@@ -112,7 +114,10 @@ class MotionQueue:
             if seg.start_tick and now < seg.start_tick:
                 return None, None
             self.queue.pop(0)
-            seg.origin = list(positions)
+            # a segment straight after another starts where that one was sent, not where the motors
+            # are: a motor controller on a serial line follows some ms behind its setpoints
+            seg.origin = self.follow or list(positions)
+            self.follow = None
             seg.begin = now if not seg.start_tick else seg.start_tick
             self.current = seg
         seg = self.current
@@ -124,6 +129,8 @@ class MotionQueue:
             done = seg
             self.last_id = seg.id
             self.current = None
-            if not self.queue:
+            if self.queue:
+                self.follow = target
+            else:
                 self.end = None
         return target, done

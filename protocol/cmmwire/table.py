@@ -191,6 +191,7 @@ FAULT_PROBE = 4
 FAULT_LASER = 7
 FAULT_HOME = 8
 FAULT_INTERNAL = 9
+FAULT_MOTOR = 10  # a motor controller's error reply, or one that stopped answering (detail: its axis)
 FAULTS = {
     FAULT_DEADMAN: "dead-man timeout",
     FAULT_ESTOP: "e-stop",
@@ -199,6 +200,7 @@ FAULTS = {
     FAULT_LASER: "laser error",
     FAULT_HOME: "home sensor not found",
     FAULT_INTERNAL: "internal error",
+    FAULT_MOTOR: "motor controller error",
 }
 
 # state flags

@@ -34,14 +34,16 @@ def contract(folder: Path) -> subprocess.CompletedProcess:
 
 
 def settings(tmp_path, board: str) -> Path:
-    if board == "sim":  # named by board.json, as any board; the launcher's sim.json would do too
-        (tmp_path / "board.json").write_text(json.dumps({"board": "sim", **sim_config(Machine.load())}))
+    if board.startswith("sim"):  # named by board.json, as any board; the launcher's sim.json would do too
+        devices = "zaber-ild" if board == "sim-zaber-ild" else None
+        cfg = sim_config(Machine.load(), devices=devices)
+        (tmp_path / "board.json").write_text(json.dumps({"board": board, **cfg}))
     else:
         (tmp_path / "board.json").write_text(json.dumps(RP2))
     return tmp_path
 
 
-@pytest.mark.parametrize("board", ["sim", "rp2"])
+@pytest.mark.parametrize("board", ["sim", "sim-zaber-ild", "rp2"])
 def test_every_board_keeps_the_contract(board, tmp_path):
     r = contract(settings(tmp_path, board))
     assert r.returncode == 0, r.stdout + r.stderr
@@ -53,7 +55,9 @@ def test_every_board_keeps_the_contract(board, tmp_path):
     assert all(v > 0 for v in out["step_fm"] + out["speed_max"] + out["accel_max"]) and out["laser_period_us"] > 0
     assert out["slept_us"] >= 3000  # sleep_until waits for its tick
     assert all(isinstance(h, bool) for h in out["home"])
-    assert out["steps"] == [120, -40, 7] and out["zeroed"] == [120, 0, 7]
+    assert out["steps"] == [120, 40, 7] and out["zeroed"] == [120, 0, 7], out
+    assert out["settled_us"] < 200000  # a serial chain: its replies within some packets' time
+    assert out["faults"] == [] and out.get("homed", [True] * 3) == [True] * 3, out
     frames = out["frames"]
     assert frames, "no laser frame in 3 ms"
     assert [f[0] for f in frames] == list(range(frames[0][0], frames[0][0] + len(frames)))  # consecutive
@@ -68,4 +72,4 @@ def test_a_board_json_naming_no_board_is_refused_by_its_field(tmp_path):
     (tmp_path / "board.json").write_text(json.dumps({"board": "zaber-ild"}))
     r = contract(tmp_path)
     assert r.returncode != 0
-    assert "board.json: field 'board': one of rp2, sim, got 'zaber-ild'" in r.stdout + r.stderr, r.stdout
+    assert "board.json: field 'board': one of rp2, sim, sim-zaber-ild, got 'zaber-ild'" in r.stdout + r.stderr, r.stdout

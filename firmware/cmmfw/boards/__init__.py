@@ -15,13 +15,18 @@ def _sim(cfg):
     return SimBoard(cfg)
 
 
+def _sim_devices(cfg):
+    from .sim_devices import DeviceSimBoard
+    return DeviceSimBoard(cfg)
+
+
 def _rp2(cfg):
     from .rp2 import Rp2Board
     return Rp2Board(cfg)
 
 
 # imported only when chosen: a board's module needs its hardware's modules (machine, rp2)
-BOARDS = {"sim": _sim, "rp2": _rp2}
+BOARDS = {"sim": _sim, "sim-zaber-ild": _sim_devices, "rp2": _rp2}
 
 
 class BoardError(Exception):
@@ -40,7 +45,9 @@ def config(files, platform):
     if platform == "rp2":
         raise BoardError("%s missing: it names the board and its pins" % CONFIG)
     with open("sim.json") as f:
-        return "sim", json.load(f)
+        cfg = json.load(f)
+    # the launcher's sim board, on the plant's own motors and lasers or through the devices' emulators
+    return ("sim-zaber-ild" if cfg.get("devices") else "sim"), cfg
 
 
 def load():

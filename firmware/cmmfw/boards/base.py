@@ -8,6 +8,9 @@
 
 class Board:
     name = "?"
+    # a board whose motor controllers home themselves (start_home, home_done); else the controller
+    # searches for the home sensors with set_steps
+    homes_itself = False
     # set by the board's __init__: femtometres per microstep (3 ints), hard travel in steps (3 ints
     # each, min < max, 0 at the home sensor once homed), top speed (steps/s) and acceleration
     # (steps/s^2), and the lasers' frame period (us)
@@ -48,6 +51,19 @@ class Board:
         """Stop every motor where it is now (steps in flight abandoned)."""
         raise NotImplementedError
 
+    def settled(self):
+        """Whether every motor stands where set_steps last sent it (step drivers: at once; motor
+        controllers on a serial line: once they report so). A move is done only when it is."""
+        return True
+
+    def start_home(self, axes):
+        """A board that homes itself: home the motors in the bit mask ``axes``."""
+        raise NotImplementedError
+
+    def home_done(self, axis):
+        """A board that homes itself: whether motor axis has found its sensor (its count 0 there)."""
+        raise NotImplementedError
+
     def zero(self, axis):
         """Homing found the home sensor of motor axis (0 = a): its step count becomes 0 here."""
         raise NotImplementedError
@@ -65,6 +81,11 @@ class Board:
         """The probe's trigger since the last call, latched at its edge: (tick, [3 step counts], the
         newest laser frame index at that tick), or None."""
         raise NotImplementedError
+
+    def faults(self):
+        """Faults the devices raised since the last call: (FAULT_* code, detail, text naming the
+        device), for the controller to latch; none on a board without devices of its own."""
+        return []
 
     def temperatures(self):
         """The temperature sensors' readings (°C, None for one without a reading): none here."""

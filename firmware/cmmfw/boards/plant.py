@@ -199,8 +199,12 @@ class Plant:
 
     def zero(self, axis):
         """Homing found the sensor: the carriage is at home, its step count becomes 0."""
-        self.power_up[axis] += self.steps[axis] * self.microstep * self.motor_scale[axis]
-        self.steps[axis] = 0
+        self.rebase(axis, 0)
+
+    def rebase(self, axis, steps):
+        """Motor ``axis``'s count becomes ``steps`` where it stands (the carriage does not move)."""
+        self.power_up[axis] += (self.steps[axis] - steps) * self.microstep * self.motor_scale[axis]
+        self.steps[axis] = steps
         self.update()
 
     def move(self, targets):
@@ -296,16 +300,17 @@ class Plant:
         if len(self.history) > self.lag + 1:
             self.history.pop(0)
         l = self.history[0]
-        out = []
-        for i in range(3):
-            r = l[i] - self.dead[i]
-            r += self.lin[i] * math.sin(2 * math.pi * r / self.range + self.lin_phase[i])
-            r += self.rng.gauss(0.0, self.noise)
-            if not 0.0 <= r <= self.range:
-                out.append(ERROR_CODE)
-                continue
-            out.append(int((r / self.range + 0.01) / 1.02 * 16368 + 0.5))
-        return out
+        return [self.code(i, l[i]) for i in range(3)]
+
+    def code(self, i, length):
+        """The raw code laser ``i`` reads for leg length ``length`` (mm): its dead distance, linearity,
+        noise, range and resolution; the error code outside its range."""
+        r = length - self.dead[i]
+        r += self.lin[i] * math.sin(2 * math.pi * r / self.range + self.lin_phase[i])
+        r += self.rng.gauss(0.0, self.noise)
+        if not 0.0 <= r <= self.range:
+            return ERROR_CODE
+        return int((r / self.range + 0.01) / 1.02 * 16368 + 0.5)
 
     # probe --------------------------------------------------------------------
     def penetration(self):

@@ -214,6 +214,13 @@ class SimBoard(Board):
         return self.plant.sensors()
 
     # ground truth ---------------------------------------------------------------
+    def command(self, words):
+        """A test's command on the truth port (other than "hang"): none on this board."""
+
+    def extra_truth(self):
+        """What a board adds to the ground truth: nothing here."""
+        return {}
+
     def serve_truth(self):
         if self.truth is None:
             return
@@ -235,11 +242,14 @@ class SimBoard(Board):
             if line.startswith(b"hang"):
                 while True:  # a controller stuck in a loop: only the watchdog gets it out
                     pass
+            if not line.startswith(b"truth"):
+                self.command(line.split())
             p = self.plant
-            c.send(json.dumps({"tick": self.ticks_us(), "tip": p.P, "legs": p.l, "pivots": p.p, "steps": p.steps,
-                               "penetration": p.penetration(), "max_penetration": self.max_penetration,
-                               "temperature_C": p.T,
-                               "frame": self.frame}).encode() + b"\n")
+            truth = {"tick": self.ticks_us(), "tip": p.P, "legs": p.l, "pivots": p.p, "steps": p.steps,
+                     "penetration": p.penetration(), "max_penetration": self.max_penetration,
+                     "temperature_C": p.T, "frame": self.frame}
+            truth.update(self.extra_truth())
+            c.send(json.dumps(truth).encode() + b"\n")
 
 
 def _between(a, b, f):

@@ -67,7 +67,7 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                lag_frames=None, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
                runout=(0.0, 0.0, 0.0), max_accel=None, power_up=(0.0, 0.0, 0.0), truth_port=None,
                dead_home_sensors=(), ball_diameter=None, pretravel=1e-3, thermal=None, linearity_phase=(0.0, 0.0, 0.0),
-               motor_repeatability=0.0) -> dict:
+               motor_repeatability=0.0, devices=None) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
     The true machine's pivot paths, angles and dead distances are the plant's; its
@@ -84,6 +84,9 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     ``{"kind": "block", "lo", "hi"[, "turn_deg"]}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
     ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
     its apex along the axis, cut between the axial distances t0 and t1) (mm).
+    ``devices``: ``"zaber-ild"`` drives the plant through byte-level emulators of a Zaber T-LSR chain
+    and three ILD 1302 digital outputs on serial lines of their own, the firmware's real drivers on the
+    controller's side (:data:`DEVICES` lists the lines' settings); None: the plant's own motors and lasers.
     """
     m = machine
     check_workpieces(workpieces)
@@ -107,7 +110,14 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                   "pretravel": pretravel, "overtravel": m.probe.overtravel_z},
         "workpieces": list(workpieces), "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
         "thermal": plant_thermal(m, **(thermal or {})),
+        **({"devices": dict(DEVICES[devices])} if devices else {}),
     }
+
+
+# the devices' lines: the Zaber chain at its default 9600 baud, the lasers at the ILD1401 protocol's
+# 38400; a stage's command latency the driver does not know; each sensor's clock against the board's
+DEVICES = {"zaber-ild": {"zaber_baud": 9600, "ild_baud": 38400, "zaber_latency_us": 500,
+                         "ild_drift_ppm": [30.0, -20.0, 45.0], "ild_phase_us": [100.0, 700.0, 1200.0]}}
 
 
 STEEL_CTE = 11.5e-6  # 1/K: gauge blocks and balls
@@ -323,10 +333,12 @@ class VirtualBoard:
         if client:
             client.close()
 
-    def truth(self) -> dict:
-        """The plant's ground truth now: tip, legs, pivots (mm), steps, probe penetration."""
+    def truth(self, command: str = "truth") -> dict:
+        """The plant's ground truth now: tip, legs, pivots (mm), steps, probe penetration. ``command``:
+        a device fault to emulate first, on a board with devices ("zaber N error E", "zaber N gone",
+        "laser I garbage", "laser I silent"; stages from 1, lasers from 0)."""
         with socket.create_connection(("127.0.0.1", self.config["truth_port"]), timeout=5) as s:
-            s.sendall(b"truth\n")
+            s.sendall(command.encode() + b"\n")
             buf = b""
             while not buf.endswith(b"\n"):
                 chunk = s.recv(65536)

@@ -23,12 +23,28 @@ t0 = b.ticks_us()
 b.sleep_until(t0 + 3000)
 out["slept_us"] = b.ticks_us() - t0
 out["home"] = [b.home_sensor(k) for k in range(3)]
-b.set_steps([120, -40, 7])
+b.set_steps([120, 40, 7])
+t = b.ticks_us()
+while not b.settled() and b.ticks_us() < t + 2000000:  # motor controllers on a line take some ms
+    b.sleep_until(b.ticks_us() + 1000)
+    b.set_steps([120, 40, 7])
+out["settled_us"] = b.ticks_us() - t
 out["steps"] = b.step_positions()
 b.hold()
 b.zero(1)
 out["zeroed"] = b.step_positions()
+out["homes_itself"] = b.homes_itself
+if b.homes_itself:
+    b.start_home(7)
+    t = b.ticks_us()
+    while not all(b.home_done(k) for k in range(3)) and b.ticks_us() < t + 5000000:
+        b.sleep_until(b.ticks_us() + 1000)
+    out["homed"] = [b.home_done(k) for k in range(3)]
+out["faults"] = b.faults()
 frames = b.laser_frames()
+if b.homes_itself:  # frames from sensors on lines of their own come when all three have a value
+    b.sleep_until(b.ticks_us() + 3000)
+    frames = b.laser_frames()
 out["frames"] = [[f[0], f[1], list(f[2])] for f in frames]
 out["latch"] = b.probe_latch()
 out["room"] = b.serial_room()

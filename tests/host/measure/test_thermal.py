@@ -11,15 +11,14 @@ import time
 import numpy as np
 import pytest
 
-from microcmm import Machine, estimate, programs, scene
+from microcmm import estimate, programs, scene
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.virtual import STEEL_CTE
-from microcmm.calibration import io, planning, simulate, steps
-from microcmm.calibration.parameters import vector
 from microcmm.estimate import DEFAULT_ESTIMATOR
 from microcmm.measure import LocalProber, header, load, measure, report, run
 from microcmm.measure.kinds import KINDS
 from microcmm.sequencer import session
+from tests.host.measure.calibrated import kinematically_calibrated
 
 TIME_SCALE = 8.0
 START_C, RAMP_K_PER_H = 21.0, 24.0  # a lab warming from 21 °C; board time: the program takes about six board minutes
@@ -27,16 +26,7 @@ START_C, RAMP_K_PER_H = 21.0, 24.0  # a lab warming from 21 °C; board time: the
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
-    """The prototype as built (the demo's true machine) and its kinematic calibration from simulated
-    master-CMM poses: a machine file that knows its geometry to a few µm, so that U is small enough
-    for a temperature error to matter."""
-    machine = Machine.load()
-    true, power_up = scene.true_machine(machine)
-    obs, _ = simulate.observe(machine, vector(true), planning.plan(machine, 30)["poses_mm"], seed=1)
-    d = tmp_path_factory.mktemp("thermal")
-    io.write_poses(d / "poses.csv", [str(k) for k in range(obs.n)], obs.z_read, obs.r_read, obs.P_ref)
-    cal = Machine.load(steps.kinematic_fit(machine, d / "poses.csv", out=d / "calibrated.toml")["written"])
-    return machine, true, power_up, cal, d
+    return kinematically_calibrated(tmp_path_factory.mktemp("thermal"))
 
 
 def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrated):

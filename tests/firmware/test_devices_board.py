@@ -1,0 +1,149 @@
+"""The thesis's devices on the virtual board (``sim_config(devices="zaber-ild")``): the plant driven
+through a byte-level Zaber T-LSR chain emulator and read by three ILD 1302 digital-output emulators,
+each on a serial line at its baud rate, the firmware's real drivers on the controller's side. The
+host stack runs on it unchanged: it homes, reaches a position, probes a sphere within the point's
+uncertainty; the probe trigger stops the stages within the latency the line allows; a stage that
+answers with an error, a chain with a stage missing, a garbled or lost laser stream: a latched fault
+naming the device, and no point recorded."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from microcmm import Machine
+from microcmm.board import VirtualBoard, sim_config
+from microcmm.link import Link
+from microcmm.sequencer import MotionError, Sequencer
+from tests.firmware.conftest import SPHERE
+
+CENTRE, RADIUS = np.array(SPHERE["centre"]), SPHERE["radius"]
+PROBE_SPEED = 0.5  # mm/s
+# from the controller's stop to the stages standing, at worst: one move packet already on the line,
+# the broadcast stop itself (6.25 ms each at 9600 baud), the stage's command latency (0.5 ms); the
+# controller's own reaction is a tick on an idle machine, more on a loaded one (stated, not bounded)
+LINE_STOP_MS = 2 * 6.25 + 0.5
+
+
+def board(**devices):
+    # powered up at home: homing from above would drive the tip through the sphere below it
+    cfg = sim_config(Machine.load(), workpieces=[SPHERE], laser_noise=0.002, time_scale=2.0, devices="zaber-ild")
+    cfg["devices"].update(devices)
+    return VirtualBoard(cfg)
+
+
+def sequencer(link, m):
+    faults = []
+    link.on("fault", lambda msg: faults.append(msg.fields))
+    s = Sequencer(link, m, probe_speed_mm_s=PROBE_SPEED)
+    s.configure(deadman_ms=4000)
+    s.faults = faults
+    return s
+
+
+def wait_fault(seq, text, timeout=5.0):
+    """The first latched fault whose text has ``text``, waiting for it; fails naming what came."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        seq.link.poll(0.05)
+        hit = [f for f in seq.faults if text in f["text"]]
+        if hit:
+            return hit[0]
+    raise AssertionError(f"no fault with {text!r}; faults: {seq.faults}")
+
+
+@pytest.fixture(scope="module")
+def rig():
+    m = Machine.load()
+    with board() as b, Link(b.url) as link:
+        s = sequencer(link, m)
+        s.home()
+        s.board = b
+        yield s
+
+
+def test_the_host_homes_moves_and_probes_through_the_devices(rig):
+    s = rig
+    truth = s.board.truth()
+    assert truth["steps"] == [0, 0, 0] and s.link.fresh("state").steps == [0, 0, 0], truth
+    s.move_to(CENTRE + [30.0, 0, 25.0], tol=0.05)
+    target = CENTRE + [0, 0, 25.0]
+    got = s.move_to(target, tol=0.005)
+    truth = s.board.truth()
+    # the step counts the host sees are the stages' own positions
+    assert s.link.fresh("state").steps == [round(p) for p in truth["stage_positions"]], truth
+    assert np.linalg.norm(np.array(truth["tip"]) - got.P) < 3 * np.sqrt(np.trace(got.cov)), (truth["tip"], got.P)
+    errors, reactions, latencies = [], [], []
+    for n in ([0, 0, 1.0], [0.6, 0, 0.8], [-0.6, 0, 0.8], [0, 0.6, 0.8], [0, -0.6, 0.8]):
+        n = np.array(n)
+        s.move_to(CENTRE + 16 * n + [0, 0, 8.0], tol=0.05)  # over the sphere, then down beside it
+        res = s.probe(CENTRE + RADIUS * n, -n, prepos_mm=2.0, overtravel_mm=1.0)
+        assert res.hit
+        err = np.linalg.norm(res.point - CENTRE) - RADIUS
+        assert abs(err) < max(3 * np.sqrt(np.trace(res.cov)), 0.01), (n, err, res.cov)
+        errors.append(err)
+        truth = s.board.truth()
+        sent = truth["stop_sent_tick"]
+        stops = [(t - sent) / 1000 for t in truth["stopped_ticks"] if t is not None]  # the moving stages
+        assert stops and all(0 < ms <= LINE_STOP_MS for ms in stops), (stops, truth)
+        reactions.append((sent - truth["trigger_tick"]) / 1000)
+        latencies.append(max(stops) + reactions[-1])
+    print(f"\nprobed errors (µm): {np.round(np.array(errors) * 1e3, 2)}; trigger to stop (ms): "
+          f"{np.round(latencies, 2)}, of which the controller's reaction {np.round(reactions, 2)}")
+    lasers = s.board.truth()["lasers"]
+    assert all(stats["implausible"] == 0 and stream["lost_high"] + stream["lost_low"] <= 1 for stats, stream in lasers)
+
+
+def test_a_stage_that_answers_with_an_error_is_a_latched_fault_naming_it(rig):
+    s = rig
+    s.link.command("clear_fault", code=0)
+    s.board.truth("zaber 2 error 20")
+    try:
+        with pytest.raises(MotionError):
+            s.move_to(CENTRE + [30.0, 0, 28.0], tol=0.05)
+        f = wait_fault(s, "zaber stage 2")
+        assert "target position out of range" in f["text"] and f["detail"] == 1, f
+        assert s.link.fresh("state").flags & 0x0008, "the fault is latched"  # STATE_FAULT
+    finally:
+        s.board.truth("zaber 2 error 0")
+        s.link.command("clear_fault", code=0)
+        s.faults.clear()
+
+
+def test_a_garbled_laser_stream_during_probing_records_nothing(rig):
+    s = rig
+    s.move_to(CENTRE + [0, 0, 25.0], tol=0.05)
+    out = {}
+
+    def probe():
+        try:
+            out["result"] = s.probe(CENTRE + [0, 0, RADIUS], np.array([0, 0, -1.0]), prepos_mm=3.0, overtravel_mm=1.0)
+        except MotionError as exc:
+            out["error"] = exc
+
+    t = threading.Thread(target=probe)
+    t.start()
+    time.sleep(2.0)  # well inside the slow approach (3 mm at 0.5 mm/s: 3 s of board time)
+    s.board.truth("laser 1 garbage")
+    t.join(timeout=30)
+    assert "result" not in out, f"a point was recorded: {out}"
+    assert "error" in out
+    f = wait_fault(s, "laser b")  # the driver's own (garbled, implausible) or the probing move's (an error code)
+    assert f["code"] == 7, f
+    s.link.command("clear_fault", code=0)
+    s.faults.clear()
+
+
+def test_a_chain_with_a_stage_missing_and_a_lost_laser_are_named():
+    m = Machine.load()
+    with board(missing_stages=[3]) as b, Link(b.url) as link:
+        s = sequencer(link, m)
+        f = wait_fault(s, "zaber chain")
+        assert f["text"] == "zaber chain: 2 of 3 stages answer (stage 3 missing)" and f["code"] == 10, f
+        s.link.command("clear_fault", code=0)
+        b.truth("laser 2 silent")
+        f = wait_fault(s, "laser c")
+        assert f["text"].startswith("laser c: no data for") and f["code"] == 7, f

@@ -1,0 +1,19 @@
+"""A calibrated virtual machine for the measuring tests that need a small U."""
+
+from __future__ import annotations
+
+from microcmm import Machine, scene
+from microcmm.calibration import io, planning, simulate, steps
+from microcmm.calibration.parameters import vector
+
+
+def kinematically_calibrated(d):
+    """The prototype as built (the demo's true machine) and its kinematic calibration from 30 simulated
+    master-CMM poses, written in the folder ``d``: a machine file that knows its geometry to a few µm.
+    Returns (nominal machine, true machine, power-up heights (mm, 3), calibrated machine, d)."""
+    machine = Machine.load()
+    true, power_up = scene.true_machine(machine)
+    obs, _ = simulate.observe(machine, vector(true), planning.plan(machine, 30)["poses_mm"], seed=1)
+    io.write_poses(d / "poses.csv", [str(k) for k in range(obs.n)], obs.z_read, obs.r_read, obs.P_ref)
+    cal = Machine.load(steps.kinematic_fit(machine, d / "poses.csv", out=d / "calibrated.toml")["written"])
+    return machine, true, power_up, cal, d

@@ -136,6 +136,9 @@ BAD = [
     (["board", "sim", "--workpieces", '{"kind": "sphere"}'], "a list of workpieces"),
     (["board", "sim", "--port", "70000"], "not a TCP port"),
     (["board", "sim", "--time-scale", "0"], "must be > 0"),
+    (["board", "zaber", "--port", "70000"], "not a TCP port"),
+    (["devices", "zaber", "socket://127.0.0.1:1"], "cannot open the Zaber chain"),
+    (["devices", "zaber", "socket://127.0.0.1:1", "--home", "-1"], "a stage number 0…254"),
     (["board", "sim", "--true-machine", "{d}/missing.toml"], "No such file"),
     (["flash"], "required: url"),
     (["flash", "socket://127.0.0.1:{port}", "--machine", "x"], "unrecognized arguments"),
@@ -226,7 +229,7 @@ def test_a_bad_invocation_is_one_line_and_exit_2(argv, fragment, files, busy_por
     assert_one_line(*run(fill(argv, files, busy_port), capsys), fragment)
 
 
-GROUPS = ("errors", "calibrate", "board", "proto")
+GROUPS = ("errors", "calibrate", "board", "proto", "devices")
 
 
 def test_the_bad_invocations_cover_every_command_of_the_readme():

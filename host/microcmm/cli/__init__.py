@@ -29,6 +29,7 @@ from . import (
     completion,
     control,
     daemon,
+    devices,
     export,
     ipp,
     kinematics,
@@ -42,8 +43,8 @@ from .args import Triple
 
 VERDICT_FAILED = 1  # exit status of a command whose result is a verdict, when the verdict is fail (accept)
 
-GROUPS = (kinematics, workspace, uncertainty, calibrate, board, daemon, ipp, web, control, measure, export, proto,
-          completion)
+GROUPS = (kinematics, workspace, uncertainty, calibrate, board, devices, daemon, ipp, web, control, measure, export,
+          proto, completion)
 
 
 class Formatter(argparse.HelpFormatter):

@@ -27,9 +27,18 @@ def register(sub) -> None:
                    "(°C, default 20): its legs and workpieces expand with it")
     q.add_argument("--ramp", type=float, default=0.0, metavar="K_PER_H", help="temperature drift, K per hour of "
                    "board time (default 0)")
+    q.add_argument("--devices", choices=["zaber-ild"], help="drive the simulated machine through emulators of the "
+                   "thesis's devices (a Zaber T-LSR chain, ILD 1302 digital outputs) on serial lines, the firmware's "
+                   "drivers on the controller's side (default: the plant's own motors and lasers)")
     q.add_argument("--blank", action="store_true", help="start with an empty flash (to try microcmm flash)")
     add_common(q)
     q.set_defaults(run=run_sim, render=None)
+
+    q = bsub.add_parser("zaber", help="serve an emulated Zaber T-LSR chain (three stages as the machine file has "
+                        "them) on a TCP port, for microcmm devices zaber; prints its URL")
+    q.add_argument("--port", type=port, help="TCP port (default: a free one)")
+    add_common(q)
+    q.set_defaults(run=run_zaber_emulator, render=None)
 
     q = sub.add_parser("flash", help="deploy the firmware with mpremote to a board URL (/dev/ttyACM0, socket://…)")
     q.add_argument("url")
@@ -63,13 +72,29 @@ def run_sim(args) -> None:
         signal.signal(sig, lambda *_: stop.set())
     plant = {} if args.faults is None else faults.draw(m, args.faults).plant()
     cfg = sim_config(m, workpieces=args.workpieces, time_scale=args.time_scale, truth_port=truth,
-                     thermal={"start_C": args.temperature, "ramp_K_per_h": args.ramp}, **plant)
+                     thermal={"start_C": args.temperature, "ramp_K_per_h": args.ramp}, devices=args.devices, **plant)
     with VirtualBoard(cfg, port=args.port or 0, deploy=not args.blank) as board:
         info = {"url": board.url, "flash": str(board.flash), "truth_port": board.config["truth_port"]}
         print(json.dumps(info) if args.json else f"virtual board at {board.url} (flash {board.flash}, truth on "
               f"port {info['truth_port']}); Ctrl-C to stop", flush=True)
         stop.wait()
     return None
+
+
+def run_zaber_emulator(args) -> None:
+    import signal
+    import threading
+
+    from ..devices.zaber_emulator import Emulator, chain_for
+    from ..machine import Machine
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with Emulator(chain_for(Machine.load(args.machine)), port=args.port or 0) as emu:
+        print(json.dumps({"url": emu.url}) if args.json else f"emulated Zaber chain at {emu.url}; Ctrl-C to stop",
+              flush=True)
+        stop.wait()
 
 
 def run_flash(args) -> dict:

@@ -9,7 +9,6 @@
 
 import gc
 import os
-import time
 from binascii import crc32
 
 from cmmwire import ControllerLink
@@ -50,6 +49,7 @@ from cmmwire.table import (
 
 from . import BUILD
 from .motion import Limits, MotionQueue, Segment
+from .runtime import gc_on_demand, mem_alloc, ticks_diff, ticks_us
 
 LOOP_US = 1000
 GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
@@ -504,16 +504,16 @@ class Controller:
         # automatic GC stays on, as the safety net only: with no threshold set it runs when an
         # allocation finds the heap full (under load the slack may never come; disabled, a full
         # heap raised MemoryError and killed the controller)
-        gc.threshold(-1)
+        gc_on_demand()
         gc.collect()
-        self.gc_base = gc.mem_alloc()  # what is live: collect again once GC_BYTES more were allocated
+        self.gc_base = mem_alloc()  # what is live: collect again once GC_BYTES more were allocated
         board.watchdog_start(WATCHDOG_MS)
         next_tick = board.ticks_us()
         while self.running:
             now = board.ticks_us()
-            t0 = time.ticks_us()
+            t0 = ticks_us()
             self.tick(now)
-            took = time.ticks_diff(time.ticks_us(), t0)
+            took = ticks_diff(ticks_us(), t0)
             s = self.stats
             s["loop_sum"] += took
             s["loop_n"] += 1
@@ -521,11 +521,11 @@ class Controller:
                 s["loop_max"] = took
             next_tick += LOOP_US
             # collect in this tick's slack when a good part of it is left: never inside a tick's work
-            if time.ticks_diff(time.ticks_us(), t0) < LOOP_US // 3 and gc.mem_alloc() > self.gc_base + GC_BYTES:
-                g0 = time.ticks_us()
+            if ticks_diff(ticks_us(), t0) < LOOP_US // 3 and mem_alloc() > self.gc_base + GC_BYTES:
+                g0 = ticks_us()
                 gc.collect()
-                self.gc_base = gc.mem_alloc()
-                g = time.ticks_diff(time.ticks_us(), g0)
+                self.gc_base = mem_alloc()
+                g = ticks_diff(ticks_us(), g0)
                 if g > s["gc_max"]:
                     s["gc_max"] = g
             board.watchdog_feed()

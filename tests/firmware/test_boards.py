@@ -7,12 +7,14 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from microcmm import Machine
 from microcmm.board import sim_config
+from microcmm.board.pty_devices import LinuxRig
 from microcmm.board.virtual import FIRMWARE, PROTOCOL, micropython
 
 HERE = Path(__file__).resolve().parent
@@ -20,21 +22,29 @@ RP2 = {"board": "rp2", "machine": {"microstep": 0.09921875e-3, "home": 150.0, "t
        "pins": {"step": [2, 4, 6], "dir": [3, 5, 7], "home": [10, 11, 12], "probe": 15}}
 
 
-def contract(folder: Path) -> subprocess.CompletedProcess:
-    """The contract script on the board ``folder`` names; its serial input a pipe that stays open (a
-    closed one reads as the host unplugging the board)."""
+def contract(folder: Path, interpreter: str | None = None) -> subprocess.CompletedProcess:
+    """The contract script on the board ``folder`` names (under the unix port, or ``interpreter``);
+    its serial input a pipe that stays open (a closed one reads as the host unplugging the board)."""
     rd, wr = os.pipe()
     try:
-        return subprocess.run([micropython(), str(HERE / "mp" / "board_contract.py"), str(HERE / "standins"),
-                               str(FIRMWARE), str(PROTOCOL.parent), str(folder)], capture_output=True, text=True,
-                              timeout=60, stdin=rd)
+        return subprocess.run([interpreter or micropython(), str(HERE / "mp" / "board_contract.py"),
+                               str(HERE / "standins"), str(FIRMWARE), str(PROTOCOL.parent), str(folder)],
+                              capture_output=True, text=True, timeout=60, stdin=rd)
     finally:
         os.close(rd)
         os.close(wr)
 
 
+RP2_DEVICES = {"board": "rp2-zaber-ild", "machine": {"microstep": 0.09921875e-3, "home": 150.0, "travel_max": 450.0,
+                                                    "max_speed": 4.0}, "laser": {"range": 100.0},
+               "pins": {"zaber_tx": 0, "zaber_rx": 1, "laser_rx": [5, 6, 7], "probe": 15}}
+
+
 def settings(tmp_path, board: str) -> Path:
-    if board.startswith("sim"):  # named by board.json, as any board; the launcher's sim.json would do too
+    if board == "rp2-zaber-ild":  # the stand-ins' devices: the emulators on a plant (standins/bench.py)
+        (tmp_path / "board.json").write_text(json.dumps(RP2_DEVICES))
+        (tmp_path / "standin_devices.json").write_text(json.dumps(sim_config(Machine.load(), devices="zaber-ild")))
+    elif board.startswith("sim"):  # named by board.json, as any board; the launcher's sim.json would do too
         devices = "zaber-ild" if board == "sim-zaber-ild" else None
         cfg = sim_config(Machine.load(), devices=devices)
         (tmp_path / "board.json").write_text(json.dumps({"board": board, **cfg}))
@@ -43,9 +53,14 @@ def settings(tmp_path, board: str) -> Path:
     return tmp_path
 
 
-@pytest.mark.parametrize("board", ["sim", "sim-zaber-ild", "rp2"])
+@pytest.mark.parametrize("board", ["sim", "sim-zaber-ild", "rp2", "rp2-zaber-ild", "linux"])
 def test_every_board_keeps_the_contract(board, tmp_path):
-    r = contract(settings(tmp_path, board))
+    if board == "linux":  # CPython, its devices on the emulator's pseudo-terminals
+        with LinuxRig(sim_config(Machine.load(), devices="zaber-ild"), board=False) as rig:
+            (tmp_path / "board.json").write_text(json.dumps(rig.board_config))
+            r = contract(tmp_path, sys.executable)
+    else:
+        r = contract(settings(tmp_path, board))
     assert r.returncode == 0, r.stdout + r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["name"] == board and out["is_board"] and out["missing"] == []
@@ -72,4 +87,5 @@ def test_a_board_json_naming_no_board_is_refused_by_its_field(tmp_path):
     (tmp_path / "board.json").write_text(json.dumps({"board": "zaber-ild"}))
     r = contract(tmp_path)
     assert r.returncode != 0
-    assert "board.json: field 'board': one of rp2, sim, sim-zaber-ild, got 'zaber-ild'" in r.stdout + r.stderr, r.stdout
+    known = "linux, rp2, rp2-zaber-ild, sim, sim-zaber-ild"
+    assert f"board.json: field 'board': one of {known}, got 'zaber-ild'" in r.stdout + r.stderr, r.stdout

@@ -1,7 +1,8 @@
 """The thesis's devices on the virtual board (``sim_config(devices="zaber-ild")``): the plant driven
 through a byte-level Zaber T-LSR chain emulator and read by three ILD 1302 digital-output emulators,
-each on a serial line at its baud rate, the firmware's real drivers on the controller's side. The
-host stack runs on it unchanged: it homes, reaches a position, probes a sphere within the point's
+each on a serial line at its baud rate, the firmware's real drivers on the controller's side; and
+the ``linux`` board (the same controller under CPython) on the same emulators through pseudo-
+terminals. The host stack runs on both unchanged: it homes, reaches a position, probes a sphere within the point's
 uncertainty; the probe trigger stops the stages within the latency the line allows; a stage that
 answers with an error, a chain with a stage missing, a garbled or lost laser stream: a latched fault
 naming the device, and no point recorded."""
@@ -16,6 +17,7 @@ import pytest
 
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
+from microcmm.board.pty_devices import LinuxRig
 from microcmm.link import Link
 from microcmm.sequencer import MotionError, Sequencer
 from tests.firmware.conftest import SPHERE
@@ -26,13 +28,16 @@ PROBE_SPEED = 0.5  # mm/s
 # the broadcast stop itself (6.25 ms each at 9600 baud), the stage's command latency (0.5 ms); the
 # controller's own reaction is a tick on an idle machine, more on a loaded one (stated, not bounded)
 LINE_STOP_MS = 2 * 6.25 + 0.5
+# the linux board polls the trigger (a byte on a pty from the emulator, which runs in its own loop)
+# every tick: on a busy PC that may take some ms more
+LINUX_REACTION_MS = 20.0
 
 
-def board(**devices):
+def board(kind="sim-zaber-ild", **devices):
     # powered up at home: homing from above would drive the tip through the sphere below it
     cfg = sim_config(Machine.load(), workpieces=[SPHERE], laser_noise=0.002, time_scale=2.0, devices="zaber-ild")
     cfg["devices"].update(devices)
-    return VirtualBoard(cfg)
+    return LinuxRig(cfg) if kind == "linux" else VirtualBoard(cfg)
 
 
 def sequencer(link, m):
@@ -55,10 +60,10 @@ def wait_fault(seq, text, timeout=5.0):
     raise AssertionError(f"no fault with {text!r}; faults: {seq.faults}")
 
 
-@pytest.fixture(scope="module")
-def rig():
+@pytest.fixture(scope="module", params=["sim-zaber-ild", "linux"])
+def rig(request):
     m = Machine.load()
-    with board() as b, Link(b.url) as link:
+    with board(request.param) as b, Link(b.url) as link:
         s = sequencer(link, m)
         s.home()
         s.board = b
@@ -86,14 +91,17 @@ def test_the_host_homes_moves_and_probes_through_the_devices(rig):
         assert abs(err) < max(3 * np.sqrt(np.trace(res.cov)), 0.01), (n, err, res.cov)
         errors.append(err)
         truth = s.board.truth()
-        sent = truth["stop_sent_tick"]
-        stops = [(t - sent) / 1000 for t in truth["stopped_ticks"] if t is not None]  # the moving stages
-        assert stops and all(0 < ms <= LINE_STOP_MS for ms in stops), (stops, truth)
-        reactions.append((sent - truth["trigger_tick"]) / 1000)
-        latencies.append(max(stops) + reactions[-1])
-    print(f"\nprobed errors (µm): {np.round(np.array(errors) * 1e3, 2)}; trigger to stop (ms): "
-          f"{np.round(latencies, 2)}, of which the controller's reaction {np.round(reactions, 2)}")
-    lasers = s.board.truth()["lasers"]
+        stops = [(t - truth["trigger_tick"]) / 1000 for t in truth["stopped_ticks"] if t is not None]
+        assert stops, truth  # the stages that were moving
+        if "stop_sent_tick" in truth:  # the virtual board knows when its controller sent the stop
+            reactions.append((truth["stop_sent_tick"] - truth["trigger_tick"]) / 1000)
+            assert all(0 < ms - reactions[-1] <= LINE_STOP_MS for ms in stops), (stops, truth)
+        else:
+            assert all(0 < ms <= LINE_STOP_MS + LINUX_REACTION_MS for ms in stops), (stops, truth)
+        latencies.append(max(stops))
+    print(f"\n{type(s.board).__name__}: probed errors (µm): {np.round(np.array(errors) * 1e3, 2)}; trigger to stop "
+          f"(ms): {np.round(latencies, 2)}, of which the controller's reaction {np.round(reactions, 2)}")
+    lasers = s.board.truth().get("lasers", [])  # the virtual board's receivers (the linux board keeps its own)
     assert all(stats["implausible"] == 0 and stream["lost_high"] + stream["lost_low"] <= 1 for stats, stream in lasers)
 
 

@@ -1,8 +1,11 @@
 # Boards: what the controller needs from hardware, written down once in base.Board; each board is
 # a subclass in its own module (sim: the virtual board under the unix port; rp2: a Raspberry Pi
-# Pico with stepper drivers and the lasers' analogue outputs). Which one runs is named on the
-# flash: board.json {"board": NAME, ...its settings}; without one, the sim board on the unix port
-# (its settings in sim.json, written by the launcher) and the rp2 board on a Pico.
+# Pico with stepper drivers and the lasers' analogue outputs; rp2-zaber-ild: a Pico with the Zaber
+# chain and the lasers' digital outputs on UARTs and PIO receivers; sim-zaber-ild: the virtual board
+# through the thesis's devices' emulators; linux: CPython on a PC, the devices on USB-serial
+# adapters). Which one runs is named on the flash: board.json {"board": NAME, ...its settings};
+# without one, the sim board on the unix port (its settings in sim.json, written by the launcher)
+# and the rp2 board on a Pico.
 import json
 import os
 import sys
@@ -20,13 +23,24 @@ def _sim_devices(cfg):
     return DeviceSimBoard(cfg)
 
 
+def _rp2_devices(cfg):
+    from .rp2_devices import Rp2DevicesBoard
+    return Rp2DevicesBoard(cfg)
+
+
+def _linux(cfg):
+    from .linux import LinuxBoard
+    return LinuxBoard(cfg)
+
+
 def _rp2(cfg):
     from .rp2 import Rp2Board
     return Rp2Board(cfg)
 
 
 # imported only when chosen: a board's module needs its hardware's modules (machine, rp2)
-BOARDS = {"sim": _sim, "sim-zaber-ild": _sim_devices, "rp2": _rp2}
+BOARDS = {"sim": _sim, "sim-zaber-ild": _sim_devices, "rp2": _rp2, "rp2-zaber-ild": _rp2_devices,
+          "linux": _linux}
 
 
 class BoardError(Exception):

@@ -55,8 +55,9 @@ WATCHDOG_CTRL = 0x40058000  # RP2040 datasheet 4.7: WATCHDOG_BASE + CTRL
 WATCHDOG_ENABLE = 1 << 30
 
 
-class Rp2Board(Board):
-    name = "rp2"
+class Rp2Base(Board):
+    """What every Pico board has: time, the USB serial link, the watchdog, the chip's temperature
+    sensor and the probe pin; a board adds its motors and lasers."""
 
     def __init__(self, cfg):
         m = cfg["machine"]
@@ -67,37 +68,16 @@ class Rp2Board(Board):
         self.accel_max = [int(m.get("max_accel", 20.0) / m["microstep"])] * 3
         self.laser_period_us = int(cfg.get("laser_period_us", 1333))
         self.loop_us = int(cfg.get("loop_us", 1000))
-        pins = cfg["pins"]
-        self.dir = [machine.Pin(p, machine.Pin.OUT) for p in pins["dir"]]
-        self.sm = []
-        for k, p in enumerate(pins["step"]):
-            sm = rp2.StateMachine(k, stepper, freq=PIO_HZ, set_base=machine.Pin(p))
-            sm.active(1)
-            self.sm.append(sm)
-        self.home = [machine.Pin(p, machine.Pin.IN, machine.Pin.PULL_UP) for p in pins["home"]]
-        self.adc = [machine.ADC(ch) for ch in pins.get("adc", (0, 1, 2))]
         self.chip_sensor = machine.ADC(4)
         self.chip_offset_K = float(cfg.get("chip_temperature_offset_K", 0.0))  # a one-point calibration
-        self.positions = [0, 0, 0]
-        self.frame = 0
-        self.next_frame = 0
-        self.latch = [0, 0, 0, 0, 0]  # tick, steps a, b, c, frame: written by the IRQ, no allocation
         self.latched = False
-        self.probe = machine.Pin(pins["probe"], machine.Pin.IN, machine.Pin.PULL_UP)
-        self.probe.irq(self._trigger, machine.Pin.IRQ_FALLING, hard=True)
         self.elapsed, self.last_raw = 0, time.ticks_us()
+        self.probe = machine.Pin(cfg["pins"]["probe"], machine.Pin.IN, machine.Pin.PULL_UP)
+        self.probe.irq(self._trigger, machine.Pin.IRQ_FALLING, hard=True)
         micropython.kbd_intr(-1)  # 0x03 is data; only mpremote's sequence interrupts (cmmfw.console)
         self.interrupt = Interrupt()
         self.poll = select.poll()
         self.poll.register(sys.stdin, select.POLLIN)
-
-    def _trigger(self, pin):
-        if not self.latched:
-            lt = self.latch
-            lt[0] = self.ticks_us()
-            lt[1], lt[2], lt[3] = self.positions[0], self.positions[1], self.positions[2]
-            lt[4] = self.frame - 1
-            self.latched = True
 
     def ticks_us(self):
         raw = time.ticks_us()
@@ -127,6 +107,48 @@ class Rp2Board(Board):
     def serial_room(self):
         return 4096  # a full CDC buffer blocks the write for up to 500 ms: the host reads continuously
 
+    def watchdog_start(self, ms):
+        self.wdt = machine.WDT(timeout=min(ms, 8388))  # the RP2040's longest
+
+    def watchdog_feed(self):
+        self.wdt.feed()
+
+    def watchdog_stop(self):
+        machine.mem32[WATCHDOG_CTRL] &= ~WATCHDOG_ENABLE
+
+    def temperatures(self):
+        volts = self.chip_sensor.read_u16() * 3.3 / 65535
+        t = 27.0 - (volts - 0.706) / 0.001721 + self.chip_offset_K
+        return [t if -40.0 <= t <= 85.0 else None]  # outside the chip's rated range: a broken reading, no number
+
+
+class Rp2Board(Rp2Base):
+    name = "rp2"
+
+    def __init__(self, cfg):
+        pins = cfg["pins"]
+        self.positions = [0, 0, 0]
+        self.frame = 0
+        self.next_frame = 0
+        self.latch = [0, 0, 0, 0, 0]  # tick, steps a, b, c, frame: written by the IRQ, no allocation
+        Rp2Base.__init__(self, cfg)
+        self.dir = [machine.Pin(p, machine.Pin.OUT) for p in pins["dir"]]
+        self.sm = []
+        for k, p in enumerate(pins["step"]):
+            sm = rp2.StateMachine(k, stepper, freq=PIO_HZ, set_base=machine.Pin(p))
+            sm.active(1)
+            self.sm.append(sm)
+        self.home = [machine.Pin(p, machine.Pin.IN, machine.Pin.PULL_UP) for p in pins["home"]]
+        self.adc = [machine.ADC(ch) for ch in pins.get("adc", (0, 1, 2))]
+
+    def _trigger(self, pin):
+        if not self.latched:
+            lt = self.latch
+            lt[0] = self.ticks_us()
+            lt[1], lt[2], lt[3] = self.positions[0], self.positions[1], self.positions[2]
+            lt[4] = self.frame - 1
+            self.latched = True
+
     def step_positions(self):
         return list(self.positions)
 
@@ -140,15 +162,6 @@ class Rp2Board(Board):
             half = max(PIO_HZ * self.loop_us // 1_000_000 // (2 * n) - 2, 1)
             self.sm[k].put(((half & 0xFFFF) << 16) | ((n - 1) & 0xFFFF))
             self.positions[k] = targets[k]
-
-    def watchdog_start(self, ms):
-        self.wdt = machine.WDT(timeout=min(ms, 8388))  # the RP2040's longest
-
-    def watchdog_feed(self):
-        self.wdt.feed()
-
-    def watchdog_stop(self):
-        machine.mem32[WATCHDOG_CTRL] &= ~WATCHDOG_ENABLE
 
     def hold(self):
         for sm in self.sm:
@@ -178,8 +191,3 @@ class Rp2Board(Board):
             self.frame += 1
             self.next_frame += self.laser_period_us
         return out
-
-    def temperatures(self):
-        volts = self.chip_sensor.read_u16() * 3.3 / 65535
-        t = 27.0 - (volts - 0.706) / 0.001721 + self.chip_offset_K
-        return [t if -40.0 <= t <= 85.0 else None]  # outside the chip's rated range: a broken reading, no number

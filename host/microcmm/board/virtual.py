@@ -170,6 +170,19 @@ def check_workpieces(workpieces, source: str = "workpieces") -> None:
                 raise BoardError(f"{where}: field '{name}': {n} finite number{'s' if n > 1 else ''} (mm), got {v!r}")
 
 
+def ask_truth(port: int, command: str = "truth") -> dict:
+    """One ground-truth request (a JSON line back) on a plant's truth port on this host."""
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(command.encode() + b"\n")
+        buf = b""
+        while not buf.endswith(b"\n"):
+            chunk = s.recv(65536)
+            if not chunk:
+                raise OSError("truth socket closed")
+            buf += chunk
+    return json.loads(buf)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -337,15 +350,7 @@ class VirtualBoard:
         """The plant's ground truth now: tip, legs, pivots (mm), steps, probe penetration. ``command``:
         a device fault to emulate first, on a board with devices ("zaber N error E", "zaber N gone",
         "laser I garbage", "laser I silent"; stages from 1, lasers from 0)."""
-        with socket.create_connection(("127.0.0.1", self.config["truth_port"]), timeout=5) as s:
-            s.sendall(command.encode() + b"\n")
-            buf = b""
-            while not buf.endswith(b"\n"):
-                chunk = s.recv(65536)
-                if not chunk:
-                    raise OSError("truth socket closed")
-                buf += chunk
-        return json.loads(buf)
+        return ask_truth(self.config["truth_port"], command)
 
     def reboot(self):
         """Kill the process; the supervisor boots it again."""

@@ -32,6 +32,24 @@ class ADC:
         return self.u16
 
 
+class UART:
+    """UART 0 on the stand-in devices' Zaber chain, UART 1 on their laser a (bench.py)."""
+
+    def __init__(self, n, baudrate=9600, tx=None, rx=None):
+        import bench
+
+        self.n, self.baudrate, self.end = n, baudrate, bench.uart(n)
+
+    def write(self, data):
+        return self.end.write(data)
+
+    def any(self):
+        return self.end.any()
+
+    def read(self, n=-1):
+        return self.end.read(n)
+
+
 class WDT:
     """Records the timeout and the feeds."""
 

@@ -17,3 +17,19 @@ def kinematically_calibrated(d):
     io.write_poses(d / "poses.csv", [str(k) for k in range(obs.n)], obs.z_read, obs.r_read, obs.P_ref)
     cal = Machine.load(steps.kinematic_fit(machine, d / "poses.csv", out=d / "calibrated.toml")["written"])
     return machine, true, power_up, cal, d
+
+
+def within_u(res, machine, cal) -> dict:
+    """Every characteristic of ``res`` (a measured demo program) with a truth in the calibrated
+    frame: {feature/characteristic: (error, U95)} (mm), each asserted within its U."""
+    truth = scene.truth_in(scene.calibrated_frame(machine, cal))
+    checked = {}
+    for row in res.rows:
+        key = f"{row.feature}/{row.characteristic}"
+        if key in truth and row.U95 is not None:
+            err = row.measured - truth[key]
+            assert abs(err) <= row.U95, f"{key}: error {err * 1e3:+.2f} µm, U {row.U95 * 1e3:.2f} µm"
+            checked[key] = (err, row.U95)
+    assert {"reference sphere/diameter", "reference sphere/centre z", "gauge block length/distance"} <= set(checked)
+    print("  " + "; ".join(f"{k}: {e * 1e3:+.2f} µm (U {u * 1e3:.2f})" for k, (e, u) in checked.items()))
+    return checked

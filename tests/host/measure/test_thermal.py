@@ -18,7 +18,7 @@ from microcmm.estimate import DEFAULT_ESTIMATOR
 from microcmm.measure import LocalProber, header, load, measure, report, run
 from microcmm.measure.kinds import KINDS
 from microcmm.sequencer import session
-from tests.host.measure.calibrated import kinematically_calibrated
+from tests.host.measure.calibrated import kinematically_calibrated, within_u
 
 TIME_SCALE = 8.0
 START_C, RAMP_K_PER_H = 21.0, 24.0  # a lab warming from 21 °C; board time: the program takes about six board minutes
@@ -49,16 +49,7 @@ def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrat
     lo, hi = th["leg_correction_um"]
     assert lo == pytest.approx(1e3 * a * dead.min() * (th["leg_C"][0] - 20), abs=0.05)
     assert hi == pytest.approx(1e3 * a * dead.max() * (th["leg_C"][1] - 20), abs=0.05)
-    truth = scene.truth_in(scene.calibrated_frame(machine, cal))
-    checked = {}
-    for row in res.rows:
-        key = f"{row.feature}/{row.characteristic}"
-        if key in truth and row.U95 is not None:
-            err = row.measured - truth[key]
-            assert abs(err) <= row.U95, f"{key}: error {err * 1e3:+.2f} µm, U {row.U95 * 1e3:.2f} µm"
-            checked[key] = (err, row.U95)
-    assert {"reference sphere/diameter", "reference sphere/centre z", "gauge block length/distance"} <= set(checked)
-    print("  " + "; ".join(f"{k}: {e * 1e3:+.2f} µm (U {u * 1e3:.2f})" for k, (e, u) in checked.items()))
+    checked = within_u(res, machine, cal)
     assert max(u for _, u in checked.values()) < 0.03, checked  # a calibrated machine's U: a warm leg's error counts
     line = header.thermal_line(run.thermal_summary(res.features), STEEL_CTE)
     assert "laser readings corrected to 20 °C by" in line and "sizes scaled to 20 °C by" in line, line
@@ -71,5 +62,6 @@ def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrat
     warm_tips = estimate.tip(cal, z, r - sphere.thermal["leg_correction_mm"], with_covariance=False)[0]
     P_raw = sphere.points + warm_tips - tips  # the same ball compensation, from the uncorrected tips
     fit = KINDS["sphere"].fit(P_raw, np.tile(np.eye(3) * 1e-6, (len(P_raw), 1, 1)), sphere.feature.nominal)
-    err_z, U_z = fit.params["centre"][2] - truth["reference sphere/centre z"], checked["reference sphere/centre z"][1]
+    truth_z = scene.truth_in(scene.calibrated_frame(machine, cal))["reference sphere/centre z"]
+    err_z, U_z = fit.params["centre"][2] - truth_z, checked["reference sphere/centre z"][1]
     assert abs(err_z) > U_z, f"uncorrected centre z error {err_z * 1e3:+.2f} µm, U {U_z * 1e3:.2f} µm"

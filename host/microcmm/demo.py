@@ -37,22 +37,26 @@ MACHINE_ID = "demo"
 LASER_SIGMA_MM = 2.5e-3
 
 
-def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=None, progress=None) -> dict:
-    """The whole chain on a virtual board (``out``: the report's folder, made if missing)."""
+def run(machine, out, listen: str = LISTEN, time_scale: float = TIME_SCALE, say=None, progress=None,
+        devices: str | None = None) -> dict:
+    """The whole chain on a virtual board (``out``: the report's folder, made if missing); ``devices``:
+    ``"zaber-ild"`` drives its machine through the thesis's devices' emulators (board sim-zaber-ild)."""
     say = say or (lambda text: None)
     t0 = time.monotonic()
     program = load(programs.path("demo"), machine)
     artefact_program = load(programs.path("artefacts"), machine)
     artefacts.check(artefact_program)
     twin = scene.twin_faults(machine)
-    cfg = scene.virtual_config(machine, "prototype", scene.ARTEFACT_WORKPIECES, time_scale, faults=twin)
+    cfg = scene.virtual_config(machine, "prototype", scene.ARTEFACT_WORKPIECES, time_scale, faults=twin,
+                               devices=devices)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     journal = out / "journal.db"
     journal.unlink(missing_ok=True)
     say(f"1 virtual board: the firmware on the MicroPython unix port, a simulated machine that differs from "
         f"{machine.name} as a built machine does (its geometry, and its devices' faults drawn from the machine "
-        f"file's data); its clock runs {time_scale:g}x real time")
+        f"file's data); its clock runs {time_scale:g}x real time"
+        + (f"; its motors and lasers are the thesis's devices' emulators ({devices})" if devices else ""))
     with VirtualBoard(cfg, deploy=False) as board, open_session(zenoh_config(listen=[listen], mode="router")):
         say(f"2 flashing {board.url} with mpremote …")
         f = flash(board.url)

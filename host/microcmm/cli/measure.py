@@ -59,6 +59,9 @@ def register(sub) -> None:
                    help="the daemon's zenoh endpoint (a monitor connects here; default %(default)s)")
     p.add_argument("--time-scale", type=positive, default=DEMO_TIME_SCALE,
                    help="virtual board time per real time (default %(default)s)")
+    p.add_argument("--devices", choices=["zaber-ild"], help="the virtual machine's motors and lasers through the "
+                   "thesis's devices' emulators (a Zaber chain, ILD 1302 digital outputs); with --time-scale 4: "
+                   "the emulators work byte by byte")
     add_common(p)
     p.set_defaults(run=run_demo, render=render_results)
 
@@ -195,7 +198,7 @@ def run_demo(args) -> dict:
 
     say = (lambda text: None) if args.json else console().print
     return demo.run(machine(args), args.out, args.listen, args.time_scale, say,
-                    lambda total: _progress(args.json, total))
+                    lambda total: _progress(args.json, total), devices=args.devices)
 
 
 def render_accept(r: dict) -> None:

@@ -18,11 +18,13 @@ import pytest
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.pty_devices import LinuxRig
+from microcmm.board.virtual import DEVICES
 from microcmm.link import Link
 from microcmm.sequencer import MotionError, Sequencer
 from tests.firmware.conftest import SPHERE
 
 CENTRE, RADIUS = np.array(SPHERE["centre"]), SPHERE["radius"]
+DRIFT_PPM = DEVICES["zaber-ild"]["ild_drift_ppm"]
 PROBE_SPEED = 0.5  # mm/s
 # from the controller's stop to the stages standing, at worst: one move packet already on the line,
 # the broadcast stop itself (6.25 ms each at 9600 baud), the stage's command latency (0.5 ms); the
@@ -101,7 +103,11 @@ def test_the_host_homes_moves_and_probes_through_the_devices(rig):
         latencies.append(max(stops))
     print(f"\n{type(s.board).__name__}: probed errors (µm): {np.round(np.array(errors) * 1e3, 2)}; trigger to stop "
           f"(ms): {np.round(latencies, 2)}, of which the controller's reaction {np.round(reactions, 2)}")
-    lasers = s.board.truth().get("lasers", [])  # the virtual board's receivers (the linux board keeps its own)
+    truth = s.board.truth()
+    lasers = truth.get("lasers", [])  # the virtual board's receivers (the linux board keeps its own)
+    for rate, ppm in zip(truth.get("laser_rates_hz", []), DRIFT_PPM, strict=True):  # each sensor's own clock
+        # measured to ~10 ppm over a minute: the sensors' clocks (30, -20, 45 ppm off) told apart
+        assert rate == pytest.approx(1e6 / 1333 / (1 + ppm * 1e-6), rel=2e-5), truth["laser_rates_hz"]
     assert all(stats["implausible"] == 0 and stream["lost_high"] + stream["lost_low"] <= 1 for stats, stream in lasers)
 
 

@@ -21,6 +21,9 @@ def test_the_chain_is_listed_homed_and_one_stage_moved():
         out = json.loads(r.stdout)
         assert [(s["number"], s["device_id"], s["firmware"], s["status"]) for s in out["stages"]] == [
             (k, 6320, "6.23", "idle") for k in (1, 2, 3)]
+        mo = Machine.load().motor  # the settings as the stages hold them (the emulator's units: microsteps/s, /s²)
+        assert {(s["speed"], s["acceleration"]) for s in out["stages"]} == {
+            (int(mo.max_speed / mo.microstep), int(mo.max_accel / mo.microstep))}
         assert out["homed"] == {"1": 0, "2": 0, "3": 0}
         assert out["moved"]["position"] == round(12.5 / MICROSTEP)
         # the stages stand where they were told: listed again, the positions are the stages' own

@@ -65,6 +65,7 @@ class DeviceSimBoard(WithDevices, SimBoard):
         out["stop_sent_tick"] = self.stop_sent
         out["driver"] = self.dev.driver.stats
         out["lasers"] = [[rx.stats, rx.stream.stats] for rx in self.dev.receivers]
+        out["laser_rates_hz"] = [rx.rate_hz() for rx in self.dev.receivers]
         return out
 
     def command(self, words):

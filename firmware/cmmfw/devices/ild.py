@@ -69,6 +69,7 @@ class Receiver:
         self.last = None
         self.last_read = None
         self.lost = False
+        self.first = None  # (tick, value count) of the first read that brought values: the sensor's rate
         self.events = []
         self.stats = {"implausible": 0, "lost": 0}
 
@@ -96,10 +97,18 @@ class Receiver:
             self.values.append((t, code))
         if codes:
             self.last_read, self.lost = now, False
+            if self.first is None:
+                self.first = (now, self.k)
         elif self.last_read is not None and now - self.last_read > self.silent_us and not self.lost:
             self.lost = True
             self.stats["lost"] += 1
             self.events.append("laser %s: no data for %d ms" % (self.name, (now - self.last_read) // 1000))
+
+    def rate_hz(self):
+        """The sensor's own value rate as read so far (Hz; its clock is not the board's), or None."""
+        if self.first is None or self.last_read == self.first[0]:
+            return None
+        return (self.k - self.first[1]) * 1e6 / (self.last_read - self.first[0])
 
     def at(self, t):
         """The code at tick ``t``, interpolated between the values either side (an error code if

@@ -23,6 +23,7 @@ SET_TARGET_SPEED = 42
 SET_ACCELERATION = 43
 RETURN_DEVICE_ID = 50
 RETURN_FIRMWARE_VERSION = 51
+RETURN_SETTING = 53  # datum: the number of the setting's set command (42 speed, 43 acceleration)
 RETURN_STATUS = 54
 ECHO_DATA = 55
 RETURN_CURRENT_POSITION = 60
@@ -141,6 +142,11 @@ class Stage:
             return command, int(self.position)
         if command == RETURN_STATUS:
             return command, self.status
+        if command == RETURN_SETTING:
+            settings = {SET_TARGET_SPEED: self.speed, SET_ACCELERATION: self.accel}
+            if data not in settings:
+                return ERROR, E_COMMAND
+            return data, settings[data]  # the reply carries the setting's own command number
         if command == RETURN_FIRMWARE_VERSION:
             return command, self.firmware
         if command == RETURN_DEVICE_ID:

@@ -54,9 +54,11 @@ def run_zaber(args) -> dict:
 
 
 def render_zaber(r: dict) -> None:
-    t = table("stage", "device id", "firmware", "position (microsteps)", "status", title=f"Zaber chain on {r['url']}")
+    t = table("stage", "device id", "firmware", "position (microsteps)", "status", "speed (data)",
+              "acceleration (data)", title=f"Zaber chain on {r['url']}")
     for s in r["stages"]:
-        t.add_row(str(s["number"]), str(s["device_id"]), s["firmware"], str(s["position"]), s["status"])
+        t.add_row(str(s["number"]), str(s["device_id"]), s["firmware"], str(s["position"]), s["status"],
+                  str(s["speed"]), str(s["acceleration"]))
     c = console()
     c.print(t)
     for n, pos in r.get("homed", {}).items():

@@ -1,7 +1,8 @@
 """Commissioning a Zaber T-LSR chain from the host (the PC on the chain's RS-232, before the
 controller drives it): number the chain, list its stages (device id, firmware version, position,
-status), home, move one stage. Packets are the firmware's (``cmmfw.devices.zaber``); the port is
-any pyserial URL (``/dev/ttyUSB0``, ``socket://…`` for the emulator), 9600 baud 8N1."""
+status, speed and acceleration settings in the stage's data units), home, move one stage. Packets
+are the firmware's (``cmmfw.devices.zaber``); the port is any pyserial URL (``/dev/ttyUSB0``,
+``socket://…`` for the emulator), 9600 baud 8N1."""
 
 from __future__ import annotations
 
@@ -28,6 +29,8 @@ class Stage:
     firmware: str
     position: int  # microsteps
     status: str
+    speed: int  # the target speed setting, in the stage's data units (microsteps/s on the emulator)
+    acceleration: int  # likewise
 
     def as_dict(self) -> dict:
         return dict(vars(self))
@@ -84,7 +87,9 @@ class Chain:
             (_, _, fw), = self.request(k, z.RETURN_FIRMWARE_VERSION)
             (_, _, pos), = self.request(k, z.RETURN_CURRENT_POSITION)
             (_, _, st), = self.request(k, z.RETURN_STATUS)
-            out.append(Stage(k, dev_id, f"{fw // 100}.{fw % 100:02d}", pos, STATUS.get(st, str(st))))
+            (_, _, speed), = self.request(k, z.RETURN_SETTING, z.SET_TARGET_SPEED)
+            (_, _, accel), = self.request(k, z.RETURN_SETTING, z.SET_ACCELERATION)
+            out.append(Stage(k, dev_id, f"{fw // 100}.{fw % 100:02d}", pos, STATUS.get(st, str(st)), speed, accel))
         if not out:
             raise DeviceError(f"{self.url}: no stage answered the renumbering (cable, power, baud rate?)")
         return out

@@ -105,7 +105,8 @@ def test_the_host_homes_moves_and_probes_through_the_devices(rig):
           f"(ms): {np.round(latencies, 2)}, of which the controller's reaction {np.round(reactions, 2)}")
     truth = s.board.truth()
     lasers = truth.get("lasers", [])  # the virtual board's receivers (the linux board keeps its own)
-    for rate, ppm in zip(truth.get("laser_rates_hz", []), DRIFT_PPM, strict=True):  # each sensor's own clock
+    rates = truth.get("laser_rates_hz")  # the virtual board's receivers again
+    for rate, ppm in zip(rates or [], DRIFT_PPM if rates else [], strict=True):  # each sensor's own clock
         # measured to ~10 ppm over a minute: the sensors' clocks (30, -20, 45 ppm off) told apart
         assert rate == pytest.approx(1e6 / 1333 / (1 + ppm * 1e-6), rel=2e-5), truth["laser_rates_hz"]
     assert all(stats["implausible"] == 0 and stream["lost_high"] + stream["lost_low"] <= 1 for stats, stream in lasers)

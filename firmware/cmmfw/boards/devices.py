@@ -85,8 +85,7 @@ class Devices:
         return self.driver.homed(axis) and self.driver.positions()[axis] == 0
 
     def zero(self, axis):
-        self.driver.send(axis + 1, zaber.SET_CURRENT_POSITION, 0)
-        self.driver.model[axis].position = 0.0
+        self.driver.zero(axis)
 
 
 class Emulation:

@@ -320,5 +320,10 @@ class Plant:
             best = max(best, -w.clearance(self.P, self.ball_r))
         return best
 
+    def truth(self):
+        """What the plant is now, for tests: tip, legs, pivots (mm), steps, penetration (mm), °C."""
+        return {"tip": self.P, "legs": self.l, "pivots": self.p, "steps": self.steps, "penetration": self.penetration(),
+                "temperature_C": self.T}
+
     def triggered(self):
         return self.penetration() >= self.pretravel

@@ -245,9 +245,8 @@ class SimBoard(Board):
             if not line.startswith(b"truth"):
                 self.command(line.split())
             p = self.plant
-            truth = {"tick": self.ticks_us(), "tip": p.P, "legs": p.l, "pivots": p.p, "steps": p.steps,
-                     "penetration": p.penetration(), "max_penetration": self.max_penetration,
-                     "temperature_C": p.T, "frame": self.frame}
+            truth = p.truth()
+            truth.update({"tick": self.ticks_us(), "max_penetration": self.max_penetration, "frame": self.frame})
             truth.update(self.extra_truth())
             c.send(json.dumps(truth).encode() + b"\n")
 

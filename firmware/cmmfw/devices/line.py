@@ -43,23 +43,16 @@ class Line:
         self.clock = clock
         self.queues = ([], [])
         self.free_at = [0.0, 0.0]  # when each direction's last queued byte has gone out
-        self.cut = False  # a cable pulled: nothing arrives
         self.a = End(self, 0, 1)
         self.b = End(self, 1, 0)
 
     def send(self, d, data, at=None):
-        if self.cut:
-            return
         t = max(self.free_at[d], self.clock() if at is None else at)
         q = self.queues[d]
         for byte in data:
             t += self.byte_us
             q.append((t, byte))
         self.free_at[d] = t
-
-    def busy_until(self, end):
-        """When the bytes ``end`` has written are all out (us)."""
-        return self.free_at[end.out]
 
     def arrived(self, d):
         now = self.clock()

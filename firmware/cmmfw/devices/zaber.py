@@ -390,5 +390,10 @@ class Driver:
                 return False
         return not self.pending
 
+    def zero(self, k):
+        """Stage ``k``'s count becomes 0 where it stands (set current position), in the model at once."""
+        self.send(k + 1, SET_CURRENT_POSITION, 0)
+        self.model[k].position = 0.0
+
     def homed(self, k):
         return not self.homing[k]

@@ -72,7 +72,7 @@ class PtyEnd:
     def read_timed(self) -> list[tuple[float, int]]:
         try:
             data = os.read(self.fd, 4096)
-        except (BlockingIOError, OSError):
+        except OSError:  # nothing waiting (BlockingIOError), or the other end not open yet
             return []
         out, t = [], max(self.rx_free, self.clock())
         for b in data:
@@ -140,9 +140,8 @@ def _truth(server, clients, plant, em, now) -> None:
             continue
         if not line.startswith(b"truth"):
             em.command(line.split())
-        doc = {"tick": int(now), "tip": plant.P, "legs": plant.l, "pivots": plant.p, "steps": plant.steps,
-               "penetration": plant.penetration(), "max_penetration": em.max_penetration,
-               "temperature_C": plant.T, "emulator_gap_max_ms": em.gap_max_ms, **em.truth()}
+        doc = {**plant.truth(), "tick": int(now), "max_penetration": em.max_penetration,
+               "emulator_gap_max_ms": em.gap_max_ms, **em.truth()}
         c.sendall(json.dumps(doc).encode() + b"\n")
 
 

@@ -127,11 +127,19 @@ def aligned_truth() -> dict:
     return {"R": R, "origin": centre + R @ (corner - centre)}
 
 
-# ISO 10360-2 style lengths: three gauge blocks, in x and in y, at three places (microcmm/programs/iso10360.toml)
-GAUGE_BLOCKS = {"block 10 x": ([25.0, -222.2315, -40.0], [35.0, -213.2315, -31.0]),
-                "block 20 y": ([5.0, -247.7315, -40.0], [14.0, -227.7315, -31.0]),
-                "block 5 x": ([20.0, -199.5, -40.0], [25.0, -190.5, -31.0])}
-ISO_WORKPIECES = [WORKPIECES[0]] + [{"kind": "block", "lo": lo, "hi": hi} for lo, hi in GAUGE_BLOCKS.values()]
+# the acceptance test (microcmm/programs/iso10360.toml): the reference sphere on the table; its
+# step gauge is placed by the (virtual) operator at each of the program's positions
+ISO_WORKPIECES = [WORKPIECES[0]]
+
+
+def gauge_placements(program) -> list:
+    """The plant's workpieces for each position of the program's step gauge (``[]`` without one): the
+    virtual operator puts it exactly where the program says."""
+    from .measure import layout
+
+    acc = program.acceptance
+    return [] if acc is None else [layout.workpieces(acc.gauge, pos) for pos in acc.positions]
+
 
 # how far a machine built to the design values is from its file, against the prototype: the
 # ratio of the two budgets' volumetric sigma at the envelope centre (thesis Table 8)

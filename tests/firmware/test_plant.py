@@ -17,9 +17,9 @@ from microcmm.calibration import faults
 HERE = Path(__file__).resolve().parent
 
 
-def run_plant(tmp_path, **kw):
+def run_plant(tmp_path, probe_points=(), **kw):
     m = Machine.load()
-    cfg = sim_config(m, laser_noise=0.0, **kw)
+    cfg = {**sim_config(m, laser_noise=0.0, **kw), "probe_points": [list(p) for p in probe_points]}
     (tmp_path / "cfg.json").write_text(json.dumps(cfg))
     r = subprocess.run([micropython(), str(HERE / "mp" / "plant_checks.py"), str(FIRMWARE), str(tmp_path / "cfg.json")],
                        capture_output=True, text=True, timeout=60)
@@ -98,3 +98,24 @@ def test_the_plants_laser_linearity_is_the_hosts_fault_model(tmp_path):
         expect = np.round((r_read / m.laser.range + 0.01) / 1.02 * 16368)
         assert np.all(np.array(pose["codes"])[inside] == expect[inside]), (pose["codes"], expect)
         assert np.any(np.abs(expect - np.round((r / m.laser.range + 0.01) / 1.02 * 16368)) > 10)  # it matters
+
+
+def test_the_plants_step_gauge_is_where_the_host_puts_it(tmp_path):
+    """A step gauge along a space diagonal, placed by the operator: the plant's turned blocks are the
+    host's teeth (one clearance on both sides, to the last digit), on the table only while placed."""
+    from microcmm.measure import layout
+
+    gauge = layout.StepGauge(np.array([10.0, 30.0]), 0.0, np.array([5.0, 10.0, 8.0]), 0)
+    pos = layout.Position("diagonal", np.array([0.0, -200.0, -20.0]), np.array([1.0, 1.0, 0.8]) / np.sqrt(2.64), 0)
+    teeth = layout.teeth(gauge, pos)
+    rng = np.random.default_rng(3)
+    P = np.concatenate([pos.origin + rng.uniform(-8, 38, (40, 1)) * pos.axis + rng.normal(0, 4, (40, 3)),
+                        pos.origin + [[-3.5 * a for a in pos.axis]]])  # in, near and off the teeth; face 0's start
+    _, out = run_plant(tmp_path, probe_points=P, workpieces=[{"kind": "sphere", "centre": [0, 0, 0], "radius": 1}],
+                       placements=[layout.workpieces(gauge, pos)])
+    off, placed, again = out["placed"]
+    assert len(off) == len(again) == 1 and len(placed) == 4  # the sphere; the sphere and three teeth
+    host = np.array([t.clearance(P, 2.0) for t in teeth])
+    np.testing.assert_allclose(np.array(placed[1:]), host, atol=1e-9)
+    assert np.any(host < 0) and np.any(host > 0)  # the points were in and out of teeth
+    np.testing.assert_allclose(host.min(axis=0)[-1], 3.5 - 2.0, atol=1e-9)  # face 0's approach start: prepos off

@@ -85,13 +85,17 @@ class Workpiece:
             return math.sqrt(dot(sub(P, s["centre"]), sub(P, s["centre"]))) - s["radius"] - ball_r
         if self.kind == "plane":
             return dot(sub(P, s["point"]), unit(s["normal"])) - ball_r
-        if self.kind == "block":  # box [lo, hi], turned by "turn_deg" about the vertical through its centre
-            lo, hi = s["lo"], s["hi"]
+        if self.kind == "block":  # box [lo, hi] turned about its centre: by "turn_deg" about the vertical,
+            lo, hi = s["lo"], s["hi"]  # or to its own "axes" (x, y, z unit rows in machine coordinates)
             if "turn_deg" in s:  # the point in the box's own axes
                 a = -math.radians(s["turn_deg"])
                 cx, cy = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])
                 dx, dy = P[0] - cx, P[1] - cy
                 P = [cx + math.cos(a) * dx - math.sin(a) * dy, cy + math.sin(a) * dx + math.cos(a) * dy, P[2]]
+            elif "axes" in s:
+                A, mid = s["axes"], [0.5 * (lo[k] + hi[k]) for k in range(3)]
+                d = sub(P, mid)
+                P = [mid[k] + dot(A[3 * k:3 * k + 3], d) for k in range(3)]
             d = [max(lo[k] - P[k], 0.0, P[k] - hi[k]) for k in range(3)]
             outside = math.sqrt(dot(d, d))
             if outside > 0:
@@ -147,7 +151,11 @@ class Plant:
         self.lag = las["lag_frames"]
         p = cfg["probe"]
         self.ball_r, self.pretravel, self.overtravel = p["ball_diameter"] / 2, p["pretravel"], p["overtravel"]
-        self.workpieces = [Workpiece(w) for w in cfg.get("workpieces", [])]
+        self.fixed = [Workpiece(w) for w in cfg.get("workpieces", [])]
+        # an artefact the operator moves between positions (an ISO 10360-2 step gauge): its
+        # workpieces at each position, on the table beside the fixed ones once placed
+        self.placements = cfg.get("placements", [])
+        self.workpieces = self.fixed
         th = cfg.get("thermal") or {}
         # air temperature (°C) at board time t (s): start + rate · t; the legs' fixed parts (dead
         # distances, given at 20 °C) and the workpieces expand with it
@@ -177,6 +185,15 @@ class Plant:
         k = 1.0 + th.get("part_cte_per_K", 0.0) * (T - 20.0)
         for w in self.workpieces:
             w.expand(k)
+
+    def place_artefact(self, k):
+        """The artefact at its ``k``-th position (< 0: off the table), at the temperature now."""
+        placed = [Workpiece(w) for w in self.placements[k]] if k >= 0 else []
+        self.workpieces = self.fixed + placed
+        if self.thermal:
+            k = 1.0 + self.thermal.get("part_cte_per_K", 0.0) * (self.T - 20.0)
+            for w in placed:
+                w.expand(k)
 
     def sensors(self):
         """What the temperature sensors read (°C): the temperature, each sensor's offset, its noise."""

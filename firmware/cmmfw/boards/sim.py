@@ -215,7 +215,10 @@ class SimBoard(Board):
 
     # ground truth ---------------------------------------------------------------
     def command(self, words):
-        """A test's command on the truth port (other than "hang"): none on this board."""
+        """A command on the truth port (other than "hang"): "place K", the operator putting the
+        artefact at its K-th position (``placements``; "place -1": taking it off the table)."""
+        if words and words[0] == b"place":
+            self.plant.place_artefact(int(words[1]))
 
     def extra_truth(self):
         """What a board adds to the ground truth: nothing here."""

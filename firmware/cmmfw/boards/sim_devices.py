@@ -69,4 +69,5 @@ class DeviceSimBoard(WithDevices, SimBoard):
         return out
 
     def command(self, words):
+        SimBoard.command(self, words)
         self.emulation.command(words)

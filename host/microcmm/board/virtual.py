@@ -67,7 +67,7 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                lag_frames=None, motor_scale=None, backlash=(0.0, 0.0, 0.0), position_error=(0.0, 0.0, 0.0),
                runout=(0.0, 0.0, 0.0), max_accel=None, power_up=(0.0, 0.0, 0.0), truth_port=None,
                dead_home_sensors=(), ball_diameter=None, pretravel=1e-3, thermal=None, linearity_phase=(0.0, 0.0, 0.0),
-               motor_repeatability=0.0, devices=None) -> dict:
+               motor_repeatability=0.0, devices=None, placements=()) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
     The true machine's pivot paths, angles and dead distances are the plant's; its
@@ -81,15 +81,21 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     ``position_error`` (a half sine over the travel), ``backlash``, ``motor_repeatability`` (σ of where
     a carriage stops), ``runout`` (a joint's centre wandering with its angle).
     Workpieces: ``{"kind": "sphere", "centre", "radius"}``, ``{"kind": "plane", "point", "normal"}``,
-    ``{"kind": "block", "lo", "hi"[, "turn_deg"]}``, ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
+    ``{"kind": "block", "lo", "hi"[, "turn_deg" | "axes"]}``,
+    ``{"kind": "ring", "centre", "radius", "z0", "z1"[, "outer"]}``,
     ``{"kind": "cone", "apex", "axis", "half_angle" (rad), "t0", "t1"}`` (a solid cone widening from
     its apex along the axis, cut between the axial distances t0 and t1) (mm).
     ``devices``: ``"zaber-ild"`` drives the plant through byte-level emulators of a Zaber T-LSR chain
     and three ILD 1302 digital outputs on serial lines of their own, the firmware's real drivers on the
     controller's side (:data:`DEVICES` lists the lines' settings); None: the plant's own motors and lasers.
+    ``placements``: an artefact the operator moves (an ISO 10360-2 step gauge), its workpieces at each of
+    its positions; off the table until the truth command "place K" (:meth:`VirtualBoard.truth`) puts it
+    at position K.
     """
     m = machine
     check_workpieces(workpieces)
+    for k, placed in enumerate(placements):
+        check_workpieces(placed, f"placements[{k}]")
     motor_scale = m.readings.motor_scale if motor_scale is None else motor_scale
     return {
         "machine": {"origin": m.origin.tolist(), "slope": m.slope.tolist(), "beta": m.beta.tolist(),
@@ -108,7 +114,8 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                   "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter if ball_diameter is None else ball_diameter,
                   "pretravel": pretravel, "overtravel": m.probe.overtravel_z},
-        "workpieces": list(workpieces), "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
+        "workpieces": list(workpieces), "placements": [list(p) for p in placements],
+        "time_scale": time_scale, "seed": seed, "truth_port": truth_port,
         "thermal": plant_thermal(m, **(thermal or {})),
         **({"devices": dict(DEVICES[devices])} if devices else {}),
     }
@@ -140,8 +147,8 @@ WORKPIECES = {"sphere": {"centre": 3, "radius": 1}, "plane": {"point": 3, "norma
               "block": {"lo": 3, "hi": 3}, "ring": {"centre": 3, "radius": 1, "z0": 1, "z1": 1},
               "cone": {"apex": 3, "axis": 3, "half_angle": 1, "t0": 1, "t1": 1}}
 # a ring gauge's outer radius (mm; without it, material all round the bore); a block turned about the
-# vertical through its centre (deg)
-OPTIONAL = {"ring": {"outer": 1}, "block": {"turn_deg": 1}}
+# vertical through its centre (deg), or about its centre to its own axes (x, y, z unit rows, 9 numbers)
+OPTIONAL = {"ring": {"outer": 1}, "block": {"turn_deg": 1, "axes": 9}}
 
 
 class BoardError(MicroCMMError, RuntimeError):
@@ -348,8 +355,9 @@ class VirtualBoard:
 
     def truth(self, command: str = "truth") -> dict:
         """The plant's ground truth now: tip, legs, pivots (mm), steps, probe penetration. ``command``:
-        a device fault to emulate first, on a board with devices ("zaber N error E", "zaber N gone",
-        "laser I garbage", "laser I silent"; stages from 1, lasers from 0)."""
+        the operator's "place K" (the artefact to its position K, from 0; -1 off the table), or a device
+        fault to emulate first, on a board with devices ("zaber N error E", "zaber N gone", "laser I
+        garbage", "laser I silent"; stages from 1, lasers from 0)."""
         return ask_truth(self.config["truth_port"], command)
 
     def reboot(self):

@@ -177,20 +177,37 @@ def run_accept(args) -> dict:
     bar, on_point = _progress(args.json, acceptance.n_points(program))
     scale = args.time_scale or DEMO_TIME_SCALE
     with contextlib.ExitStack() as stack:
-        url = args.board
+        url, place = args.board, _operator_places
         if args.sim:  # the machine as built: a calibrated file's base, with its devices' faults
             base = scene.as_built(m)
-            url = stack.enter_context(VirtualBoard(scene.virtual_config(
-                base, args.budget, scene.ISO_WORKPIECES, scale, faults=scene.twin_faults(base, args.budget)))).url
+            vb = stack.enter_context(VirtualBoard(scene.virtual_config(
+                base, args.budget, scene.ISO_WORKPIECES, scale, faults=scene.twin_faults(base, args.budget),
+                placements=scene.gauge_placements(program))))
+            url, place = vb.url, lambda k, position: vb.truth(f"place {k}")  # the virtual operator
         # a virtual board starts unhomed: home it
         seq = stack.enter_context(session(url, m, args.budget, int(1000 * scale) if args.sim else 500,
                                           args.sim or args.home))
         with bar:
-            out = acceptance.run(program, LocalProber(seq), m.probe.ball_diameter / 2, on_point)
+            out = acceptance.run(program, LocalProber(seq), m.probe.ball_diameter / 2, on_point, place)
     out.update(budget=args.budget, board="virtual" if args.sim else args.board, machine=m.name)
+    if "artefacts" in (m.calibration or {}).get("method", ""):  # nominal surfaces sit in the machine's frame
+        out["points"]["frame"] = ("the machine was calibrated from artefacts, which defines its own frame: the "
+                                  "points' errors against the nominal surfaces include where that frame lies")
     if args.out:
         out["report"] = acceptance.write(out, args.out)
     return out
+
+
+def _operator_places(k: int, position) -> None:
+    """Ask the operator to move the step gauge (on stderr: stdout stays the result) and wait for Enter."""
+    if position is None:
+        text = "The step gauge is done with: take it off the table, then press Enter. "
+    else:
+        o, a = position.origin, position.axis
+        text = (f"Place the step gauge at position '{position.name}': face 0 at ({o[0]:.2f}, {o[1]:.2f}, "
+                f"{o[2]:.2f}) mm, along ({a[0]:.4f}, {a[1]:.4f}, {a[2]:.4f}); then press Enter. ")
+    print(text, end="", file=sys.stderr, flush=True)
+    sys.stdin.readline()
 
 
 def run_demo(args) -> dict:
@@ -202,6 +219,8 @@ def run_demo(args) -> dict:
 
 
 def render_accept(r: dict) -> None:
+    from ..measure import acceptance
+
     c = console()
     verdict = lambda v: {"pass": "[green]pass[/]", "fail": "[red]FAIL[/]"}.get(v, "[yellow]inconclusive[/]")  # noqa: E731
     c.print(f"[bold]{r['program']}[/] ({r['board']} board, {r['budget']} budget)")
@@ -219,11 +238,17 @@ def render_accept(r: dict) -> None:
         t.add_row(x["length"], str(x["repeat"]), f"{x['measured_mm']:.4f}", f"{1e3 * x['error_mm']:+.1f}",
                   f"{1e3 * x['U95_mm']:.1f}", f"±{1e3 * x['MPE_mm']:.1f}", verdict(x["verdict"]))
     c.print(t)
+    if r["repeatability"]:
+        worst = max(r["repeatability"], key=lambda x: x["R0_mm"])
+        c.print(f"  repeatability R0 (range of each length's repeats): largest {1e3 * worst['R0_mm']:.1f} µm "
+                f"({worst['length']})")
+    c.print(f"  {acceptance.layout_line(r)}")
     p = r["points"]
     c.print(f"  {p['n']} points against the nominal surfaces: mean |error| {1e3 * p['mean_abs_error_mm']:.1f} µm "
             f"(thesis, 30 points against a master CMM: < {1e3 * p['thesis_mean_error_mm']:.0f} µm), rms "
             f"{1e3 * p['rms_error_mm']:.1f} µm, max {1e3 * p['max_abs_error_mm']:.1f} µm; the error model's mean σ "
-            f"{1e3 * p['mean_predicted_sigma_mm']:.1f} µm, {100 * p['within_2_sigma']:.0f} % within 2σ")
+            f"{1e3 * p['mean_predicted_sigma_mm']:.1f} µm, {100 * p['within_2_sigma']:.0f} % within 2σ"
+            + (f" ({p['frame']})" if "frame" in p else ""))
     c.print(f"  verdict: {verdict(r['verdict'])} (ISO 14253-1: |E| + U ≤ MPE proves a length, |E| − U > MPE "
             f"fails it)")
     if "report" in r:

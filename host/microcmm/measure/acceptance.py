@@ -1,13 +1,17 @@
 """Acceptance tests as a user runs them on a machine: ISO 10360-5 probing error (the form of a
-25-point least-squares sphere) and ISO 10360-2 style length measuring errors (each calibrated
-length measured ``length_repeats`` times, every error against E_L,MPE = A + L / K); and every
-probed point's error against the nominal surface beside the error model's prediction for it.
+25-point least-squares sphere) and ISO 10360-2 length measuring errors E0, in its layout where the
+program gives a step gauge at its positions (:mod:`.layout`: 5 lengths × 7 positions × 3 repeats,
+the operator re-placing the gauge between positions) or at the lengths the program lists; each
+error against E0,MPE = A + L / K, each length's range over its repeats (R0); and every probed
+point's error against the nominal surface beside the error model's prediction for it.
 
-Each length's verdict follows the decision rule of ISO 14253-1 with the test's U stated: *pass*
-when |E| + U ≤ MPE (conformance proven), *fail* when |E| − U > MPE, *inconclusive* between; the
+Each length's verdict follows the decision rule of ISO 14253-1 with the test's U stated (the
+measurement's and the artefact certificate's): *pass* when
+|E| + U ≤ MPE (conformance proven), *fail* when |E| − U > MPE, *inconclusive* between; the
 probing form, which has no U here, is judged on its value. The test passes only when every
 verdict is *pass*, fails when any is *fail*, and is inconclusive otherwise (a machine whose U is
-larger than its MPE cannot be accepted, however small its errors: calibrate it first)."""
+larger than its MPE cannot be accepted, however small its errors: calibrate it first). A layout
+other than the standard's is said so in the result and the report."""
 
 from __future__ import annotations
 
@@ -16,11 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from . import layout
 from .derived import distance
 from .kinds import KINDS
 from .report import md_row
 from .results import Row
-from .run import probe_feature
+from .run import TRAVEL_TOL, probe_feature
 
 DECISION_RULE = ("Decision rule ISO 14253-1 with the test's U: a length passes when |E| + U ≤ MPE (conformance "
                  "proven), fails when |E| − U > MPE, and is inconclusive between; the probing form is judged on its "
@@ -40,28 +45,45 @@ def _normal_sigma(feature, result) -> np.ndarray:
     return np.sqrt(np.einsum("ni,nij,nj->n", n, result.covs, n))
 
 
+def _groups(program) -> list:
+    """``[(position index or None, [feature names], [Derived])]``: the lengths where the program put
+    them (None), then each position of the step gauge; every feature once per repeat."""
+    out = []
+    fixed = [d for d in program.derived if all(program_feature(program, n).position is None for n in d.features)]
+    if fixed:
+        out.append((None, list(dict.fromkeys(n for d in fixed for n in d.features)), fixed))
+    for k in range(len(program.acceptance.positions)):
+        mine = [d for d in program.derived if program_feature(program, d.features[0]).position == k]
+        out.append((k, list(dict.fromkeys(n for d in mine for n in d.features)), mine))
+    return out
+
+
+def program_feature(program, name: str):
+    return next(f for f in program.features if f.name == name)
+
+
 def n_points(program) -> int:
     """How many points :func:`run` probes: each sphere once, each length's features every repeat."""
-    by_name = {f.name: f for f in program.features}
     spheres = sum(len(f.points) for f in program.features if f.kind == "sphere")
-    return spheres + program.acceptance.length_repeats * sum(len(by_name[n].points) for d in program.derived
-                                                             for n in d.features)
+    return spheres + program.acceptance.length_repeats * sum(len(program_feature(program, n).points)
+                                                             for _, names, _ in _groups(program) for n in names)
 
 
-def run(program, prober, ball_r: float, on_point=None) -> dict:
-    """Probe the program's spheres once and its lengths ``length_repeats`` times; the verdicts."""
+def run(program, prober, ball_r: float, on_point=None, place=None) -> dict:
+    """Probe the program's spheres once and its lengths ``length_repeats`` times; the verdicts.
+    ``place(k, position)``: the operator puts the step gauge at its position ``k`` (and takes it off
+    the table with ``k`` = -1 at the end)."""
     acc = program.acceptance
     here = np.asarray(prober.where(), dtype=float)
     errors, sigmas, probing, lengths = [], [], [], []
 
-    def probe(feature):
+    def probe(feature, near=False):
         nonlocal here
-        r, here = probe_feature(prober, program, feature, here, ball_r, on_point)
+        r, here = probe_feature(prober, program, feature, here, ball_r, on_point, near)
         errors.append(surface_error(feature, r.points))
         sigmas.append(_normal_sigma(feature, r))
         return r
 
-    by_name = {f.name: f for f in program.features}
     for f in program.features:
         if f.kind == "sphere":
             r = probe(f)
@@ -69,20 +91,19 @@ def run(program, prober, ball_r: float, on_point=None) -> dict:
             verdict = "fail" if form is None or form > acc.mpe_probing_mm else "pass"
             probing.append({"feature": f.name, "points": len(r.points), "P_FTU_mm": form,
                             "MPE_mm": acc.mpe_probing_mm, "verdict": verdict, "pass": verdict == "pass"})
-    for d in program.derived:
+    for k, names, derived in _groups(program):
+        where = None if k is None else acc.positions[k].name
+        if k is not None and place is not None:
+            _leave(prober, program, here)
+            here = np.asarray(prober.where(), dtype=float)
+            place(k, acc.positions[k])
         for rep in range(acc.length_repeats):
-            a, b = (probe(by_name[n]) for n in d.features)
-            if a.fit is None or b.fit is None:
-                lengths.append({"length": d.name, "repeat": rep + 1, "error_mm": None, "verdict": "fail",
-                                "pass": False})
-                continue
-            row = distance(d, a.fit, b.fit)
-            err = row.measured - d.nominal
-            mpe = acc.mpe_length(d.nominal)
-            verdict = Row(d.name, "length error", d.nominal, row.measured, row.U95, tolerance=(-mpe, mpe)).verdict
-            lengths.append({"length": d.name, "L_mm": d.nominal, "repeat": rep + 1, "measured_mm": row.measured,
-                            "error_mm": err, "U95_mm": row.U95, "MPE_mm": mpe, "verdict": verdict,
-                            "pass": verdict == "pass"})
+            fits = {n: probe(program_feature(program, n), k is not None and j + rep > 0).fit
+                    for j, n in enumerate(names)}
+            lengths += [_length(acc, d, fits, rep, where) for d in derived]
+    if acc.positions and place is not None:
+        _leave(prober, program, here)
+        place(-1, None)
     e, s = np.concatenate(errors), np.concatenate(sigmas)
     points = {"n": len(e), "mean_abs_error_mm": float(np.mean(np.abs(e))),
               "rms_error_mm": float(np.sqrt(np.mean(e * e))), "max_abs_error_mm": float(np.max(np.abs(e))),
@@ -91,19 +112,60 @@ def run(program, prober, ball_r: float, on_point=None) -> dict:
     verdicts = {x["verdict"] for x in probing + lengths}
     verdict = "fail" if "fail" in verdicts else "inconclusive" if "inconclusive" in verdicts else "pass"
     return {"program": program.name, "probing": probing, "lengths": lengths, "points": points,
+            "repeatability": repeatability(lengths), "layout": layout.conformance(acc, acc.gauge, acc.positions),
             "mpe": {"probing_mm": acc.mpe_probing_mm, "length_a_mm": acc.mpe_length_a_mm, "length_k": acc.mpe_length_k},
             "verdict": verdict, "pass": verdict == "pass"}
 
 
+def _leave(prober, program, here) -> None:
+    """Up to the safe height, out of the operator's way while the gauge is moved."""
+    safe = program.settings.safe_z_mm
+    if here[2] < safe:
+        prober.move(np.array([here[0], here[1], safe]), TRAVEL_TOL)
+
+
+def _length(acc, d, fits: dict, rep: int, where: str | None) -> dict:
+    """One length measuring error, its U (the measurement's and the certificate's) and its verdict."""
+    a, b = (fits[n] for n in d.features)
+    out = {"length": d.name, "position": where, "L_mm": d.nominal, "repeat": rep + 1}
+    if a is None or b is None:
+        return {**out, "measured_mm": None, "error_mm": None, "verdict": "fail", "pass": False}
+    row = distance(d, a, b)
+    U = float(np.hypot(row.U95, 0.0 if d.certified is None else d.certified[1]))
+    mpe = acc.mpe_length(d.nominal)
+    verdict = Row(d.name, "length error", d.nominal, row.measured, U, tolerance=(-mpe, mpe)).verdict
+    return {**out, "measured_mm": row.measured, "error_mm": row.measured - d.nominal, "U95_mm": U, "MPE_mm": mpe,
+            "verdict": verdict, "pass": verdict == "pass"}
+
+
+def repeatability(lengths: list) -> list:
+    """R0 (ISO 10360-2): the range (mm) of each length's repeats at its position."""
+    by = {}
+    for x in lengths:
+        if x["error_mm"] is not None:
+            by.setdefault((x["position"], x["length"]), []).append(x["measured_mm"])
+    return [{"position": p, "length": n, "repeats": len(v), "R0_mm": float(max(v) - min(v))}
+            for (p, n), v in by.items()]
+
+
+def layout_line(result: dict) -> str:
+    """What the layout was, against ISO 10360-2:2009's."""
+    lay = result["layout"]
+    if lay["conforms"]:
+        return (f"Layout: {lay['standard']}, {lay['lengths']} lengths × {lay['positions']} positions × "
+                f"{lay['repeats']} repeats = {lay['measurements']} results")
+    return f"Layout: not {lay['standard']}'s: " + "; ".join(lay["deviations"])
+
+
 def write(result: dict, out_dir) -> dict:
-    """``acceptance.md`` (the verdicts, each length's E, U and MPE, the decision rule) and
-    ``acceptance.json`` (the whole result) in ``out_dir``; returns their paths."""
+    """``acceptance.md`` (the verdicts, each length's E, U and MPE, each R0, the layout, the decision
+    rule) and ``acceptance.json`` (the whole result) in ``out_dir``; returns their paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     um = lambda v: "—" if v is None else f"{1e3 * v:.1f}"  # noqa: E731
     md = [f"# Acceptance: {result['program']}", "", f"Verdict: **{result['verdict'].upper()}** "
           f"({result.get('budget', '?')} budget, {result.get('board', '?')} board, machine "
-          f"`{result.get('machine', '?')}`)", "", DECISION_RULE, "",
+          f"`{result.get('machine', '?')}`)", "", layout_line(result), "", DECISION_RULE, "",
           "| probing (ISO 10360-5) | points | P_FTU µm | MPE µm | verdict |", "|---|---|---|---|---|",
           *(md_row([p["feature"], str(p["points"]), um(p["P_FTU_mm"]), um(p["MPE_mm"]), p["verdict"]])
             for p in result["probing"]), "",
@@ -111,7 +173,9 @@ def write(result: dict, out_dir) -> dict:
           "|---|---|---|---|---|---|---|",
           *(md_row([x["length"], str(x["repeat"]), "—" if x["error_mm"] is None else f"{x['measured_mm']:.4f}",
                     um(x["error_mm"]), um(x.get("U95_mm")), um(x.get("MPE_mm")), x["verdict"]])
-            for x in result["lengths"]), ""]
+            for x in result["lengths"]), "",
+          "| repeatability R0 | repeats | range µm |", "|---|---|---|",
+          *(md_row([x["length"], str(x["repeats"]), um(x["R0_mm"])]) for x in result["repeatability"]), ""]
     paths = {"markdown": str(out / "acceptance.md"), "json": str(out / "acceptance.json")}
     Path(paths["markdown"]).write_text("\n".join(md) + "\n")
     Path(paths["json"]).write_text(json.dumps(result, indent=1) + "\n")

@@ -24,14 +24,20 @@ class Obstacle:
     hi: np.ndarray  # (3,) mm: a box's high corner; a post's top centre
     radius: float  # mm, a post's
     line: int
+    axes: np.ndarray | None = None  # (3, 3): a box turned about its centre, its own x, y, z as unit rows
 
     @property
     def top_mm(self) -> float:
-        return float(self.hi[2])
+        if self.axes is None:
+            return float(self.hi[2])
+        return float(0.5 * (self.lo[2] + self.hi[2]) + 0.5 * (self.hi - self.lo) @ np.abs(self.axes[:, 2]))
 
     def clearance(self, P, ball_r: float) -> np.ndarray:
         """Clearance (mm) of ball centres ``P (..., 3)`` from the object (< 0: the ball is in it)."""
         P = np.asarray(P, dtype=float)
+        if self.axes is not None:  # the points in the box's own axes, about its centre
+            mid = 0.5 * (self.lo + self.hi)
+            P = mid + (P - mid) @ self.axes.T
         if self.kind == "box":
             d = np.maximum(np.maximum(self.lo - P, P - self.hi), 0.0)
             inside = np.minimum(P - self.lo, self.hi - P).min(axis=-1)

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import MicroCMMError, ReachError
 from ..machinefile import Table
 from ..sequencer import approach
-from . import alignment, obstacles
+from . import alignment, layout, obstacles, run
 from .alignment import Alignment, Placement
 from .derived import DERIVED, measurable
 from .kinds import KINDS
@@ -54,6 +54,9 @@ class Acceptance:
     mpe_probing_mm: float = 0.05
     mpe_length_a_mm: float = 0.1
     mpe_length_k: float = 200.0
+    volume_mm: tuple | None = None  # (lo (3,), hi (3,)) mm: the measuring volume the MPE is stated for
+    gauge: layout.StepGauge | None = None  # the ISO 10360-2 step gauge, placed at ``positions``
+    positions: list = field(default_factory=list)  # [layout.Position]: where the operator places it
 
     def mpe_length(self, length_mm: float) -> float:
         return self.mpe_length_a_mm + length_mm / self.mpe_length_k
@@ -72,6 +75,7 @@ class Feature:
     tolerances: dict = field(default_factory=dict)  # characteristic -> (lower, upper) deviation limits, mm
     part_nominal: dict | None = None  # the nominal in part coordinates, where the program places a part;
     # ``nominal``, ``points`` and ``normals`` are then placed on the machine by the program's [placement]
+    position: int | None = None  # a face of the acceptance's step gauge at its position of this index
 
     def clearance(self, P, ball_r: float) -> np.ndarray:
         """Nominal clearance (mm) of ball centres ``P (..., 3)`` from this feature's solid."""
@@ -108,7 +112,13 @@ class Program:
     @property
     def solids(self) -> list:
         """What travel keeps clear of: the nominal features and the declared objects."""
-        return [*self.features, *self.objects]
+        return self.solids_at(None)
+
+    def solids_at(self, position: int | None) -> list:
+        """What travel keeps clear of with the acceptance's step gauge at ``position`` (None: off the
+        table): the features on the table then, the declared objects, the gauge's teeth."""
+        teeth = [] if position is None else layout.teeth(self.acceptance.gauge, self.acceptance.positions[position])
+        return [*(f for f in self.features if f.position in (None, position)), *self.objects, *teeth]
 
     @property
     def n_points(self) -> int:
@@ -205,17 +215,21 @@ def load(path, machine) -> Program:
     name = root.text("name", default=Path(path).stem)
     part = root.text("part", default="")
     settings = _settings(root)
-    if "feature" not in data or not isinstance(data["feature"], list) or not data["feature"]:
-        root.fail("feature", "a program needs at least one [[feature]]")
+    if not isinstance(data.get("feature", []), list) or not (data.get("feature") or data.get("position")):
+        root.fail("feature", "a program needs at least one [[feature]] (or a step gauge's [[position]])")
     place = _placement(root.table("placement")) if "placement" in data else None
     features = [_feature(_Entry(d, f"feature[{k}]", source, lines, "feature", k), place) for k, d in
-                enumerate(root.raw("feature"))]
+                enumerate(data.get("feature", []))]
+    root.used.add("feature")
+    acceptance = _acceptance(root.table("acceptance")) if "acceptance" in data else None
+    gauge_features, gauge_derived = _gauge(root, acceptance, machine.probe.ball_diameter, settings)
+    features += gauge_features
     names = [f.name for f in features]
     for k, f in enumerate(features):
         if names.index(f.name) != k:
             raise ProgramError(source, f.line, f"feature[{k}].name", f"'{f.name}' is used twice")
     derived = [_derived(_Entry(d, f"derived[{k}]", source, lines, "derived", k), names, [f.kind for f in features])
-               for k, d in enumerate(data.get("derived", []))]
+               for k, d in enumerate(data.get("derived", []))] + gauge_derived
     root.used.add("derived")
     objects = [obstacles.read(_Entry(d, f"object[{k}]", source, lines, "object", k))
                for k, d in enumerate(data.get("object", []))]
@@ -226,7 +240,6 @@ def load(path, machine) -> Program:
             _Entry(data["settings"], "settings", source, lines, "settings").fail(
                 "safe_z_mm", f"{settings.safe_z_mm:g} mm does not clear object '{ob.name}' (its top at "
                              f"{ob.top_mm:g} mm, the ball's radius {ball:g} mm and {CLEAR_MARGIN:g} mm margin)")
-    acceptance = _acceptance(root.table("acceptance")) if "acceptance" in data else None
     aligned = None
     if "alignment" in data:
         if place is None:
@@ -271,8 +284,49 @@ def _acceptance(t) -> Acceptance:
     for key in ("mpe_probing_mm", "mpe_length_a_mm", "mpe_length_k"):
         if key in t.data:
             setattr(a, key, t.number(key, positive=True))
+    if ("volume_lo_mm" in t.data) != ("volume_hi_mm" in t.data):
+        t.fail("volume_hi_mm" if "volume_lo_mm" in t.data else "volume_lo_mm",
+               "the measuring volume needs both corners, volume_lo_mm and volume_hi_mm")
+    if "volume_lo_mm" in t.data:
+        lo, hi = t.vector("volume_lo_mm"), t.vector("volume_hi_mm")
+        if not np.all(lo < hi):
+            t.fail("volume_hi_mm", f"must be above volume_lo_mm in every coordinate, got {hi.tolist()} and "
+                                   f"{lo.tolist()}")
+        a.volume_mm = (lo, hi)
     t.finish()
     return a
+
+
+def _gauge(root: _Entry, acceptance: Acceptance | None, ball_d_mm: float, settings: Settings) -> tuple[list, list]:
+    """``[gauge]`` and its ``[[position]]``s into ``acceptance``; their faces as point features (at
+    their position) and each position's lengths as distances certified by the gauge's certificate."""
+    data = root.data
+    if "gauge" not in data and "position" not in data:
+        return [], []
+
+    present = "gauge" if "gauge" in data else "position"
+
+    def refuse(key, reason):  # at the line of the table there is: a table is not a key of the top level
+        raise ProgramError(root.source, root.lines.entry(present) or None, key, reason)
+
+    if acceptance is None:
+        refuse(present, "a step gauge belongs to an [acceptance] test")
+    if "gauge" not in data or not isinstance(data.get("position"), list) or not data["position"]:
+        refuse("position" if "gauge" in data else "gauge", "a step gauge needs its [gauge] and at least one "
+                                                           "[[position]]")
+    g = layout.read_gauge(root.table("gauge"), ball_d_mm, settings.prepos_mm)
+    root.used.add("position")
+    acceptance.gauge = g
+    acceptance.positions = [layout.read_position(_Entry(d, f"position[{k}]", root.source, root.lines, "position", k))
+                            for k, d in enumerate(data["position"])]
+    features, derived = [], []
+    for k, pos in enumerate(acceptance.positions):
+        faces = layout.faces(g, pos)
+        features += [Feature(name, "point", {"point": p, "normal": n}, p[None, :], n[None, :], pos.line, position=k)
+                     for name, p, n in faces]
+        derived += [Derived(layout.length_name(pos, L), "distance", (faces[0][0], faces[j + 1][0]), float(L), pos.line,
+                            certified=(float(L), g.certified_u_mm)) for j, L in enumerate(g.lengths_mm)]
+    return features, derived
 
 
 def _placement(t: _Entry) -> Placement:
@@ -414,17 +468,36 @@ def check_reach(program: Program, machine) -> None:
             for f in program.features for k, (p, n) in enumerate(zip(f.points, f.normals, strict=True))]
     tops = [KINDS[f.kind].top_mm(f.nominal, ball) for f in program.features]
     tops += [ob.top_mm + ball for ob in program.objects]
+    acc = program.acceptance
+    teeth = [t for pos in acc.positions for t in layout.teeth(acc.gauge, pos)] if acc is not None else []
     if s.safe_z_mm is None:
-        s.safe_z_mm = max([e[2][0][2] for e in ends] + [z for z in tops if z is not None]) + s.prepos_mm
+        s.safe_z_mm = max([e[2][0][2] for e in ends] + [z for z in tops if z is not None]
+                          + [t.top_mm + ball + CLEAR_MARGIN - s.prepos_mm for t in teeth]) + s.prepos_mm
+    for t in teeth:
+        if s.safe_z_mm < t.top_mm + ball + CLEAR_MARGIN:
+            raise ProgramError(program.source, t.line, "settings.safe_z_mm",
+                               f"{s.safe_z_mm:g} mm does not clear '{t.name}' (its top at {t.top_mm:.3f} mm, the "
+                               f"ball's radius {ball:g} mm and {CLEAR_MARGIN:g} mm margin)")
     for f, k, (start, end) in ends:
-        above = np.array([start[0], start[1], max(start[2], s.safe_z_mm)])
-        for P, what in ((start, "approach start"), (end, "approach end"), (above, "clearance move")):
-            try:
-                machine.inverse(P)
-            except ReachError as exc:
-                raise ProgramError(program.source, f.line, f"feature '{f.name}' point {k + 1}",
-                                   f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is out of reach: {exc}") from None
-            for ob in program.objects:
-                if ob.clearance(P, ball) < 0:
-                    raise ProgramError(program.source, f.line, f"feature '{f.name}' point {k + 1}",
-                                       f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is inside object '{ob.name}'")
+        where = f"feature '{f.name}' point {k + 1}"
+        _check_points(program, machine, f.line, where, [(start, "approach start"), (end, "approach end")], ball)
+        route = run.descent(start, f.normals[k], program.solids_at(f.position), ball, s.safe_z_mm)
+        if route is None:
+            raise ProgramError(program.source, f.line, where,
+                               f"no clear way down to its approach start ({start[0]:.3f}, {start[1]:.3f}, "
+                               f"{start[2]:.3f}) mm, straight or along its probing line")
+        _check_points(program, machine, f.line, where, [(P, "clearance move") for P in route[:-1]], ball)
+
+
+def _check_points(program: Program, machine, line: int, where: str, points: list, ball: float) -> None:
+    """Each ``(P (3,) mm, what)`` within the machine's limits and outside every declared object."""
+    for P, what in points:
+        try:
+            machine.inverse(P)
+        except ReachError as exc:
+            raise ProgramError(program.source, line, where,
+                               f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is out of reach: {exc}") from None
+        for ob in program.objects:
+            if ob.clearance(P, ball) < 0:
+                raise ProgramError(program.source, line, where,
+                                   f"{what} ({P[0]:.3f}, {P[1]:.3f}, {P[2]:.3f}) mm is inside object '{ob.name}'")

@@ -25,6 +25,7 @@ from .kinds import KINDS
 
 TRAVEL_TOL = 0.5  # mm: clearance moves need no laser correction
 CLEAR_MARGIN = 1.0  # mm between the ball and a nominal feature on a travel move: the machine errs by tenths
+LEAD_IN_MM = (2.0, 4.0, 8.0, 16.0, 32.0)  # how far out along a probing line a descent may end, nearest first
 
 
 @dataclass
@@ -125,27 +126,62 @@ def around(a, b, feature, solids, ball_r, depth: int = 3):
     return None if first is None or second is None else first + second
 
 
-def travel(prober, here, target, program, feature, ball_r):
-    """Go to ``target``. Within a feature (``feature`` not None) straight or round it where that keeps
-    clear of every nominal feature; otherwise, and always between features, up to the safe height,
-    across, and down."""
-    route = around(here, target, feature, program.solids, ball_r) if feature is not None else None
+def descent(target, normal, solids, ball_r: float, safe_z: float):
+    """Waypoints ``[(3,), ...]`` from the safe height down to an approach start ``target``: straight down
+    where that is clear, else down to a lead-in further out along the probing line (``normal``, outward)
+    and in along it (a face turned down, under its own edge); None when neither is clear."""
+    over = target.copy()
+    over[2] = max(safe_z, target[2])
+    if path_is_clear(over, target, solids, ball_r):
+        return [over, target]
+    for k in LEAD_IN_MM:
+        lead = target + k * np.asarray(normal, dtype=float)
+        above = lead.copy()
+        above[2] = max(safe_z, lead[2])
+        if path_is_clear(above, lead, solids, ball_r) and path_is_clear(lead, target, solids, ball_r):
+            return [above, lead, target]
+    return None
+
+
+def hop(a, b, solids, ball_r: float, safe_z: float):
+    """Waypoints ``[(3,), ...]`` from ``a`` to ``b`` over what stands between them: up to the lowest
+    height (in 2 mm steps, below the safe height) from which across and down are clear; None when only
+    the safe height is."""
+    for z in np.arange(max(a[2], b[2]), safe_z, 2.0):
+        up, over = a.copy(), b.copy()
+        up[2] = over[2] = z
+        if all(path_is_clear(p, q, solids, ball_r) for p, q in ((a, up), (up, over), (over, b))):
+            return [up, over, b]
+    return None
+
+
+def travel(prober, here, target, program, feature, ball_r, solids, normal, near: bool = False):
+    """Go to ``target``, an approach start along ``normal`` (outward). Within a feature (``feature`` not
+    None) straight or round it where that keeps clear of ``solids``; between features that ``solids``
+    model whole (``near``: faces of a step gauge, its teeth solids) over them (:func:`hop`); otherwise
+    up to the safe height, across, and down (:func:`descent`)."""
+    route = around(here, target, feature, solids, ball_r) if feature is not None else None
+    if route is None and near:
+        route = hop(here, target, solids, ball_r, program.settings.safe_z_mm)
     if route is None:
-        up, over = here.copy(), target.copy()
-        up[2] = over[2] = max(program.settings.safe_z_mm, here[2], target[2])
-        route = [up, over]
+        up = here.copy()
+        up[2] = max(program.settings.safe_z_mm, here[2], target[2])
+        route = [up, *(descent(target, normal, solids, ball_r, up[2]) or [target])]
     for P in route[:-1] if route[-1] is target else route:
         prober.move(P, TRAVEL_TOL)  # the probe's own move to its start is the last leg
 
 
-def probe_feature(prober, program, feature, here, ball_r, on_point=None):
-    """Probe every point of ``feature`` (``repeats`` times); returns (FeatureResult, where the tip is)."""
+def probe_feature(prober, program, feature, here, ball_r, on_point=None, near: bool = False):
+    """Probe every point of ``feature`` (``repeats`` times); returns (FeatureResult, where the tip is).
+    ``near``: the tip is at another face of the same step gauge, whose teeth travel hops over."""
     s = program.settings
+    solids = program.solids_at(feature.position)
     pts, covs, readings, temps, missed = [], [], [], [], 0
     for _ in range(s.repeats):
         for p, n in zip(feature.points, feature.normals, strict=True):
             start, _ = approach(p, -n, ball_r, s.prepos_mm, s.overtravel_mm)
-            travel(prober, here, start, program, feature if len(pts) + missed else None, ball_r)
+            first = not len(pts) + missed
+            travel(prober, here, start, program, None if first else feature, ball_r, solids, n, near and first)
             m = prober.probe(p, -n, s.prepos_mm, s.overtravel_mm, feature.name)
             here = start
             if m.hit:
@@ -157,6 +193,10 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None):
                 missed += 1
             if on_point:
                 on_point(feature, m)
+    route = descent(here, n, solids, ball_r, max(s.safe_z_mm, here[2]))
+    if route is not None and len(route) == 3:  # leaving a face turned down: out along its probing line first
+        here = route[1]
+        prober.move(here, TRAVEL_TOL)
     R = np.array(readings).reshape(-1, 6) if all(r is not None for r in readings) else None
     return feature_result(program, feature, pts, covs, missed, R, temps), here
 

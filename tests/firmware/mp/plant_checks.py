@@ -31,4 +31,9 @@ for t_s in (0.0, 3600.0):
     plant.update()
     out["thermal"].append({"T": plant.T, "sensors": plant.sensors(), "legs": plant.l, "codes": plant.laser_codes(),
                            "dead": plant.dead, "clearance": w["sphere"].clearance([0, 0, 15], 2.0)})
+# the operator's artefact: off the table at first, then at its first position, then off again
+out["placed"] = []
+for k in (-1, 0, -1) if cfg["placements"] else ():
+    plant.place_artefact(k)
+    out["placed"].append([[wp.clearance(p, 2.0) for p in cfg.get("probe_points", [])] for wp in plant.workpieces])
 print(json.dumps(out))

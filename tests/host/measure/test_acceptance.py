@@ -1,8 +1,9 @@
 """Acceptance tests on the virtual board, as a user runs them on a real machine: the shipped
-ISO 10360 program on an uncalibrated prototype-sized machine cannot be accepted (its errors are
-within the MPE, but its U is larger than the MPE: ISO 14253-1 leaves that inconclusive), a
-design-sized one passes, a failed one exits non-zero; every probed point's error is covered by
-the error model's prediction; the report says it all."""
+ISO 10360 program (ISO 10360-2's layout, the virtual operator placing the step gauge) on an
+uncalibrated prototype-sized machine cannot be accepted (its errors are within the MPE, but its U
+is mostly larger than the MPE: ISO 14253-1 leaves that inconclusive), a design-sized one passes,
+a failed one exits non-zero; every probed point's error is covered by the error model's
+prediction; the report says it all."""
 
 from __future__ import annotations
 
@@ -17,60 +18,80 @@ def run_accept(capsys, *args, rc=0):
 
 
 def test_iso10360_on_a_prototype_sized_virtual_machine(capsys, tmp_path):
-    r = run_accept(capsys, "--out", str(tmp_path), rc=1)  # not accepted: a script sees it
+    """The shipped test in ISO 10360-2's layout, once round (the standard's three repeats take 9 min
+    on the virtual board; the closing note of issue 12 has that run): the virtual operator places
+    the step gauge at its seven positions (four along the volume's space diagonals, face 0 facing
+    down under its tooth), 5 lengths at each, every result judged by ISO 14253-1."""
+    prog = short_program(tmp_path, "iso-once.toml", {"length_repeats = 3": "length_repeats = 1"}, None)
+    r = run_accept(capsys, str(prog), "--out", str(tmp_path), rc=1)  # not accepted: a script sees it
     (p,) = r["probing"]
     assert p["points"] == 25 and 0 < p["P_FTU_mm"] <= p["MPE_mm"] and p["verdict"] == "pass"
-    assert len(r["lengths"]) == 9 and {x["repeat"] for x in r["lengths"]} == {1, 2, 3}
+    lay = r["layout"]
+    assert lay["deviations"] == ["1 repeats, not 3"] and lay["measurements"] == 35, lay  # all else the standard's
+    by_position = {}
     for x in r["lengths"]:
+        by_position.setdefault(x["position"], []).append(x)
         assert abs(x["error_mm"]) <= x["MPE_mm"] and abs(x["error_mm"]) <= x["U95_mm"], x
-        # ISO 14253-1: the errors are inside the MPE, but U (the whole uncalibrated budget) is larger
-        assert x["U95_mm"] > x["MPE_mm"] and x["verdict"] == "inconclusive", x
+        # ISO 14253-1 with the test's U (the whole uncalibrated budget): proven only where U + |E| ≤ MPE
+        expect = "pass" if abs(x["error_mm"]) + x["U95_mm"] <= x["MPE_mm"] else "inconclusive"
+        assert x["verdict"] == expect, x
+    assert len(by_position) == 7 and all(len(v) == 5 for v in by_position.values()), sorted(by_position)
+    assert [x["L_mm"] for x in by_position["1 space diagonal +x+y"]] == [10.0, 30.0, 55.0, 80.0, 110.0]
     pts = r["points"]
-    assert pts["n"] == 25 + 9 * 2
+    assert pts["n"] == 25 + 7 * 6
     assert pts["mean_abs_error_mm"] < pts["thesis_mean_error_mm"]  # the thesis's validation, Table C-2
     assert pts["within_2_sigma"] >= 0.9  # the error model covers the machine's real errors
     assert r["verdict"] == "inconclusive" and r["pass"] is False
     md = (tmp_path / "acceptance.md").read_text()
-    assert "Verdict: **INCONCLUSIVE**" in md and "ISO 14253-1" in md and md.count("| inconclusive |") == 9, md
+    assert "Verdict: **INCONCLUSIVE**" in md and "ISO 14253-1" in md, md
+    assert "Layout: not ISO 10360-2:2009's: 1 repeats, not 3" in md, md
+    assert md.count("| inconclusive |") == sum(x["verdict"] == "inconclusive" for x in r["lengths"]) > 0, md
     assert json.loads((tmp_path / "acceptance.json").read_text())["verdict"] == "inconclusive"
+
+
+def short_program(tmp_path, name: str, edits: dict, position: int | None = 0):
+    """The shipped program with ``edits`` (old text -> new) and only the step gauge's ``position``
+    (None: all seven)."""
+    from microcmm.programs import path
+
+    head, *positions = path("iso10360").read_text().split("[[position]]")
+    for old, new in edits.items():
+        assert old in head, old
+        head = head.replace(old, new)
+    prog = tmp_path / name
+    prog.write_text(head + "".join("[[position]]" + q for q in (positions if position is None else
+                                                               [positions[position]])))
+    return prog
 
 
 def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
     """A machine built to the design values, accepted against a tighter MPE (a shorter program:
-    12 points on the sphere, one length twice). The virtual board keeps the prototype's 14-bit
-    lasers and 1 µm pre-travel, so its errors stay at micrometres, far above the design budget's
-    tenths of a micrometre (the closing note of issue 8 has the figures)."""
-    from microcmm.programs import path
-
-    ISO_PROGRAM = path("iso10360")
-
-    text = ISO_PROGRAM.read_text().replace('strategy = "iso10360-5"', 'strategy = "hemisphere"\npoints = 12')
-    text = text.replace("length_repeats = 3", "length_repeats = 2").replace("mpe_probing_mm = 0.05",
-                                                                         "mpe_probing_mm = 0.02")
-    text = text.replace("mpe_length_a_mm = 0.1", "mpe_length_a_mm = 0.015").replace("mpe_length_k = 200.0",
-                                                                                    "mpe_length_k = 1000.0")
-    cut = text.index('[[derived]]\nname = "length 20 mm, y"')
-    prog = tmp_path / "iso-short.toml"
-    prog.write_text(text[:cut])
+    12 points on the sphere, the gauge at one space diagonal, twice). The virtual board keeps the
+    prototype's 14-bit lasers and 1 µm pre-travel, so its errors stay at micrometres, far above the
+    design budget's tenths of a micrometre (the closing note of issue 8 has the figures)."""
+    prog = short_program(tmp_path, "iso-short.toml", {
+        'strategy = "iso10360-5"': 'strategy = "hemisphere"\npoints = 12', "length_repeats = 3": "length_repeats = 2",
+        "mpe_probing_mm = 0.05": "mpe_probing_mm = 0.02", "mpe_length_a_mm = 0.1": "mpe_length_a_mm = 0.015",
+        "mpe_length_k = 200.0": "mpe_length_k = 1000.0"})
     r = run_accept(capsys, str(prog), "--budget", "design")
     assert r["probing"][0]["points"] == 12 and r["probing"][0]["P_FTU_mm"] < 0.02
-    assert len(r["lengths"]) == 2 and r["pass"] and r["verdict"] == "pass"
+    assert len(r["lengths"]) == 10 and r["pass"] and r["verdict"] == "pass", r["lengths"]
     assert all(abs(x["error_mm"]) + x["U95_mm"] <= x["MPE_mm"] for x in r["lengths"]), r["lengths"]
     assert r["points"]["mean_abs_error_mm"] < 0.01  # the prototype's is tens of micrometres
+    assert not r["layout"]["conforms"] and "1 positions, not 7" in r["layout"]["deviations"]  # and it says so
+    assert len(r["repeatability"]) == 5 and all(x["repeats"] == 2 for x in r["repeatability"])
+    assert all(x["R0_mm"] < 0.01 for x in r["repeatability"]), r["repeatability"]  # micrometres, as its errors
 
 
 def test_a_failed_acceptance_exits_non_zero(capsys, tmp_path):
     """A verdict of FAIL is an exit status of 1 (a script or CI sees it), with the result still printed."""
-    from microcmm.programs import path
-
-    text = path("iso10360").read_text().replace('strategy = "iso10360-5"', 'strategy = "hemisphere"\npoints = 6')
-    text = text.replace("length_repeats = 3", "length_repeats = 1").replace("mpe_probing_mm = 0.05",
-                                                                         "mpe_probing_mm = 0.00001")
-    prog = tmp_path / "iso-fail.toml"
-    prog.write_text(text[:text.index('[[derived]]\nname = "length 20 mm, y"')])
+    prog = short_program(tmp_path, "iso-fail.toml", {
+        'strategy = "iso10360-5"': 'strategy = "hemisphere"\npoints = 6', "length_repeats = 3": "length_repeats = 1",
+        "mpe_probing_mm = 0.05": "mpe_probing_mm = 0.00001"}, position=4)
     assert main(["accept", "--sim", "--json", str(prog)]) == 1
     r = json.loads(capsys.readouterr().out)
     assert r["pass"] is False and r["verdict"] == "fail" and r["probing"][0]["P_FTU_mm"] > 0.00001
+    assert len(r["lengths"]) == 5 and {x["position"] for x in r["lengths"]} == {"5 xy diagonal"}
 
 
 def test_a_calibrated_file_is_accepted_on_the_machine_it_was_calibrated_on(tmp_path):

@@ -2,7 +2,8 @@
 """Calibration: its time from 30 master-CMM poses and from the shipped artefact program, the error
 model's rate on a calibrated machine beside the uncalibrated one, how honest the calibrated
 uncertainty is over many simulated machines (coverage of the stated 95 % region) without and with
-the devices' faults, and what calibration leaves of each fault (the fault study).
+the devices' faults, for the artefact path and the master-CMM path, and what calibration leaves of
+each fault (the fault study).
 
     .venv/bin/python tools/bench_calibration.py [--machines 100] [--points 20] [--json]
 """
@@ -63,6 +64,9 @@ def main() -> None:
     noisy = {**NOISE, "motor": float(np.hypot(NOISE["motor"], machine.motor.repeatability / 2))}
     built = coverage.artefact_study(machine, program, args.machines, args.points, noisy, 0.3e-3, faults_scale=1.0)
     faults = coverage.fault_study(machine, program, machines=8, noise=noisy)
+    poses = planning.plan(machine, 30)["poses_mm"]
+    master = coverage.kinematic_study(machine, poses, max(args.machines // 5, 5), args.points, {**noisy, "ref": 1e-3},
+                                      faults_scale=1.0)
     out = {"kinematic_30_poses_s": t_kin, "kinematic_nfev": kin.nfev,
            "artefacts_s": t_art, "artefact_touches": touches.n, "artefacts_nfev": art.calibration.nfev,
            "error_model_points_per_s": {"uncalibrated": len(P) / t_unc, "calibrated": len(P) / t_cal},
@@ -72,7 +76,10 @@ def main() -> None:
            "with_faults": {"coverage": {k: v for k, v in built.items() if not k.startswith("rms_")},
                            "rms_after_um": float(np.mean(built["rms_after_um"])),
                            "rms_before_um": float(np.mean(built["rms_before_um"]))},
-           "fault_study": faults}
+           "fault_study": faults,
+           "master_cmm_with_faults": {"coverage": {k: v for k, v in master.items() if not k.startswith("rms_")},
+                                      "rms_after_um": float(np.mean(master["rms_after_um"])),
+                                      "rms_before_um": float(np.mean(master["rms_before_um"]))}}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -92,6 +99,11 @@ def main() -> None:
     c = w["coverage"]
     print(f"with every device fault (machine file sizes): {100 * c['inside']:.1f} % inside, stated σ_vol "
           f"{c['stated_sigma_vol_um']:.2f} µm against a true RMS of {c['true_rms_um']:.2f} µm "
+          f"({c['sigma_ratio']:.2f}x); tip error {w['rms_before_um']:.1f} → {w['rms_after_um']:.2f} µm")
+    w = out["master_cmm_with_faults"]
+    c = w["coverage"]
+    print(f"master-CMM path (30 poses), every device fault, {c['machines']} machines: {100 * c['inside']:.1f} % "
+          f"inside, stated σ_vol {c['stated_sigma_vol_um']:.2f} µm against a true RMS of {c['true_rms_um']:.2f} µm "
           f"({c['sigma_ratio']:.2f}x); tip error {w['rms_before_um']:.1f} → {w['rms_after_um']:.2f} µm")
     a = faults["rms_after_um"]
     print(f"fault study ({faults['machines']} machines, the fused tips), µm RMS after calibration: "

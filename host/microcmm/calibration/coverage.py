@@ -39,22 +39,52 @@ def artefact_study(machine, program, machines: int = 100, points: int = 20, nois
     and the calibration time per machine (s).
     """
     noise = simulate.NOISE if noise is None else noise
-    m2, stated, true, before, after, seconds = [], [], [], [], [], []
-    grid = planning.candidates(machine, 200, seed=0)
     residue = None if faults_scale is None else calibration_residue(machine, program, noise, probe_mm,
                                                                     scale=faults_scale)
+
+    def calibrate(truth, f, seed):
+        t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, seed, f)
+        t0 = time.perf_counter()
+        cal = artefacts.calibrate(machine, t).calibration
+        return cal, steps.record(cal, {"motor": noise["motor"], "laser": noise["laser"], "probe": probe_mm},
+                                 residue), time.perf_counter() - t0
+
+    return _study(machine, calibrate, machines, points, noise, first_seed, faults_scale)
+
+
+def kinematic_study(machine, poses_mm, machines: int = 20, points: int = 20, noise=None, first_seed: int = 1000,
+                    faults_scale: float | None = None) -> dict:
+    """:func:`artefact_study` for the master-CMM path: each machine read at the reference poses
+    ``(N, 3)`` mm (with its faults where ``faults_scale`` is given) and calibrated kinematically, its
+    record stating the residue (:func:`kinematic_residue`) where the machine has faults."""
+    from . import kinematic
+
+    noise = simulate.NOISE if noise is None else noise
+    poses = np.asarray(poses_mm, dtype=float)
+    residue = None if faults_scale is None else kinematic_residue(machine, poses, noise, scale=faults_scale)
+
+    def calibrate(truth, f, seed):
+        obs, _ = simulate.observe(machine, truth, poses, seed, noise, f)
+        t0 = time.perf_counter()
+        cal = kinematic.calibrate(machine, obs)
+        return cal, steps.record(cal, noise, residue), time.perf_counter() - t0
+
+    return _study(machine, calibrate, machines, points, noise, first_seed, faults_scale)
+
+
+def _study(machine, calibrate, machines: int, points: int, noise, first_seed: int, faults_scale) -> dict:
+    """The coverage arithmetic: ``calibrate(θ true, faults, seed) -> (Calibration, record, seconds it
+    took)`` for each machine; its file's stated covariance against the true errors at held-out tips."""
+    m2, stated, true, before, after, seconds = [], [], [], [], [], []
+    grid = planning.candidates(machine, 200, seed=0)
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(machines):
             truth = simulate.true_theta(machine, seed=first_seed + k)
             f = None if faults_scale is None else faults_mod.draw(machine, first_seed + k, faults_scale)
-            t, _ = simulate.artefact_touches(machine, truth, program, noise, probe_mm, first_seed + k, f)
-            t0 = time.perf_counter()
-            cal = artefacts.calibrate(machine, t).calibration
-            seconds.append(time.perf_counter() - t0)
+            cal, rec, dt = calibrate(truth, f, first_seed + k)
+            seconds.append(dt)
             path = Path(tmp) / f"machine-{k}.toml"
-            io.write_machine(apply(machine, cal.theta), path, "simulated calibration from artefacts", [],
-                             steps.record(cal, {"motor": noise["motor"], "laser": noise["laser"], "probe": probe_mm},
-                                          residue))
+            io.write_machine(apply(machine, cal.theta), path, "simulated calibration", [], rec)
             calibrated = Machine.load(path)
             P = planning.candidates(machine, points, seed=first_seed + k)
             rng = np.random.default_rng(first_seed + k)
@@ -137,19 +167,50 @@ def calibration_residue(machine, program, noise, probe_mm: float = 0.3e-3, machi
     sources (µm, same measure), and what they add to the effective ball's diameter
     (``ball_diameter_sigma_mm``). The readings' ``noise`` (σ mm) as the calibration states it."""
     grid = planning.candidates(machine, 200, seed=0)
+
+    def calibrated(truth, f, seed):
+        t, fit, e = _calibrated_errors(machine, program, truth, f, noise, probe_mm, seed, grid, estimator)
+        return e, 2 * (fit.ball_radius - t.ball_radius_mm), fit.calibration.chi2_dof
+
+    return _residue(machine, calibrated, machines, first_seed, scale)
+
+
+def kinematic_residue(machine, poses_mm, noise, machines: int = 3, first_seed: int = 7000,
+                      estimator: str = estimate.DEFAULT_ESTIMATOR, scale: float = 1.0) -> dict:
+    """:func:`calibration_residue` for a kinematic calibration from a reference instrument's poses
+    ``(N, 3)`` mm (a master CMM): the same machines, each read at those poses with and without its
+    faults, calibrated, its tip error over the envelope (no ball: ``ball_diameter_sigma_mm`` is 0)."""
+    from . import kinematic
+
+    grid = planning.candidates(machine, 200, seed=0)
+
+    def calibrated(truth, f, seed):
+        obs, _ = simulate.observe(machine, truth, np.asarray(poses_mm, dtype=float), seed, noise, f)
+        cal = kinematic.calibrate(machine, obs)
+        return simulate.tip_errors(machine, cal.theta, truth, grid, f, estimator=estimator)[0], 0.0, cal.chi2_dof
+
+    return _residue(machine, calibrated, machines, first_seed, scale)
+
+
+def _residue(machine, calibrated, machines: int, first_seed: int, scale: float) -> dict:
+    """The residue's arithmetic: ``calibrated(θ true, faults, seed) -> (tip errors (N, 3) mm, ball
+    diameter error mm, χ²/dof)`` with no faults, all, and each group, over ``machines`` machines.
+    ``chi2_per_dof``: what the fit's χ²/dof is with every fault (they misfit beyond the noise)."""
     ms = {g: [] for g in ("none", "all", *RESIDUE_GROUPS)}
     ball = {"none": [], "all": []}  # squared errors (mm²) of the effective ball's diameter
+    chi2 = []
     for k in range(machines):
         truth = simulate.true_theta(machine, seed=first_seed + k)
         drawn = faults_mod.draw(machine, first_seed + k, scale)
         for g, sources in {"none": (), "all": faults_mod.SOURCES, **RESIDUE_GROUPS}.items():
-            f = drawn.only(*sources)
-            t, fit, e = _calibrated_errors(machine, program, truth, f, noise, probe_mm, first_seed + k, grid, estimator)
+            e, d_ball, chi2_dof = calibrated(truth, drawn.only(*sources), first_seed + k)
             ms[g].append(np.mean(np.sum(e * e, axis=-1)))
             if g in ball:
-                ball[g].append((2 * (fit.ball_radius - t.ball_radius_mm)) ** 2)
+                ball[g].append(d_ball ** 2)
+            if g == "all":
+                chi2.append(chi2_dof)
     base = np.mean(ms["none"])
     added = {g: float(np.sqrt(max(np.mean(v) - base, 0.0) / 3)) for g, v in ms.items() if g != "none"}
     return {"sigma_mm": added["all"], "by_group_um": {g: 1e3 * added[g] for g in RESIDUE_GROUPS},
             "ball_diameter_sigma_mm": float(np.sqrt(max(np.mean(ball["all"]) - np.mean(ball["none"]), 0.0))),
-            "machines": machines}
+            "chi2_per_dof": float(np.mean(chi2)), "machines": machines}

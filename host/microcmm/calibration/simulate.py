@@ -28,15 +28,18 @@ def true_theta(machine, seed: int = 0) -> np.ndarray:
     return vector(machine) + rng.uniform(-1, 1, SIZE) * half
 
 
-def observe(machine, theta_true, P, seed: int = 1, noise=None) -> tuple[Observations, np.ndarray]:
-    """What the true machine reads at tips ``P (N, 3)`` and what the reference instrument says.
+def observe(machine, theta_true, P, seed: int = 1, noise=None, faults=None) -> tuple[Observations, np.ndarray]:
+    """What the true machine (with its devices' ``faults``, :mod:`.faults`) reads at tips ``P (N, 3)``
+    and what the reference instrument says.
 
-    Returns ``(observations, true readings (N, 6))``.
+    Returns ``(observations, true readings (N, 6))``: the faults are in them, the noise is not.
     """
     noise = NOISE if noise is None else noise
     rng = np.random.default_rng(seed)
     start = machine.inverse(P, check=False)[0]
     z, r = predict_readings(theta_true, machine.motor.home, P, start)
+    if faults is not None:
+        z, r = faults.readings(machine, z, r, rng)
     obs = Observations(z + rng.normal(0, noise["motor"], z.shape), r + rng.normal(0, noise["laser"], r.shape),
                        P + rng.normal(0, noise["ref"], P.shape), noise["motor"], noise["laser"], noise["ref"])
     return obs, np.concatenate((z, r), axis=-1)

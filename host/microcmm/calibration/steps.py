@@ -118,11 +118,17 @@ def kinematic_fit(machine, path, sigma_motor=None, sigma_laser=None, sigma_ref=N
         "parameters": _parameters(cal),
         "not_identifiable": cal.not_identifiable(),
         "max_abs_correlation": float(np.max(np.abs(cal.correlations - np.eye(len(cal.keep))))),
-        "warnings": noise_warnings(cal.chi2_dof, 6 * obs.n - len(cal.keep), noise),
     }
+    residue = None
+    if has_device_faults(machine):  # a Type B term, as for artefacts: the calibration simulated at these poses
+        from . import coverage  # which imports this module
+
+        residue = coverage.kinematic_residue(machine, P, noise)
+        result["residue"] = residue
+    result["warnings"] = noise_warnings(cal.chi2_dof, 6 * obs.n - len(cal.keep), noise, expected_chi2(residue))
     if out:
         result["written"] = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration "
-                                             "(Levenberg–Marquardt)", [path], record(cal, noise))
+                                             "(Levenberg–Marquardt)", [path], record(cal, noise, residue))
     return result
 
 
@@ -131,22 +137,33 @@ def _parameters(cal) -> list[dict]:
              "sigma": float(s)} for k, s in zip(cal.keep, cal.sigma, strict=True)]
 
 
-def widening(chi2_dof: float) -> float:
-    """√(χ²/dof) where the residuals say the noise was stated too small (a Birge ratio), else 1."""
-    return max(1.0, float(np.sqrt(chi2_dof))) if np.isfinite(chi2_dof) else 1.0
+def widening(chi2_dof: float, expected: float = 1.0) -> float:
+    """√(χ²/dof over what it is expected to be) where the residuals say the noise was stated too small
+    (a Birge ratio), else 1."""
+    return max(1.0, float(np.sqrt(chi2_dof / expected))) if np.isfinite(chi2_dof) else 1.0
+
+
+def expected_chi2(residue: dict | None) -> float:
+    """The χ²/dof a fit has at the stated noise: 1, or with the devices' faults what the residue's
+    simulations of the same calibration had (the faults misfit beyond the noise, and the residue
+    states what they leave: widening for them too would count them twice)."""
+    return 1.0 if residue is None else max(1.0, residue["chi2_per_dof"])
 
 
 def record(cal, noise: dict, residue: dict | None = None) -> dict:
     """The machine file's calibration record: θ over all parameters, the covariance (widened by χ²/dof
-    where that is above 1: the noise was stated too small and the covariance with it), what stays;
-    ``residue`` (:func:`coverage.calibration_residue`): what the devices' faults leave, per tip axis."""
+    where that is above what it should be: the noise was stated too small and the covariance with
+    it), what stays; ``residue`` (:func:`coverage.calibration_residue`): what the devices' faults
+    leave, per tip axis."""
+    widen = widening(cal.chi2_dof, expected_chi2(residue))
     out = {"parameters": list(NAMES), "units": list(UNITS), "values": cal.theta.tolist(),
-           "covariance": (cal.full_covariance() * widening(cal.chi2_dof) ** 2).tolist(),
+           "covariance": (cal.full_covariance() * widen ** 2).tolist(),
            "not_identifiable": cal.not_identifiable(),
            "chi2_per_dof": cal.chi2_dof, **{f"sigma_{k}_mm": v for k, v in noise.items()},
-           **replaced_budget(noise, cal.chi2_dof)}
+           **replaced_budget(noise, widen)}
     if residue is not None:
-        out.update(residue_sigma_mm=residue["sigma_mm"], residue_by_group_um=residue["by_group_um"])
+        out.update(residue_sigma_mm=residue["sigma_mm"], residue_by_group_um=residue["by_group_um"],
+                   expected_chi2_per_dof=expected_chi2(residue))
     return out
 
 
@@ -179,8 +196,7 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
               "condition": cal.condition, "noise_mm": noise, "residual_rms_before_um": _rms_um(cal.residuals_before),
               "residual_rms_after_um": _rms_um(cal.residuals_after), "touch_rms_um": fit.touch_rms_um,
               "parameters": _parameters(cal), "not_identifiable": cal.not_identifiable(),
-              "ball_diameter_mm": 2 * fit.ball_radius, "ball_U_mm": 4 * fit.ball_sigma,
-              "warnings": noise_warnings(cal.chi2_dof, fit.dof, noise)}
+              "ball_diameter_mm": 2 * fit.ball_radius, "ball_U_mm": 4 * fit.ball_sigma}
     residue = None
     if has_device_faults(machine):  # a Type B term: the calibration simulated with the devices' data
         from . import coverage  # which imports this module
@@ -188,6 +204,7 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
         residue = coverage.calibration_residue(machine, res.program, noise, noise["probe"])
         result["residue"] = residue
         result["ball_U_mm"] = 2 * float(np.hypot(result["ball_U_mm"] / 2, residue["ball_diameter_sigma_mm"]))
+    result["warnings"] = noise_warnings(cal.chi2_dof, fit.dof, noise, expected_chi2(residue))
     if out:
         written = io.write_machine(apply(machine, cal.theta), out, "kinematic calibration from artefacts", [source],
                                    record(cal, noise, residue))
@@ -200,18 +217,21 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
     return result
 
 
-def noise_warnings(chi2_dof: float, dof: int, noise: dict) -> list[str]:
-    """A warning when χ²/dof is further from 1 than three of its standard deviations (√(2/dof)), and
-    at least a factor 1.5: the reading noise stated (and so every σ the calibration reports) is wrong."""
+def noise_warnings(chi2_dof: float, dof: int, noise: dict, expected: float = 1.0) -> list[str]:
+    """A warning when χ²/dof over its ``expected`` value (:func:`expected_chi2`) is further from 1
+    than three of its standard deviations (√(2/dof)), and at least a factor 1.5: the reading noise
+    stated (and so every σ the calibration reports) is wrong."""
     if not (dof > 0 and np.isfinite(chi2_dof)):
         return []
-    if abs(chi2_dof - 1) <= max(3 * np.sqrt(2 / dof), 0.5) and 1 / 1.5 < chi2_dof < 1.5:
+    ratio = chi2_dof / expected
+    if abs(ratio - 1) <= max(3 * np.sqrt(2 / dof), 0.5) and 1 / 1.5 < ratio < 1.5:
         return []
-    factor = float(np.sqrt(chi2_dof)) if chi2_dof > 1 else float(1 / np.sqrt(chi2_dof))
+    factor = float(np.sqrt(ratio)) if ratio > 1 else float(1 / np.sqrt(ratio))
     given = ", ".join(f"{k} {v * UM:.3g} µm" for k, v in noise.items())
-    return [f"χ²/dof is {chi2_dof:.3g} with {dof} degrees of freedom: the reading noise given ({given}) looks "
-            f"{'too small' if chi2_dof > 1 else 'too large'} by about ×{factor:.2g}; every σ reported here is off "
-            f"by as much: measure the noise and give it with {', '.join(f'--sigma-{k}' for k in noise)}"]
+    faults = "" if expected == 1.0 else f" ({expected:.3g} expected with the devices' faults)"
+    return [f"χ²/dof is {chi2_dof:.3g}{faults} with {dof} degrees of freedom: the reading noise given ({given}) "
+            f"looks {'too small' if ratio > 1 else 'too large'} by about ×{factor:.2g}; every σ reported here is "
+            f"off by as much: measure the noise and give it with {', '.join(f'--sigma-{k}' for k in noise)}"]
 
 
 # the budget entries whose systematic part the 30 parameters identify (pivot paths and motor
@@ -220,10 +240,10 @@ def noise_warnings(chi2_dof: float, dof: int, noise: dict) -> list[str]:
 REPLACED = ("pivot_x", "pivot_y", "pivot_z", "laser_reading", "dead_distance", "leg_angle")
 
 
-def replaced_budget(noise: dict, chi2_dof: float) -> dict:
+def replaced_budget(noise: dict, widen: float) -> dict:
     """The machine file's ``replaces`` and ``residual``: motor and laser noise (σ mm) stay, as normal
-    entries (ε = 3σ), widened by √(χ²/dof) when the fit's residuals say the noise was stated too small."""
-    widen = widening(chi2_dof)
+    entries (ε = 3σ), times ``widen`` (:func:`widening`: the fit's residuals say the noise was stated
+    too small)."""
     return {"replaces": list(REPLACED), "residual": {
         "pivot_z": {"epsilon_um": 3e3 * widen * noise["motor"], "distribution": "normal"},
         "laser_reading": {"epsilon_um": 3e3 * widen * noise["laser"], "distribution": "normal"}}}

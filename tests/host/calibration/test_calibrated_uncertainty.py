@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from microcmm import Machine, estimate
-from microcmm.calibration import io, planning, simulate, steps
+from microcmm.calibration import faults, io, planning, simulate, steps
 from microcmm.uncertainty.report import calibrated_budget
 
 CHI2_3DOF_95 = 7.815
@@ -17,14 +17,17 @@ CHI2_3DOF_95 = 7.815
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
+    """The prototype as built: its geometry drawn within the calibration's perturbation, every device
+    fault drawn from the machine file's data (motor accuracy, backlash, repeatability, laser
+    linearity, run-out), read at 30 master-CMM poses and calibrated from them."""
     machine = Machine.load()
-    truth = simulate.true_theta(machine, seed=3)
+    truth, drawn = simulate.true_theta(machine, seed=3), faults.draw(machine, 3)
     poses = planning.plan(machine, 30)["poses_mm"]
-    obs, _ = simulate.observe(machine, truth, poses, seed=1)
+    obs, _ = simulate.observe(machine, truth, poses, seed=1, faults=drawn)
     d = tmp_path_factory.mktemp("cal")
     io.write_poses(d / "poses.csv", [str(k) for k in range(obs.n)], obs.z_read, obs.r_read, obs.P_ref)
     r = steps.kinematic_fit(machine, d / "poses.csv", out=d / "calibrated.toml")
-    return machine, truth, Machine.load(r["written"])
+    return machine, (truth, drawn), Machine.load(r["written"])
 
 
 def test_the_calibration_says_which_budget_entries_it_replaces(calibrated):
@@ -39,9 +42,12 @@ def test_the_calibration_says_which_budget_entries_it_replaces(calibrated):
 
 
 def test_a_calibrated_machine_states_micrometres_and_they_cover_its_true_errors(calibrated):
-    machine, truth, cal = calibrated
+    """With its devices' faults: what the calibration cannot remove of them is stated (the residue
+    simulated from the machine file's data), so the stated σ covers the true errors."""
+    machine, (truth, drawn), cal = calibrated
+    assert cal.calibration["residue_sigma_mm"] > 0.005, cal.calibration  # the T-LSR300A's 90 µm accuracy
     P = planning.candidates(machine, 400, seed=11)
-    held, _ = simulate.observe(machine, truth, P, seed=5)
+    held, _ = simulate.observe(machine, truth, P, seed=5, faults=drawn)
     _, cov0 = estimate.tip(machine, held.z_read, held.r_read)
     P_est, cov = estimate.tip(cal, held.z_read, held.r_read)
     err = P_est - P
@@ -52,7 +58,9 @@ def test_a_calibrated_machine_states_micrometres_and_they_cover_its_true_errors(
     inside = float(np.mean(m2 <= CHI2_3DOF_95))
     print(f"\nstated σ_vol {sigma * 1e3:.1f} µm (uncalibrated {sigma0 * 1e3:.0f} µm), true rms {rms * 1e3:.1f} µm, "
           f"95 % region holds {100 * inside:.1f} %")
-    assert sigma0 > 10 * sigma  # the full budget no longer stands in for what the calibration identified
+    # the full budget no longer stands in for what the calibration identified (with the motors' 90 µm
+    # accuracy what it cannot remove is about 20 µm: without the faults the ratio is above 100)
+    assert sigma0 > 5 * sigma
     assert 0.6 < sigma / rms < 1.6  # honest: neither padded nor too small
     assert 0.9 <= inside <= 0.99
 
@@ -96,6 +104,6 @@ def test_the_calibration_covariance_goes_through_the_estimator_in_use(calibrated
         d[k] = h
         cols.append((tips(theta + d) - tips(theta - d)) / (2 * h))
     J = np.stack(cols, axis=-1)
-    expected = np.einsum("nik,kl,njl->nij", J, cov, J)
+    expected = np.einsum("nik,kl,njl->nij", J, cov, J) + cal.calibration["residue_sigma_mm"] ** 2 * np.eye(3)
     assert np.allclose(C, expected, rtol=1e-4, atol=1e-12), (C[0], expected[0])
     assert not np.allclose(C, calibration_covariance(cal, pose, "trilateration"), rtol=1e-2)

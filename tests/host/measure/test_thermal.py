@@ -63,5 +63,8 @@ def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrat
     P_raw = sphere.points + warm_tips - tips  # the same ball compensation, from the uncorrected tips
     fit = KINDS["sphere"].fit(P_raw, np.tile(np.eye(3) * 1e-6, (len(P_raw), 1, 1)), sphere.feature.nominal)
     truth_z = scene.truth_in(scene.calibrated_frame(machine, cal))["reference sphere/centre z"]
-    err_z, U_z = fit.params["centre"][2] - truth_z, checked["reference sphere/centre z"][1]
-    assert abs(err_z) > U_z, f"uncorrected centre z error {err_z * 1e3:+.2f} µm, U {U_z * 1e3:.2f} µm"
+    err_z, (corrected, U_z) = fit.params["centre"][2] - truth_z, checked["reference sphere/centre z"]
+    # the correction took more than 5 µm off the centre's error (U also carries the residue the machine
+    # file's device data give, which this plant, without device faults, does not have)
+    assert abs(err_z) - abs(corrected) > 0.005, (f"uncorrected centre z error {err_z * 1e3:+.2f} µm, corrected "
+                                                 f"{corrected * 1e3:+.2f} µm, U {U_z * 1e3:.2f} µm")

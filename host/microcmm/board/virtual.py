@@ -7,14 +7,17 @@ process's working directory); when the process exits (``sys.exit()`` from the RE
 crash) the launcher starts it again, like a board rebooting. The launcher also keeps the
 board's watchdog (the firmware's start / feed / stop datagrams): a controller that stops
 feeding it for its timeout is killed and booted again (``watchdog_resets``), as an rp2's
-machine.WDT resets the chip. Ground truth, for tests only, comes from the plant's own socket
-(``truth()``).
+machine.WDT resets the chip; the end of the board's log (a firmware traceback: an exception
+leaves the unix port in its REPL, where only the watchdog gets it out) is logged as a warning
+then, since the log goes with the board's temporary folder. Ground truth, for tests only, comes
+from the plant's own socket (``truth()``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import os
 import pty
@@ -302,6 +305,11 @@ class VirtualBoard:
             self.watchdog_resets += 1
             self._wdt_timeout = None
             self.proc.kill()  # the chip resets; the loop above boots it again
+            # a firmware exception leaves the unix port in its REPL, where only the watchdog gets it out:
+            # what it printed goes with the board's temporary folder, so say it now
+            tail = self.log.read_bytes()[-1500:].decode("utf-8", "replace") if self.log.exists() else ""
+            logging.getLogger(__name__).warning("virtual board on port %s: the watchdog reset the controller (boot "
+                                                "%d); the end of its log:\n%s", self.port, self.boots, tail)
 
     def _relay(self):
         """pty <-> one TCP client; with no client the board's output is drained, as into a closed port.

@@ -130,7 +130,7 @@ def test_the_command_line_drives_the_daemon(lab):
     assert r.returncode == 2 and "target_mm" in json.loads(r.stdout)["error"], r.stdout + r.stderr
 
 
-def test_a_stuck_controller_is_restarted_by_its_watchdog_and_the_daemon_recovers(lab):
+def test_a_stuck_controller_is_restarted_by_its_watchdog_and_the_daemon_recovers(lab, caplog):
     board, c, s, _ = lab
     links = []
     sub = s.declare_subscriber("microcmm/lab-1/events/link", lambda smp: links.append(json.loads(
@@ -143,6 +143,8 @@ def test_a_stuck_controller_is_restarted_by_its_watchdog_and_the_daemon_recovers
     sub.undeclare()
     assert [e["link"] for e in links][:2] == ["down", "up"], links
     assert board.watchdog_resets == 1 and board.boots == 2
+    # and says so, with the end of the controller's log (a crashed firmware's traceback would be there)
+    assert any("the watchdog reset the controller (boot 1)" in r.getMessage() for r in caplog.records), caplog.text
     assert links[1]["needs_homing"] and c.status()["position"] == "needs homing"  # by itself, never a guess
     with pytest.raises(DaemonError) as info:
         c.move(NEAR)

@@ -25,7 +25,7 @@ from .derived import distance
 from .kinds import KINDS
 from .report import md_row
 from .results import Row
-from .run import TRAVEL_TOL, probe_feature
+from .run import leave, probe_feature
 
 DECISION_RULE = ("Decision rule ISO 14253-1 with the test's U: a length passes when |E| + U ≤ MPE (conformance "
                  "proven), fails when |E| − U > MPE, and is inconclusive between; the probing form is judged on its "
@@ -46,27 +46,23 @@ def _normal_sigma(feature, result) -> np.ndarray:
 
 
 def _groups(program) -> list:
-    """``[(position index or None, [feature names], [Derived])]``: the lengths where the program put
-    them (None), then each position of the step gauge; every feature once per repeat."""
+    """``[(position index or None, [Feature], [Derived])]``: the lengths where the program put them
+    (None), then each position of the step gauge; every feature once per repeat."""
+    by_name = {f.name: f for f in program.features}
+    at = lambda d: by_name[d.features[0]].position  # noqa: E731  (a length's features share their position)
     out = []
-    fixed = [d for d in program.derived if all(program_feature(program, n).position is None for n in d.features)]
-    if fixed:
-        out.append((None, list(dict.fromkeys(n for d in fixed for n in d.features)), fixed))
-    for k in range(len(program.acceptance.positions)):
-        mine = [d for d in program.derived if program_feature(program, d.features[0]).position == k]
-        out.append((k, list(dict.fromkeys(n for d in mine for n in d.features)), mine))
+    for k in [None, *range(len(program.acceptance.positions))]:
+        mine = [d for d in program.derived if at(d) == k]
+        if mine:
+            out.append((k, [by_name[n] for n in dict.fromkeys(n for d in mine for n in d.features)], mine))
     return out
-
-
-def program_feature(program, name: str):
-    return next(f for f in program.features if f.name == name)
 
 
 def n_points(program) -> int:
     """How many points :func:`run` probes: each sphere once, each length's features every repeat."""
     spheres = sum(len(f.points) for f in program.features if f.kind == "sphere")
-    return spheres + program.acceptance.length_repeats * sum(len(program_feature(program, n).points)
-                                                             for _, names, _ in _groups(program) for n in names)
+    return spheres + program.acceptance.length_repeats * sum(len(f.points) for _, fs, _ in _groups(program)
+                                                             for f in fs)
 
 
 def run(program, prober, ball_r: float, on_point=None, place=None) -> dict:
@@ -91,18 +87,16 @@ def run(program, prober, ball_r: float, on_point=None, place=None) -> dict:
             verdict = "fail" if form is None or form > acc.mpe_probing_mm else "pass"
             probing.append({"feature": f.name, "points": len(r.points), "P_FTU_mm": form,
                             "MPE_mm": acc.mpe_probing_mm, "verdict": verdict, "pass": verdict == "pass"})
-    for k, names, derived in _groups(program):
+    for k, features, derived in _groups(program):
         where = None if k is None else acc.positions[k].name
         if k is not None and place is not None:
-            _leave(prober, program, here)
-            here = np.asarray(prober.where(), dtype=float)
+            here = leave(prober, program, here)
             place(k, acc.positions[k])
         for rep in range(acc.length_repeats):
-            fits = {n: probe(program_feature(program, n), k is not None and j + rep > 0).fit
-                    for j, n in enumerate(names)}
+            fits = {f.name: probe(f, k is not None and j + rep > 0).fit for j, f in enumerate(features)}
             lengths += [_length(acc, d, fits, rep, where) for d in derived]
     if acc.positions and place is not None:
-        _leave(prober, program, here)
+        leave(prober, program, here)
         place(-1, None)
     e, s = np.concatenate(errors), np.concatenate(sigmas)
     points = {"n": len(e), "mean_abs_error_mm": float(np.mean(np.abs(e))),
@@ -112,16 +106,9 @@ def run(program, prober, ball_r: float, on_point=None, place=None) -> dict:
     verdicts = {x["verdict"] for x in probing + lengths}
     verdict = "fail" if "fail" in verdicts else "inconclusive" if "inconclusive" in verdicts else "pass"
     return {"program": program.name, "probing": probing, "lengths": lengths, "points": points,
-            "repeatability": repeatability(lengths), "layout": layout.conformance(acc, acc.gauge, acc.positions),
+            "repeatability": repeatability(lengths), "layout": layout.conformance(acc),
             "mpe": {"probing_mm": acc.mpe_probing_mm, "length_a_mm": acc.mpe_length_a_mm, "length_k": acc.mpe_length_k},
             "verdict": verdict, "pass": verdict == "pass"}
-
-
-def _leave(prober, program, here) -> None:
-    """Up to the safe height, out of the operator's way while the gauge is moved."""
-    safe = program.settings.safe_z_mm
-    if here[2] < safe:
-        prober.move(np.array([here[0], here[1], safe]), TRAVEL_TOL)
 
 
 def _length(acc, d, fits: dict, rep: int, where: str | None) -> dict:

@@ -125,9 +125,10 @@ def space_diagonals(lo, hi) -> np.ndarray:
     return out / np.linalg.norm(out, axis=1)[:, None]
 
 
-def conformance(acceptance, gauge: StepGauge | None, positions: list[Position]) -> dict:
-    """Whether the test's layout is ISO 10360-2:2009's, and each way it is not (``deviations``)."""
-    why = []
+def conformance(acceptance) -> dict:
+    """Whether the test's layout (``program.Acceptance``: its gauge, positions, repeats, volume) is
+    ISO 10360-2:2009's, and each way it is not (``deviations``)."""
+    gauge, positions, why = acceptance.gauge, acceptance.positions, []
     if gauge is None:
         return {"standard": "ISO 10360-2:2009", "conforms": False,
                 "deviations": ["no [gauge] at [[position]]s: lengths where the program put them"]}

@@ -201,6 +201,16 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None, near: b
     return feature_result(program, feature, pts, covs, missed, R, temps), here
 
 
+def leave(prober, program, here) -> np.ndarray:
+    """Up to the safe height from ``here`` (3,) mm, out of the way; returns where the tip is then."""
+    safe = program.settings.safe_z_mm
+    if safe is None or here[2] >= safe:
+        return here
+    up = np.array([here[0], here[1], safe])
+    prober.move(up, TRAVEL_TOL)
+    return up
+
+
 def feature_result(program, feature, points, covs, missed: int, readings=None, temps=()) -> FeatureResult:
     """The feature fitted from its hits ``points (n, 3)`` mm, ``covs (n, 3, 3)`` mm², brought to 20 °C
     first where the program gives the part's coefficient (``[settings] part_cte_per_K``) and every hit
@@ -256,9 +266,7 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_
         out.append(r)
         if on_feature:
             on_feature(r)
-    safe = program.settings.safe_z_mm
-    if safe is not None and here[2] < safe:  # leave the probe clear of the table for whatever comes next
-        prober.move(np.array([here[0], here[1], safe]), TRAVEL_TOL)
+    leave(prober, program, here)  # the probe clear of the table for whatever comes next
     res = evaluate(program, out, error_model)
     if error_model is not None:
         machine, estimator, budget = error_model

@@ -33,7 +33,7 @@ def refused(tmp_path, text: str) -> ProgramError:
 def test_the_shipped_acceptance_is_the_standards_layout():
     p = load(path("iso10360"), MACHINE)
     acc = p.acceptance
-    lay = layout.conformance(acc, acc.gauge, acc.positions)
+    lay = layout.conformance(acc)
     assert lay["conforms"], lay["deviations"]
     assert (lay["lengths"], lay["positions"], lay["repeats"], lay["measurements"]) == (5, 7, 3, 105)
     assert acc.gauge.lengths_mm.max() >= 0.66 * lay["space_diagonal_mm"] and acc.gauge.lengths_mm.min() < 30
@@ -51,7 +51,7 @@ def test_the_shipped_acceptance_is_the_standards_layout():
 
 def test_a_reduced_layout_says_how_it_is_not_the_standards(tmp_path):
     p = program(tmp_path, HEAD.replace("length_repeats = 3", "length_repeats = 2") + "[[position]]" + POSITIONS[0])
-    lay = layout.conformance(p.acceptance, p.acceptance.gauge, p.acceptance.positions)
+    lay = layout.conformance(p.acceptance)
     assert not lay["conforms"]
     assert "1 positions, not 7" in lay["deviations"] and "2 repeats, not 3" in lay["deviations"]
     assert sum("space diagonal" in d for d in lay["deviations"]) == 3, lay["deviations"]  # only the first is there

@@ -25,7 +25,8 @@ SAMPLES = [
     ("identity", 0, {"session": 0xBEEF, "version": cmmwire.PROTOCOL_VERSION, "table_hash": cmmwire.TABLE_HASH,
                      "tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
                      "max_payload": 240, "config_crc": 0x12345678, "board": "sim", "build": "0.1.0+dev",
-                     "boot": 0x0EC0FFEE, "event_seq": 3}),
+                     "boot": 0x0EC0FFEE, "event_seq": 3,
+                     "reset": "watchdog: not fed for 2.1 s; heap 281344 bytes free at the last collection"}),
     ("heartbeat", 0, {"nonce": 3}),  # a 0x03 in the payload must be stuffed away
     ("heartbeat_reply", 17, {"nonce": 3, "tick": 0x03030303, "boot": 0x0EC0FFEE}),
     ("clock_query", 0, {"token": 0}),
@@ -58,7 +59,9 @@ SAMPLES = [
                     "text": "dead-man timeout: host silent 250 ms"}),
     ("stats", 105, {"tick": 4_000_000, "loop_avg_us": 180, "loop_max_us": 950, "irq_latency_max_us": 22,
                     "gc_max_us": 400, "underruns": 0, "queue": 1, "rx_frames": 1000, "rx_errors": 3,
-                    "duplicates": 2, "out_of_order": 1, "tx_frames": 5000, "tx_dropped": 0}),
+                    "duplicates": 2, "out_of_order": 1, "tx_frames": 5000, "tx_dropped": 0,
+                    "heap_free": 281_344, "heap_low": 96_512, "gc_count": 1200, "laser_lost": 0,
+                    "host_gap_max_ms": 120}),
     ("temperature", 107, {"tick": 6_000_000, "milli_c": [20_125, -1_500, -0x80000000]}),
 ]
 

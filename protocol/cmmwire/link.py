@@ -7,6 +7,9 @@ from .reliable import EVENT_RING, NONE_YET, EventReceiver, Receiver, Sender, seq
 from .table import C2H, DATAGRAM, E_PAYLOAD, H2C, PROTOCOL_VERSION, TABLE_HASH, URGENT
 
 RESYNC_BACKSTEP = 64  # a controller sequence this far behind means it restarted
+# bytes the controller queues for the host: about half a second of its stream (7 kB/s), 16 frames of the
+# largest; more means the host is not reading, and then newer frames are dropped (counted) until it does
+TX_BYTES = 4096
 EVENTS = ("probe_event", "move_done", "fault")  # numbered, kept by the controller, asked for again
 
 
@@ -147,7 +150,7 @@ class HostLink:
 class ControllerLink:
     """The controller's end: host commands delivered exactly once, in order, to ``handler``."""
 
-    def __init__(self, identity, window=8):
+    def __init__(self, identity, window=8, tx_bytes=TX_BYTES):
         self.identity = identity  # fields of the identity message but session
         self.decoder = Decoder(accept=H2C, malformed=True)
         self.receiver = Receiver(window=window)
@@ -155,9 +158,13 @@ class ControllerLink:
         self.tx_seq = 0
         self.event_seq = 0  # the newest event's number (state.event_seq)
         self.events = []  # the last EVENT_RING events (name, fields), for resend_events
-        self._out = []
+        # the transmit queue: one buffer, allocated once; a frame that does not fit is dropped and
+        # counted (a UART's full FIFO), never queued without bound while the host does not read
+        self._tx = bytearray(tx_bytes)
+        self._tx_view = memoryview(self._tx)
+        self._tx_n = 0
         self._early = []  # urgent commands acted on ahead of sequence
-        self.stats = {"tx_frames": 0, "tx_bytes": 0}
+        self.stats = {"tx_frames": 0, "tx_bytes": 0, "tx_dropped": 0}
 
     def receive_data(self, data, handler):
         """Feed bytes from the host. ``handler(msg)`` runs each delivered message and returns its
@@ -229,23 +236,40 @@ class ControllerLink:
         self.send("heartbeat_reply", {"nonce": msg.nonce, "tick": tick & 0xFFFFFFFF, "boot": self.identity["boot"]})
 
     def send(self, name, fields):
-        """Queue a controller message; every frame gets the next sequence number."""
-        self._out.append(encode(name, self.tx_seq, fields))
+        """Queue a controller message; every frame gets the next sequence number, a dropped one too
+        (the host counts the gap as lost). Returns False if the queue had no room for it."""
+        frame = encode(name, self.tx_seq, fields)
         self.tx_seq = (self.tx_seq + 1) & 0xFFFF
+        end = self._tx_n + len(frame)
+        if end > len(self._tx):
+            self.stats["tx_dropped"] += 1
+            return False
+        self._tx_view[self._tx_n:end] = frame
+        self._tx_n = end
+        self.stats["tx_frames"] += 1
+        return True
 
     def pending(self):
-        """Bytes waiting in the outbox."""
-        n = 0
-        for f in self._out:
-            n += len(f)
-        return n
+        """Bytes waiting in the transmit queue."""
+        return self._tx_n
+
+    def output(self):
+        """The queued bytes, oldest first, as a view into the queue (valid until the next send or
+        ``sent``): write what the line takes, then call ``sent`` with how much that was."""
+        return self._tx_view[:self._tx_n]
+
+    def sent(self, n):
+        """``n`` bytes from the front of the queue went out."""
+        left = self._tx_n - n
+        if left > 0:
+            self._tx_view[:left] = self._tx_view[n:self._tx_n]  # overlapping forward: a memmove
+        self._tx_n = max(left, 0)
+        self.stats["tx_bytes"] += n
 
     def data_to_send(self):
-        """All bytes queued for the host."""
-        data = b"".join(self._out)
-        self.stats["tx_frames"] += len(self._out)
-        self.stats["tx_bytes"] += len(data)
-        self._out = []
+        """All bytes queued for the host, as bytes (a copy; the controller's loop writes ``output()``)."""
+        data = bytes(self.output())
+        self.sent(len(data))
         return data
 
     def all_stats(self):

@@ -10,7 +10,7 @@
 
 from binascii import crc32
 
-PROTOCOL_VERSION = 2  # 2: the temperature message
+PROTOCOL_VERSION = 3  # 2: the temperature message; 3: the heap in stats, the reset cause in identity
 
 H2C = "h2c"
 C2H = "c2h"
@@ -42,7 +42,8 @@ MESSAGES = (
         ("board", "str", "board name"),
         ("build", "str", "firmware build id"),
         ("boot", "u32", "random at each controller start: another value means it restarted"),
-        ("event_seq", "u16", "newest event sent: the host's events are the ones after it"))),
+        ("event_seq", "u16", "newest event sent: the host's events are the ones after it"),
+        ("reset", "str", "why the controller last restarted (exception or watchdog, heap), empty at power-up"))),
     (0x03, "heartbeat", H2C, DATAGRAM, (
         ("nonce", "u16", "echoed"),)),
     (0x04, "heartbeat_reply", C2H, DATAGRAM, (
@@ -143,7 +144,12 @@ MESSAGES = (
         ("duplicates", "u16", "reliable frames received twice (suppressed)"),
         ("out_of_order", "u16", "reliable frames received ahead of sequence (dropped)"),
         ("tx_frames", "u32", "frames sent"),
-        ("tx_dropped", "u16", "frames not sent for lack of room"))),
+        ("tx_dropped", "u16", "frames not sent for lack of room (transmit queue full)"),
+        ("heap_free", "u32", "bytes free on the heap after the last collection"),
+        ("heap_low", "u32", "bytes, the least free before any collection since boot"),
+        ("gc_count", "u32", "collections since boot"),
+        ("laser_lost", "u32", "laser frames lost since boot (the sensors' FIFO overran)"),
+        ("host_gap_max_ms", "u16", "ms, the longest host silence while moving since boot (the dead-man's margin)"))),
     (0x26, "temperature", C2H, DATAGRAM, (
         ("tick", "u32", "us, when the sensors were read"),
         ("milli_c", "i32[]", "milli-degrees Celsius, one per sensor in the board order; INT32_MIN: no reading"))),

@@ -14,7 +14,7 @@ from cmmwire.reliable import EVENT_RING, EventReceiver, Receiver, Sender, seq_di
 from cmmwire.table import NO_RESULT
 
 IDENTITY = {"tick_hz": 1_000_000, "loop_hz": 1000, "step_fm": [99_218_750] * 3, "window": 8,
-            "max_payload": 240, "config_crc": 0, "board": "test", "build": "test", "boot": 1}
+            "max_payload": 240, "config_crc": 0, "board": "test", "build": "test", "boot": 1, "reset": ""}
 
 
 def test_seq_diff_wraps():
@@ -246,3 +246,30 @@ def test_a_whole_command_with_a_malformed_payload_is_refused_by_its_number():
     acks = [m for m in cmmwire.Decoder(accept=C2H).feed(ctrl.data_to_send()) if m.name == "ack"]
     assert handled == ["clear_fault"] and acks[-1].last == 1 and acks[-1].codes == [E_PAYLOAD, 0], acks
     assert ctrl.decoder.stats["bad_payload"] == 1 and ctrl.decoder.stats["rx_frames"] == 1
+
+
+def test_a_host_that_does_not_read_costs_frames_counted_never_the_controllers_memory():
+    """The controller's transmit queue is one buffer allocated at start: while the line takes nothing,
+    frames beyond it are dropped and counted, their numbers used all the same, so the host counts them
+    lost; once the line drains, frames flow again and events come back through resend_events."""
+    host, ctl = cmmwire.HostLink(session=7), cmmwire.ControllerLink(IDENTITY, tx_bytes=512)
+    host.connect()
+    ctl.receive_data(host.data_to_send(0), lambda msg: 0)
+    host.receive_data(ctl.data_to_send(), 0)
+    assert host.identity is not None
+    state = {"tick": 0, "steps": [0, 0, 0], "flags": 0, "queue": 0, "segment_id": 0, "event_seq": 0}
+    sent = [ctl.send("state", state) for _ in range(100)]  # nobody writes the queue out meanwhile
+    assert ctl.pending() <= 512 and sent.count(True) == ctl.pending() // len(cmmwire.encode("state", 0, state))
+    assert ctl.stats["tx_dropped"] == sent.count(False) > 80, ctl.stats
+    ctl.event("fault", {"code": 1, "tick": 0, "detail": 0, "text": "dead-man timeout"})  # dropped, kept in the ring
+    queued = bytes(ctl.output())
+    ctl.sent(10)  # a line that took ten bytes: the rest stays, in order
+    assert bytes(ctl.output()) == queued[10:] and ctl.pending() == len(queued) - 10
+    got = host.receive_data(queued[:10] + ctl.data_to_send(), 1000)
+    ctl.send("state", dict(state, event_seq=ctl.event_seq))
+    got += host.receive_data(ctl.data_to_send(), 2000)
+    assert host.all_stats()["lost"] == ctl.stats["tx_dropped"], (host.all_stats(), ctl.stats)
+    # the state names an event the host has not seen: it asks, and the fault comes again from the ring
+    ctl.receive_data(host.data_to_send(3000), lambda msg: 0)
+    got += host.receive_data(ctl.data_to_send(), 4000)
+    assert [m.text for m in got if m.name == "fault"] == ["dead-man timeout"], [m.name for m in got]

@@ -81,7 +81,7 @@ def test_handshake_mismatch_names_both_versions():
     host.connect()
     identity = {"session": 5, "version": 1, "table_hash": 0xDEADBEEF, "tick_hz": 1, "loop_hz": 1,
                 "step_fm": [1, 1, 1], "window": 8, "max_payload": 240, "config_crc": 0, "board": "x",
-                "build": "y", "boot": 0, "event_seq": 0}
+                "build": "y", "boot": 0, "event_seq": 0, "reset": ""}
     host.receive_data(cmmwire.encode("identity", 0, identity), 0)
     assert host.identity is None
     err = host.handshake_error()

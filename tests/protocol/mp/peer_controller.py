@@ -12,7 +12,7 @@ from cmmwire import ControllerLink  # noqa: E402
 
 IDENTITY = {"tick_hz": 1000000, "loop_hz": 1000, "step_fm": [99218750] * 3, "window": 8,
             "max_payload": 240, "config_crc": 0, "board": "peer", "build": "conformance",
-            "boot": 7}
+            "boot": 7, "reset": ""}
 link = ControllerLink(IDENTITY)
 delivered = []
 urgent = []

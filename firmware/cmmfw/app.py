@@ -49,7 +49,7 @@ from cmmwire.table import (
 
 from . import BUILD
 from .motion import Limits, MotionQueue, Segment
-from .runtime import gc_on_demand, mem_alloc, ticks_diff, ticks_us
+from .runtime import gc_on_demand, mem_alloc, mem_free, ticks_diff, ticks_us
 
 LOOP_US = 1000
 GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
@@ -57,6 +57,7 @@ WATCHDOG_MS = 2000  # a loop stopped this long is restarted (real time); ticks a
 HOME_SLACK_US = 30000000  # the back-off and the slow second approach (about 5 s at any speed), and margin
 LASER_ERROR_CODE = 16370  # and above: the ILD 13xx's error codes (no target, out of range)
 PROBE_WINDOW = 4  # laser frames kept before and after a trigger in the probe event
+RESET_TEXT = 150  # characters of the last reset's cause in the identity (its payload has 240 bytes in all)
 SETTLE_US = 1000000  # a move's end waits this long at most for motor controllers to report they stand
 
 
@@ -66,7 +67,8 @@ class Controller:
         self.link = ControllerLink({"tick_hz": 1000000, "loop_hz": 1000000 // LOOP_US,
                                     "step_fm": board.step_fm, "window": 8, "max_payload": 240, "config_crc": 0,
                                     "board": board.name, "build": BUILD,
-                                    "boot": int.from_bytes(os.urandom(4), "little")})
+                                    "boot": int.from_bytes(os.urandom(4), "little"),
+                                    "reset": board.reset_cause()[:RESET_TEXT]})
         self.motion = MotionQueue()
         self.soft = Limits(board.travel_min, board.travel_max, board.speed_max, board.accel_max)
         self.limits = self.soft
@@ -85,14 +87,15 @@ class Controller:
         self.last_rx = board.ticks_us()
         self.last_state = 0  # board tick at which the next state is due
         self.last_stats = 0
-        self.batch = []
+        self.batch = []  # the batch's samples; cleared, never replaced: its storage is reused
         self.batch_no = 0
         self.batch_first = None
+        self.next_frame = None  # the frame index expected next: a gap is frames the board lost
         self.overflow = 0
         self.recent = []  # last laser frames (index, tick, r) for probe events
         self.post_trigger = None
         self.stats = {"loop_sum": 0, "loop_n": 0, "loop_max": 0, "irq_max": 0, "gc_max": 0, "underruns": 0,
-                      "tx_dropped": 0}
+                      "heap_free": 0, "heap_low": 0, "gc_count": 0, "laser_lost": 0, "host_gap_max": 0}
         self.running = True
 
     # ---------------------------------------------------------------- commands
@@ -253,7 +256,10 @@ class Controller:
     def tick(self, now):
         board = self.board
         data = board.serial_read()
+        was_moving = self.motion.moving() or self.jog is not None or self.homing is not None
         if data and self.link.receive_data(data, self.handle):
+            if was_moving and now - self.last_rx > self.stats["host_gap_max"]:
+                self.stats["host_gap_max"] = now - self.last_rx  # the host's silence the dead-man forgave
             self.last_rx = now
         trig = board.probe_latch()
         if trig is not None:
@@ -283,12 +289,17 @@ class Controller:
             self.last_stats = now
             self.send_stats(now)
             self.send_temperature(now)
-        out = self.link.data_to_send()
-        if out:
-            if board.serial_room() >= len(out):
-                board.serial_write(out)
-            else:
-                self.stats["tx_dropped"] += 1
+        self.flush()
+
+    def flush(self):
+        """Write what the line takes of the transmit queue now (the rest waits; new frames that do
+        not fit the queue are dropped and counted by the link)."""
+        n = self.link.pending()
+        if n:
+            room = min(n, self.board.serial_room())
+            if room > 0:
+                self.board.serial_write(self.link.output()[:room])
+                self.link.sent(room)
 
     def step_motion(self, now):
         board = self.board
@@ -390,9 +401,7 @@ class Controller:
         the watchdog (or the launcher) then restarts the controller, which the host sees."""
         self.board.hold()
         self.latch(FAULT_INTERNAL, 0, ("internal error: %r" % (exc,))[:200])
-        out = self.link.data_to_send()
-        if out:
-            self.board.serial_write(out)
+        self.flush()
 
     def on_trigger(self, now, trig):
         tick, steps, frame = trig
@@ -411,6 +420,9 @@ class Controller:
     def collect_lasers(self, now):
         for frame in self.board.laser_frames():
             index, tick, raw = frame
+            if self.next_frame is not None and index != self.next_frame:
+                self.lost_frames(index - self.next_frame)
+            self.next_frame = index + 1
             seg = self.motion.current
             if seg is not None and seg.flags & SEGMENT_PROBE and max(raw) >= LASER_ERROR_CODE:
                 # a probed point needs the three lengths at its trigger: a lost target ends the move
@@ -425,18 +437,27 @@ class Controller:
             self.batch.extend(raw)
             if len(self.batch) >= 3 * self.laser_batch:
                 self.send_batch()
+                self.flush()  # a late tick brings many batches: the line drains them while the loop works
             # here, frame by frame: a late tick brings many frames, and the ones around the trigger
             # must go out before they leave the ring
             if self.post_trigger is not None and index >= self.post_trigger:
                 self.send_probe_event()
 
+    def lost_frames(self, n):
+        """``n`` frames the board's FIFO lost before this one: a batch holds consecutive frames, so the
+        one collecting ends here, and the next says how many went missing (``overflow``)."""
+        if self.batch:
+            self.send_batch()
+        self.overflow += n
+        self.stats["laser_lost"] += n
+
     def send_batch(self):
         index, tick = self.batch_first
         self.link.send("laser_batch", {"batch": self.batch_no, "first_tick": tick & 0xFFFFFFFF, "first_frame": index,
-                                       "period_us": self.board.laser_period_us, "overflow": self.overflow,
+                                       "period_us": self.board.laser_period_us, "overflow": min(self.overflow, 65535),
                                        "samples": self.batch})
         self.batch_no = (self.batch_no + 1) & 0xFFFFFFFF
-        self.batch = []
+        self.batch.clear()
         self.overflow = 0
 
     def send_probe_event(self):
@@ -488,7 +509,9 @@ class Controller:
             "gc_max_us": min(s["gc_max"], cap), "underruns": s["underruns"] & cap, "queue": self.motion.depth(),
             "rx_frames": st["rx_frames"] & 0xFFFFFFFF, "rx_errors": rejects & cap, "duplicates": st["duplicates"] & cap,
             "out_of_order": st["out_of_order"] & cap, "tx_frames": st["tx_frames"] & 0xFFFFFFFF,
-            "tx_dropped": s["tx_dropped"] & cap})
+            "tx_dropped": min(st["tx_dropped"], cap), "heap_free": s["heap_free"], "heap_low": s["heap_low"],
+            "gc_count": s["gc_count"] & 0xFFFFFFFF, "laser_lost": s["laser_lost"] & 0xFFFFFFFF,
+            "host_gap_max_ms": min(s["host_gap_max"] // 1000, cap)})
         s["loop_sum"] = s["loop_n"] = s["loop_max"] = 0
 
     def send_temperature(self, now):
@@ -507,8 +530,11 @@ class Controller:
         gc_on_demand()
         gc.collect()
         self.gc_base = mem_alloc()  # what is live: collect again once GC_BYTES more were allocated
+        s = self.stats
+        s["heap_free"] = s["heap_low"] = mem_free()
         board.watchdog_start(WATCHDOG_MS)
         next_tick = board.ticks_us()
+        last_alloc = self.gc_base
         while self.running:
             now = board.ticks_us()
             t0 = ticks_us()
@@ -521,12 +547,29 @@ class Controller:
                 s["loop_max"] = took
             next_tick += LOOP_US
             # collect in this tick's slack when a good part of it is left: never inside a tick's work
-            if ticks_diff(ticks_us(), t0) < LOOP_US // 3 and mem_alloc() > self.gc_base + GC_BYTES:
-                g0 = ticks_us()
-                gc.collect()
-                self.gc_base = mem_alloc()
-                g = ticks_diff(ticks_us(), g0)
-                if g > s["gc_max"]:
-                    s["gc_max"] = g
-            board.watchdog_feed()
+            if ticks_diff(ticks_us(), t0) < LOOP_US // 3:
+                alloc = mem_alloc()
+                if alloc < last_alloc:  # the safety net collected (the heap was full): count it
+                    s["gc_count"] += 1
+                    s["heap_low"] = 0
+                if alloc > self.gc_base + GC_BYTES:
+                    self.collect()
+                    alloc = self.gc_base
+                last_alloc = alloc
+            board.watchdog_feed(s["heap_free"], s["heap_low"])
             board.sleep_until(next_tick)
+
+    def collect(self):
+        """One collection in the loop's slack, timed; the heap figures (bytes) around it."""
+        s = self.stats
+        free = mem_free()
+        if free < s["heap_low"]:
+            s["heap_low"] = free
+        g0 = ticks_us()
+        gc.collect()
+        g = ticks_diff(ticks_us(), g0)
+        self.gc_base = mem_alloc()
+        s["heap_free"] = mem_free()
+        s["gc_count"] += 1
+        if g > s["gc_max"]:
+            s["gc_max"] = g

@@ -115,3 +115,8 @@ def test_a_long_tick_latches_the_crossing_and_places_its_frames(tmp_path):
     assert out["frames"] >= 750 and out["code_spread"] > 5  # a second at 750 Hz, the lasers moving
     assert out["wrong"] <= 1, out["wrong"]  # each frame where the machine was at its tick (± a code, 6 µm)
     assert out["latch_frame_tick"] <= tick < out["next_frame_tick"]  # the latch names its frame
+    # a second tick as long with the board's own FIFO: only the newest frames, the older ones lost
+    # (their indices skipped, which the controller counts), never a second's worth made at once
+    first, last, n = out["newest"]
+    assert n == out["fifo"] and last - first == n - 1, out["newest"]
+    assert first > out["last"] + 1, (first, out["last"])

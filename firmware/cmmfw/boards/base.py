@@ -3,7 +3,21 @@
 # runs every board against it on the unix port, hardware modules stood in.
 #
 # Units: steps (microsteps), us (ticks), raw 14-bit laser codes (the ILD 13xx's code space; codes
-# from 16370 are the sensors' error codes), °C.
+# from 16370 are the sensors' error codes), °C, bytes (heap).
+
+import os
+
+from ..runtime import print_exception
+
+RESET_FILE = "reset.txt"  # on the board's flash: why the controller last restarted, for the next identity
+LASER_FIFO = 256  # frames a board keeps for a late loop (0.34 s at 750 Hz); older ones are lost, and counted
+
+
+def fifo_skip(next_tick, now, period_us, depth):
+    """How many of the frames due from ``next_tick`` to ``now`` (us) a FIFO of ``depth`` frames has
+    lost: a loop that comes late finds only the newest, as with a sensor's UART FIFO."""
+    due = (now - next_tick) // period_us + 1 if now >= next_tick else 0
+    return due - depth if due > depth else 0
 
 
 class Board:
@@ -16,6 +30,7 @@ class Board:
     # (steps/s^2), and the lasers' frame period (us)
     step_fm = travel_min = travel_max = speed_max = accel_max = None
     laser_period_us = 0
+    laser_fifo = LASER_FIFO  # frames laser_frames keeps for a late loop
 
     # time
     def ticks_us(self):
@@ -74,7 +89,9 @@ class Board:
 
     # lasers and probe
     def laser_frames(self):
-        """Every laser frame since the last call, oldest first: (frame index, tick, [3 raw codes])."""
+        """The laser frames since the last call, oldest first: (frame index, tick, [3 raw codes]); at most
+        LASER_FIFO of them (the newest: the gap in the indices says how many were lost), and made one at
+        a time (a generator) where the board can, so that a late loop never holds them all at once."""
         raise NotImplementedError
 
     def probe_latch(self):
@@ -95,8 +112,32 @@ class Board:
     def watchdog_start(self, ms):
         pass
 
-    def watchdog_feed(self):
-        pass
+    def watchdog_feed(self, heap_free=0, heap_low=0):
+        """Feed the watchdog; the heap figures (bytes) go with it where the board can keep them for a
+        reset's record (the virtual board's launcher)."""
 
     def watchdog_stop(self):
         pass
+
+    # resets: the cause of the last one, for the identity
+    def reset_cause(self):
+        """Why the controller last restarted: the record a crash (``record_reset``) or the watchdog left
+        on the flash, read once and removed; "" at power-up."""
+        try:
+            with open(RESET_FILE) as f:
+                text = f.readline()  # the cause; the traceback after it is for whoever reads the flash
+            os.remove(RESET_FILE)
+        except OSError:
+            return ""
+        return text.strip()
+
+    def record_reset(self, text, exc=None):
+        """Leave ``text`` (one line) and the traceback of ``exc`` on the flash for the next boot's
+        identity (the loop died of an exception)."""
+        try:
+            with open(RESET_FILE, "w") as f:
+                f.write(text + "\n")
+                if exc is not None:
+                    print_exception(exc, f)
+        except OSError:
+            pass  # a full or read-only flash: the fault event said it already

@@ -11,6 +11,7 @@
 from cmmwire.table import FAULT_LASER, FAULT_MOTOR
 
 from ..devices import ild, zaber
+from .base import LASER_FIFO, fifo_skip
 
 MAX_JUMP_MM = 0.1  # between two values (1.33 ms): 75 mm/s, several times any leg's speed; garbage jumps further
 SILENT_US = 20000  # 15 values missed: the sensor is lost (on a board that reads its UARTs itself)
@@ -66,16 +67,17 @@ class Devices:
     def frames(self, now):
         """The board's frames, every laser period of its own clock: each sensor's values interpolated
         to the frame's tick (the sensors' clocks are their own), once all three have a value past it."""
-        out = []
+        lost = fifo_skip(self.next_frame_tick, now, self.period, LASER_FIFO)
+        self.frame += lost
+        self.next_frame_tick += lost * self.period
         while self.next_frame_tick <= now:
             t = self.next_frame_tick
             codes = [rx.at(t) for rx in self.receivers]
             if None in codes:
                 break
-            out.append((self.frame, t, codes))
+            yield self.frame, t, codes
             self.frame += 1
             self.next_frame_tick += self.period
-        return out
 
     def faults(self):
         out, self.pending = self.pending, []

@@ -24,7 +24,7 @@ import micropython
 import rp2
 
 from ..console import Interrupt
-from .base import Board
+from .base import Board, fifo_skip
 
 SYS_HZ = 125_000_000
 PIO_HZ = 2_000_000  # 0.5 us per PIO cycle
@@ -110,8 +110,14 @@ class Rp2Base(Board):
     def watchdog_start(self, ms):
         self.wdt = machine.WDT(timeout=min(ms, 8388))  # the RP2040's longest
 
-    def watchdog_feed(self):
+    def watchdog_feed(self, heap_free=0, heap_low=0):
         self.wdt.feed()
+
+    def reset_cause(self):
+        text = Board.reset_cause(self)
+        if not text and machine.reset_cause() == machine.WDT_RESET:
+            text = "watchdog: the loop stopped feeding it"
+        return text
 
     def watchdog_stop(self):
         machine.mem32[WATCHDOG_CTRL] &= ~WATCHDOG_ENABLE
@@ -183,11 +189,12 @@ class Rp2Board(Rp2Base):
 
     def laser_frames(self):
         now = self.ticks_us()
-        out = []
+        lost = fifo_skip(self.next_frame, now, self.laser_period_us, self.laser_fifo)
+        self.frame += lost
+        self.next_frame += lost * self.laser_period_us
         while self.next_frame <= now:
             # 4-20 mA over the 16-bit ADC reading -> the 14-bit code space of the digital output
             codes = [max(0, min(16383, (a.read_u16() * 16383 // 65535 - 3277) * 16383 // 13106)) for a in self.adc]
-            out.append((self.frame, self.next_frame, codes))
+            yield self.frame, self.next_frame, codes
             self.frame += 1
             self.next_frame += self.laser_period_us
-        return out

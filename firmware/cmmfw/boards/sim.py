@@ -5,7 +5,8 @@
 # mpremote's interrupt (CR, Ctrl-C after a quiet line; cmmfw.console) raises KeyboardInterrupt,
 # so mpremote can interrupt the controller into the REPL; any other 0x03 is data. Time runs at `time_scale`
 # times real time. Ground truth (the true tip, for tests only) is served as JSON lines on
-# 127.0.0.1:truth_port; the line "hang" there stops the loop for good (to test the watchdog).
+# 127.0.0.1:truth_port; the line "hang" there stops the loop for good (to test the watchdog), "crash"
+# raises in it (to test the record a reset leaves).
 # Watchdog: the same contract as rp2's, kept by the launcher: start, feeds (UDP datagrams to
 # 127.0.0.1:watchdog_port, at most every FEED_US of real time) and stop; a board that stops
 # feeding is killed and booted again.
@@ -17,13 +18,17 @@ import sys
 import time
 
 from ..console import Interrupt
-from .base import Board
+from .base import Board, fifo_skip
 from .plant import Plant
 
 CHUNK = 512
 LINEAR_STEPS = 1000  # steps (0.1 mm) in one tick: the trigger's crossing is interpolated linearly below
 SERIAL_ROOM = 4096  # bytes a write may take when the pty reports room (POLLOUT): a frame is far smaller
 FEED_US = 50000
+# board us the clock moves at most between two looks at it: a longer gap is this process starved by the
+# PC it runs on (a real controller never is), and the twin's whole world waits rather than running the
+# gap in one tick (at 10x a 1 s stall was 7500 laser frames at once: the heap ran out, the watchdog fired)
+MAX_GAP_US = 200000
 
 
 class SimBoard(Board):
@@ -40,7 +45,8 @@ class SimBoard(Board):
         self.accel_max = [int(m.get("max_accel", 20.0) / m["microstep"])] * 3
         self.laser_period_us = int(cfg["laser"]["period_us"])
         self.t0 = time.ticks_us()
-        self.elapsed = 0  # real us, accumulated across ticks_us wraps
+        self.elapsed = 0  # real us, accumulated across ticks_us wraps (less the gaps the process was starved)
+        self.max_gap = MAX_GAP_US / self.scale  # real us
         self.last_raw = self.t0
         self.next_frame_tick = 0
         self.frame = 0
@@ -95,11 +101,11 @@ class SimBoard(Board):
     def watchdog_start(self, ms):
         self._wdt(b"start %d" % ms)
 
-    def watchdog_feed(self):
+    def watchdog_feed(self, heap_free=0, heap_low=0):
         now = time.ticks_us()
         if time.ticks_diff(now, self.last_feed) >= FEED_US:
             self.last_feed = now
-            self._wdt(b"feed")
+            self._wdt(b"feed %d %d" % (heap_free, heap_low))  # the launcher's record of a reset names them
 
     def watchdog_stop(self):
         self._wdt(b"stop")
@@ -107,7 +113,7 @@ class SimBoard(Board):
     # time --------------------------------------------------------------------
     def ticks_us(self):
         raw = time.ticks_us()
-        self.elapsed += time.ticks_diff(raw, self.last_raw)
+        self.elapsed += min(time.ticks_diff(raw, self.last_raw), self.max_gap)
         self.last_raw = raw
         return int(self.elapsed * self.scale)
 
@@ -196,7 +202,9 @@ class SimBoard(Board):
         process, jumps far in one tick; the sensors do not wait for it)."""
         now = self.ticks_us()
         self.plant.warm(now / 1e6)
-        out = []
+        lost = fifo_skip(self.next_frame_tick, now, self.laser_period_us, self.laser_fifo)
+        self.frame += lost
+        self.next_frame_tick += lost * self.laser_period_us
         t0, l0, t1, l1 = self.span
         moved = l0 is not None and l0 != l1
         while self.next_frame_tick <= now:
@@ -205,17 +213,16 @@ class SimBoard(Board):
             if moved and t0 <= t < t1:
                 f = (t - t0) / (t1 - t0)
                 legs = [l0[k] + (l1[k] - l0[k]) * f for k in range(3)]
-            out.append((self.frame, t, self.plant.laser_codes(legs)))
+            yield self.frame, t, self.plant.laser_codes(legs)
             self.frame += 1
             self.next_frame_tick += self.laser_period_us
-        return out
 
     def temperatures(self):
         return self.plant.sensors()
 
     # ground truth ---------------------------------------------------------------
     def command(self, words):
-        """A command on the truth port (other than "hang"): "place K", the operator putting the
+        """A command on the truth port (other than "hang" and "crash"): "place K", the operator putting the
         artefact at its K-th position (``placements``; "place -1": taking it off the table)."""
         if words and words[0] == b"place":
             self.plant.place_artefact(int(words[1]))
@@ -245,6 +252,8 @@ class SimBoard(Board):
             if line.startswith(b"hang"):
                 while True:  # a controller stuck in a loop: only the watchdog gets it out
                     pass
+            if line.startswith(b"crash"):  # a bug in the loop: main.py keeps its record, the watchdog resets
+                raise RuntimeError("crash asked for on the truth port")
             if not line.startswith(b"truth"):
                 self.command(line.split())
             p = self.plant

@@ -37,7 +37,13 @@ from ..errors import MicroCMMError
 ROOT = Path(__file__).resolve().parents[3]
 FIRMWARE = ROOT / "firmware"
 PROTOCOL = ROOT / "protocol" / "cmmwire"
-RELAY_BUFFER = 1 << 16  # bytes towards the board held by the relay, beyond the pty's own buffer
+RELAY_BUFFER = 1 << 16  # bytes held by the relay each way, beyond the pty's own buffer
+RESET_FILE = "reset.txt"  # the firmware's record of why it restarted (cmmfw.boards.base), on its flash
+# the controller's heap, so that the twin runs out where a Pico would: what the twin has live after its
+# start (about 230 kB on this 64-bit port: the firmware, the protocol and the plant's model, which a Pico
+# does not carry) and a Pico's free heap once the firmware is loaded (about 130 kB of 32-bit words: twice
+# that in 64-bit objects). Stats' heap_free says what is left (about 280 kB).
+HEAP_BYTES = 512 * 1024
 
 
 def micropython() -> str:
@@ -212,6 +218,8 @@ class VirtualBoard:
         self.watchdog_resets = 0
         self._wdt_timeout = None  # s while armed
         self._wdt_fed = 0.0
+        self.heap = None  # (bytes free, least free) as the controller's last feed said
+        self.dropped_to_host = 0  # bytes of the board's output a client did not read in time (the relay)
         self.port = port or free_port()
         self._own_flash = flash_dir is None  # a folder of our own is removed again at stop()
         self.flash = Path(flash_dir) if flash_dir else Path(tempfile.mkdtemp(prefix="microcmm-board-"))
@@ -262,7 +270,8 @@ class VirtualBoard:
     def _boot(self):
         self.boots += 1
         with open(self.log, "ab") as log:
-            self.proc = subprocess.Popen([micropython(), "-i", "boot.py"], cwd=self.flash, stdin=self.slave,
+            self.proc = subprocess.Popen([micropython(), "-X", f"heapsize={HEAP_BYTES}", "-i", "boot.py"],
+                                         cwd=self.flash, stdin=self.slave,
                                          stdout=self.slave, stderr=log, close_fds=True)
 
     def _wait_truth(self, timeout=15.0):
@@ -296,61 +305,91 @@ class VirtualBoard:
                 msg = self.watchdog.recv(64)
             except BlockingIOError:
                 break
+            words = msg.split()
             if msg.startswith(b"start"):
-                self._wdt_timeout = int(msg.split()[1]) / 1000
+                self._wdt_timeout = int(words[1]) / 1000
             elif msg == b"stop":
                 self._wdt_timeout = None
+            elif len(words) == 3:  # feed, with the heap figures
+                self.heap = (int(words[1]), int(words[2]))
             self._wdt_fed = time.monotonic()
         if self._wdt_timeout and time.monotonic() - self._wdt_fed > self._wdt_timeout and self.proc.poll() is None:
-            self.watchdog_resets += 1
-            self._wdt_timeout = None
-            self.proc.kill()  # the chip resets; the loop above boots it again
-            # a firmware exception leaves the unix port in its REPL, where only the watchdog gets it out:
-            # what it printed goes with the board's temporary folder, so say it now
-            tail = self.log.read_bytes()[-1500:].decode("utf-8", "replace") if self.log.exists() else ""
-            logging.getLogger(__name__).warning("virtual board on port %s: the watchdog reset the controller (boot "
-                                                "%d); the end of its log:\n%s", self.port, self.boots, tail)
+            self._watchdog_reset()
+
+    def _watchdog_reset(self):
+        """The chip resets (the loop in ``_supervise`` boots it again); the cause goes on the flash for
+        the next identity, after the firmware's own record of an exception if it left one."""
+        self.watchdog_resets += 1
+        silent = time.monotonic() - self._wdt_fed
+        self._wdt_timeout = None
+        self.proc.kill()
+        cause = f"watchdog: not fed for {silent:.1f} s" + (
+            f"; heap {self.heap[0]} B free, {self.heap[1]} B least" if self.heap else "")
+        record = self.flash / RESET_FILE  # its first line is the cause, a traceback may follow
+        first, _, rest = (record.read_text() if record.exists() else "").partition("\n")
+        record.write_text(f"{first.strip()}; then {cause}\n{rest}" if first.strip() else cause + "\n")
+        # a firmware exception leaves the unix port in its REPL, where only the watchdog gets it out:
+        # what it printed goes with the board's temporary folder, so say it now
+        tail = self.log.read_bytes()[-1500:].decode("utf-8", "replace").strip() if self.log.exists() else ""
+        logging.getLogger(__name__).warning(
+            "virtual board on port %s: the watchdog reset the controller (boot %d): %s; the end of its log:\n%s",
+            self.port, self.boots, record.read_text().strip(), tail or "(the board wrote nothing to its log)")
 
     def _relay(self):
         """pty <-> one TCP client; with no client the board's output is drained, as into a closed port.
 
-        Input to the board waits in a buffer of its own (RELAY_BUFFER, then the client is no longer
-        read: TCP pushes back): a blocking write into a full pty would stop this thread from reading
-        the board's output, the board would block writing it, and neither would read again."""
+        Both ways wait in buffers of their own (RELAY_BUFFER each), so that this thread never blocks:
+        input to the board, once its buffer is full, is no longer read from the client (TCP pushes back);
+        the board's output is always read from the pty, and what a client that does not read cannot take
+        is dropped and counted (``dropped_to_host``), as a USB host that stops reading loses a device's
+        data. A blocking write either way would stop this thread, the pty would fill, the board's write
+        would block its loop and its watchdog feed, and the board would be reset for a slow host."""
         client = None
-        to_board = bytearray()
+        to_board, to_host = bytearray(), bytearray()
         os.set_blocking(self.master, False)
         self.server.setblocking(False)
         while not self._stop.is_set():
             fds = [self.master, self.server] + ([client] if client and len(to_board) < RELAY_BUFFER else [])
-            r, w, _ = select.select(fds, [self.master] if to_board else [], [], 0.05)
+            w = ([self.master] if to_board else []) + ([client] if client and to_host else [])
+            r, w, _ = select.select(fds, w, [], 0.05)
             if self.server in r:
                 new, _ = self.server.accept()
                 new.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # acks must not wait behind Nagle
+                new.setblocking(False)
                 if client:
                     client.close()
                 client = new
-                client.setblocking(True)
                 to_board.clear()
+                to_host.clear()
+                continue
             if self.master in r:
                 try:
                     data = os.read(self.master, 65536)
                 except OSError:
                     data = b""
                 if client and data:
-                    try:
-                        client.sendall(data)
-                    except OSError:
-                        client.close()
-                        client = None
+                    room = RELAY_BUFFER - len(to_host)
+                    self.dropped_to_host += max(0, len(data) - room)
+                    to_host.extend(data[:room])
+            if client and client in w and to_host:
+                try:
+                    del to_host[:client.send(to_host)]
+                except (BlockingIOError, InterruptedError):
+                    pass
+                except OSError:
+                    client.close()
+                    client = None
+                    continue
             if client and client in r:
                 try:
                     data = client.recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    data = None
                 except OSError:
                     data = b""
                 if data:
                     to_board.extend(data)
-                else:
+                elif data is not None:
                     client.close()
                     client = None
             if self.master in w and to_board:
@@ -372,10 +411,11 @@ class VirtualBoard:
         """Kill the process; the supervisor boots it again."""
         self.proc.kill()
 
-    def hang(self):
-        """Stop the controller's loop for good (test hook): only its watchdog brings it back."""
+    def hang(self, how: str = "hang"):
+        """Stop the controller's loop for good (test hook): only its watchdog brings it back. ``how``:
+        "hang" (a loop that never ends) or "crash" (an exception: the unix port's REPL takes over)."""
         with socket.create_connection(("127.0.0.1", self.config["truth_port"]), timeout=5) as s:
-            s.sendall(b"hang\n")
+            s.sendall(how.encode() + b"\n")
 
     def stop(self):
         self._stop.set()

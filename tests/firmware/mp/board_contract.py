@@ -41,10 +41,10 @@ if b.homes_itself:
         b.sleep_until(b.ticks_us() + 1000)
     out["homed"] = [b.home_done(k) for k in range(3)]
 out["faults"] = b.faults()
-frames = b.laser_frames()
+frames = list(b.laser_frames())
 if b.homes_itself:  # frames from sensors on lines of their own come when all three have a value
     b.sleep_until(b.ticks_us() + 3000)
-    frames = b.laser_frames()
+    frames = list(b.laser_frames())
 out["frames"] = [[f[0], f[1], list(f[2])] for f in frames]
 out["latch"] = b.probe_latch()
 out["room"] = b.serial_room()

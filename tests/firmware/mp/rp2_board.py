@@ -17,7 +17,7 @@ board = Rp2Board(cfg)
 ctl = Controller(board)
 board.set_steps([40, -10, 0])
 board.next_frame = board.ticks_us() - 1
-frames = board.laser_frames()
+frames = list(board.laser_frames())
 machine.Pin.pins[15].fire()
 board.chip_sensor.u16 = round(0.706 / 3.3 * 65535)  # 27 °C by the datasheet's line
 latch = board.probe_latch()

@@ -10,17 +10,22 @@ from cmmfw.boards.sim import SimBoard  # noqa: E402
 cfg = json.load(open(sys.argv[2]))
 cfg["truth_port"] = None
 board = SimBoard(cfg)
+fifo = board.laser_fifo
+board.laser_fifo = 2000  # the tick's every frame: where each one saw the machine
 now = [1000]
 board.ticks_us = lambda: now[0]
 board.next_frame_tick = 1000
 mm = 1 / cfg["machine"]["microstep"]
 target = [int(3 * mm), int(1.5 * mm), int(2.4 * mm)]  # the tip rises about 2.6 mm, through the plane; legs change
 board.set_steps([0, 0, 0])
-board.laser_frames()
+list(board.laser_frames())
 now[0] = 1000 + 1000000  # one tick of a second of board time
 board.set_steps(target)
 latch = board.probe_latch()
-frames = board.laser_frames()
+frames = list(board.laser_frames())
+now[0] += 1000000  # a second tick as long, with the FIFO the board has: only its newest frames
+board.laser_fifo = fifo
+newest = list(board.laser_frames())
 plant = board.plant
 tick, steps, frame = latch
 plant.place(steps)
@@ -38,4 +43,5 @@ for f, t, codes in frames:
 plant.place(target)
 print(json.dumps({"latch": [tick, steps, frame], "pen_at_latch": pen_at_latch, "pretravel": plant.pretravel,
                   "penetration_now": plant.penetration(), "frames": len(frames), "wrong": wrong,
-                  "code_spread": hi - lo, "latch_frame_tick": ticks[frame], "next_frame_tick": ticks[frame + 1]}))
+                  "code_spread": hi - lo, "latch_frame_tick": ticks[frame], "next_frame_tick": ticks[frame + 1],
+                  "fifo": fifo, "newest": [newest[0][0], newest[-1][0], len(newest)], "last": frames[-1][0]}))

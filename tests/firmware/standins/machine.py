@@ -77,3 +77,11 @@ class _Mem32:
 
 
 mem32 = _Mem32()
+
+
+PWRON_RESET, WDT_RESET = 1, 3
+RESET_CAUSE = [PWRON_RESET]  # a test sets what the next reset_cause() says
+
+
+def reset_cause():
+    return RESET_CAUSE[0]

@@ -4,13 +4,17 @@ A thin I/O shell around the sans-IO ``cmmwire.HostLink``: it owns the port, keep
 controller's dead-man timer fed with heartbeats, and hands every received message to the
 handlers registered for its name (``on``: Klipper's ``register_response``) and to the inbox
 that waiting code reads (``wait_for``), so a running action and a republisher both see it.
-Synchronous and single-threaded; the daemon runs it on its own thread.
+Synchronous: ``poll`` does all the reading, on the caller's thread (the daemon runs it on one of its
+own). The heartbeats alone come from a thread of their own that does nothing else: a caller busy
+computing between two polls (a path, a fit, the uncertainty stack on a loaded PC) must not leave
+the controller's dead-man unfed; any good frame feeds it, so a heartbeat needs no answer read.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import threading
 import time
 
 import serial
@@ -41,7 +45,6 @@ class Link:
         self.inbox: list = []
         self.results: dict[int, int] = {}
         self.t0 = time.monotonic()
-        self._last_beat = 0.0
         self._nonce = 0
         self.clock = ClockModel()
         self._queries: dict[int, float] = {}  # token -> host send time (s)
@@ -49,6 +52,10 @@ class Link:
         self.urgent: list = []  # (name, fields) from other threads, sent at the next poll: stop, estop
         self.handlers: dict[str, list] = {}
         self.latest: dict = {}  # the newest message of each kind kept out of the inbox (temperature)
+        self._write_lock = threading.Lock()  # the keep-alive thread and poll both write the port
+        self._last_write = 0.0
+        self._closing = threading.Event()
+        self._keepalive: threading.Thread | None = None
 
     def now_us(self) -> int:
         return int((time.monotonic() - self.t0) * 1e6)
@@ -74,7 +81,27 @@ class Link:
                 last = time.monotonic()
             self.poll(0.01)
         self.inbox = [m for m in self.inbox if m.name != "identity"]
+        if self._keepalive is None:
+            self._closing.clear()
+            self._keepalive = threading.Thread(target=self._keep_alive, name=f"keepalive {self.url}", daemon=True)
+            self._keepalive.start()
         return self
+
+    def _keep_alive(self) -> None:
+        """A heartbeat whenever the port has been quiet for HEARTBEAT_S, until the link closes."""
+        while not self._closing.wait(HEARTBEAT_S / 2):
+            if not self.heartbeat or time.monotonic() - self._last_write < HEARTBEAT_S:
+                continue  # (a test silences the host by clearing ``heartbeat``)
+            self._nonce = (self._nonce + 1) & 0xFFFF
+            try:
+                self._write(cmmwire.encode("heartbeat", 0, {"nonce": self._nonce}))
+            except (serial.SerialException, OSError, AttributeError):
+                return  # the port went away: poll says so to the caller
+
+    def _write(self, data: bytes) -> None:
+        with self._write_lock:
+            self.port.write(data)
+            self._last_write = time.monotonic()
 
     def on(self, name: str, handler) -> None:
         """Call ``handler(msg)`` on the link's thread for every message called ``name`` ("*": all)."""
@@ -92,10 +119,6 @@ class Link:
             name, fields = self.urgent.pop(0)
             self.send(name, **fields)
         now = time.monotonic()
-        if self.heartbeat and self.proto.identity is not None and now - self._last_beat > HEARTBEAT_S:
-            self._nonce = (self._nonce + 1) & 0xFFFF
-            self.proto.datagram("heartbeat", nonce=self._nonce)
-            self._last_beat = now
         if self.proto.identity is not None and now - self._last_query > CLOCK_S:
             token = self.now_us() & 0xFFFFFFFF
             self._queries = {k: v for k, v in self._queries.items() if now - v < 5.0}  # lost ones expire
@@ -105,7 +128,7 @@ class Link:
         try:
             out = self.proto.data_to_send(self.now_us())
             if out:
-                self.port.write(out)
+                self._write(out)
             data = self.port.read(65536)
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.url}: link lost: {exc}") from exc
@@ -169,9 +192,14 @@ class Link:
         return out
 
     def close(self) -> None:
+        self._closing.set()
+        if self._keepalive is not None:
+            self._keepalive.join(timeout=2)
+            self._keepalive = None
         if self.port is not None:
-            self.port.close()
-            self.port = None
+            with self._write_lock:
+                self.port.close()
+                self.port = None
 
     def __enter__(self) -> Link:
         return self.open()

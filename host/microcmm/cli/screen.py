@@ -37,7 +37,7 @@ class Screen:
         self.live.__exit__(*exc)
 
     def update(self, kind: str, machine: str, payload: dict, words: str) -> None:
-        row = self.rows.setdefault(machine, {"alive": "?", "state": "", "point": "", "fault": ""})
+        row = self.rows.setdefault(machine, {"alive": "?", "state": "", "point": "", "fault": "", "stats": ""})
         if kind in ("appeared", "vanished"):
             row["alive"] = "up" if kind == "appeared" else "gone"
         elif kind == "state":
@@ -46,7 +46,9 @@ class Screen:
             row["point"] = words
         elif kind == "fault":
             row["fault"] = words
-        if kind != "state":
+        elif kind == "stats":
+            row["stats"] = words
+        if kind not in ("state", "stats"):
             self.log.append(f"{time.strftime('%H:%M:%S')} {machine}: {words}")
         self.live.update(self._render())
 
@@ -55,10 +57,11 @@ class Screen:
             wait = time.monotonic() - self.t0
             return Text(f"connecting to {self.where} … no machine seen" + (f" ({wait:.0f} s)" if wait > 1 else ""))
         table = Table(title=f"microcmm machines on {self.where}", expand=True)
-        for col in ("machine", "link", "state", "last point", "fault"):
+        for col in ("machine", "link", "state", "last point", "controller", "fault"):
             table.add_column(col)
         for mid, row in sorted(self.rows.items()):
-            table.add_row(mid, row["alive"], row["state"], row["point"], Text(row["fault"], style="bold red"))
+            table.add_row(mid, row["alive"], row["state"], row["point"], row["stats"],
+                          Text(row["fault"], style="bold red"))
         return Group(table, Text("\n".join(self.log)))
 
     def tick(self) -> None:

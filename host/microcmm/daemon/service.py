@@ -373,8 +373,10 @@ class Daemon:
         if self.token is None:
             self.token = self.session.liveliness().declare_token(f"{self.prefix}/alive")
         self.say(f"link up ({ident['board']} {ident['build']}), position {self.position.words}")
+        if ident.get("reset"):
+            self.say(f"the controller restarted: {ident['reset']}")
         self._publish_event("link", {"link": "up", "board": ident["board"], "needs_homing": not self.position.known,
-                                     "position": self.position.words, **detail})
+                                     "position": self.position.words, "reset": ident.get("reset", ""), **detail})
 
     def _update(self, **fields) -> None:
         """The snapshot from the state machines and ``fields``, under the lock."""

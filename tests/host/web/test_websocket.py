@@ -195,7 +195,8 @@ def test_every_machine_on_the_network_appears_and_vanishes(page, lab, tmp_path):
     with VirtualBoard(scene.virtual_config(lab["machine"], "prototype", [], 5.0)) as board:
         d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab-2",
                               "--connect", f"tcp/127.0.0.1:{lab['zport']}", "--quiet", "--deadman-ms", "2500",
-                              "--machine", str(own)], stdout=subprocess.PIPE, text=True)
+                              "--machine", str(own), "--journal", str(tmp_path / "lab-2.db")], stdout=subprocess.PIPE,
+                             text=True)
         try:
             assert json.loads(d.stdout.readline())["machine"] == "lab-2"
             both = page.wait_for(lambda m: m["t"] == "machines" and {"lab-1", "lab-2"} <= {

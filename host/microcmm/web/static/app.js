@@ -448,6 +448,12 @@ function onStats(s) {
   const d = machineData(s.machine);
   d.loop.push([s.rx_s, s.controller.loop_avg_us, s.controller.loop_max_us, s.controller.irq_latency_max_us, s.controller.gc_max_us]);
   while (d.loop.length > 600) d.loop.shift();
+  const c = s.controller;
+  if (s.machine === M.current && c.heap_free !== undefined) {  // the controller's heap: flat, or it leaks
+    $("controller-heap").textContent = `heap ${(c.heap_free / 1024).toFixed(0)} kB free after the last collection, ` +
+      `${(c.heap_low / 1024).toFixed(0)} kB at the least; ${c.gc_count} collections; ` +
+      `frames dropped ${c.tx_dropped}, laser frames lost ${c.laser_lost}`;
+  }
 }
 
 function drawPlots(force) {

@@ -246,14 +246,21 @@ class Sequencer:
 
     def read(self, frames: int = 25, thermal_now: dict | None = None):
         """Motor and laser readings (mm) at rest: the state's steps, lasers averaged over ``frames``
-        and corrected to the reference temperature (:meth:`thermal`, or ``thermal_now`` where given)."""
-        self.link.fresh("laser_batch")
+        and corrected to the reference temperature (:meth:`thermal`, or ``thermal_now`` where given).
+
+        Only frames sampled at or after that state's tick count: a batch that arrives after the move's
+        end can still hold frames from the motion's last milliseconds (a starved controller sends
+        late), and at 4 mm/s they read tens of µm off the pose."""
+        self.link.drain("laser_batch")
+        state = self.link.fresh("state")
         codes = []
         while len(codes) < frames:
             b = self.link.wait_for("laser_batch")
-            codes += [b.samples[k:k + 3] for k in range(0, len(b.samples), 3)]
+            ticks = b.first_tick + b.period_us * np.arange(len(b.samples) // 3)
+            at_rest = (ticks - state.tick) % 2**32 < 2**31  # tick order across the u32 wrap
+            codes += np.asarray(b.samples).reshape(-1, 3)[at_rest].tolist()
         r = laser_mm(np.array(codes[:frames]), self.m.laser).mean(axis=0)
-        return self.motor_mm(self.link.fresh("state").steps), r + (thermal_now or self.thermal())["leg_correction_mm"]
+        return self.motor_mm(state.steps), r + (thermal_now or self.thermal())["leg_correction_mm"]
 
     def thermal(self) -> dict:
         """The leg correction now: ``{"leg_C", "part_C" (°C or None), "leg_correction_mm" (3,), "leg_sigma_mm"}``,

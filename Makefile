@@ -1,10 +1,11 @@
-# The two quick-start commands: `make demo` (the main job) and `make test` (the whole suite).
-# Both create the project's virtual environment in .venv on first use.
+# The two quick-start commands: `make demo` (the main job) and `make test` (the suite that proves
+# behaviour, in about ten minutes); `make test-lab` runs the long lab runs beside it (-m lab).
+# All create the project's virtual environment in .venv on first use.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test bench clean
+.PHONY: demo test test-lab bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +19,9 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(BIN)/ruff check host tests tools protocol firmware
 	$(BIN)/pytest
+
+test-lab: $(VENV)/.installed
+	$(BIN)/pytest -m lab
 
 bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_kinematics.py

@@ -1,6 +1,6 @@
 """Tips from the machine's readings, with covariance, by the selected estimator.
 
-The readings (motor heights from step counts, laser readings, mm) go through the machine
+The readings (motor readings from step counts, laser readings, mm) go through the machine
 file's reading model (motor and laser scale and offset, identity until calibrated), then the
 estimator; the covariance is the error model's AM at that pose under the chosen budget,
 plus the calibration's parameter covariance where the machine file has one, through the same
@@ -21,11 +21,8 @@ DEFAULT_ESTIMATOR = "fused"  # never worse than trilateration (error-model test)
 
 def geometry_from_readings(machine, motor_mm, laser_mm):
     """Pivot heights and leg lengths (mm) from motor and laser readings ``(..., 3)`` (mm)."""
-    rd = machine.readings
-    z = machine.pivot_height(motor_mm)
     r = np.asarray(laser_mm, dtype=float)
-    l = machine.dead_distance + np.asarray(rd.laser_offset) + np.asarray(rd.laser_scale) * r
-    return z, l, r
+    return machine.pivot_height(np.asarray(motor_mm, dtype=float)), machine.leg_length(r), r
 
 
 def tip(machine, motor_mm, laser_mm, estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype",

@@ -18,7 +18,8 @@ import numpy as np
 from . import machinefile
 from .batch import chunked
 from .errors import MachineFileError
-from .kinematics.ipkm import motor_heights
+from .kinematics import readings
+from .kinematics.ipkm import pivot_heights
 from .kinematics.limits import Reach, joint_swing
 from .kinematics.pivots import pivot_positions
 from .kinematics.reference_motor import tip_from_reference
@@ -208,21 +209,38 @@ class Machine:
     # --------------------------------------------------------------- kinematics
     def pivot_height(self, motor_mm):
         """Pivot heights ``z (..., 3)`` mm from motor readings (mm, what the motors report) through the
-        reading model: identity until a calibration identifies each motor's offset and scale."""
-        rd, home = self.readings, self.motor.home
-        return home + np.asarray(rd.motor_offset) + np.asarray(rd.motor_scale) * (np.asarray(motor_mm) - home)
+        reading model (:mod:`kinematics.readings`): identity until a calibration identifies each
+        motor's offset and scale."""
+        rd = self.readings
+        return readings.pivot_height(np.asarray(motor_mm), self.motor.home, np.asarray(rd.motor_offset),
+                                     np.asarray(rd.motor_scale))
 
     def motor_reading(self, z):
         """Motor readings (mm) that put the pivots at heights ``z (..., 3)`` mm: :meth:`pivot_height`'s inverse."""
-        rd, home = self.readings, self.motor.home
-        return home + (np.asarray(z) - home - np.asarray(rd.motor_offset)) / np.asarray(rd.motor_scale)
+        rd = self.readings
+        return readings.motor_reading(np.asarray(z), self.motor.home, np.asarray(rd.motor_offset),
+                                      np.asarray(rd.motor_scale))
+
+    def leg_length(self, laser_mm):
+        """Leg lengths ``l (..., 3)`` mm from laser readings (mm, what the lasers report) through the
+        reading model: ``dead_distance + laser_offset + laser_scale · reading``."""
+        rd = self.readings
+        return readings.leg_length(np.asarray(laser_mm), self.dead_distance, np.asarray(rd.laser_offset),
+                                   np.asarray(rd.laser_scale))
+
+    def laser_reading(self, l):
+        """Laser readings (mm) of legs ``l (..., 3)`` mm long: :meth:`leg_length`'s inverse (with the
+        calibrated laser offset and scale, so a calibrated machine checks its lasers' range right)."""
+        rd = self.readings
+        return readings.laser_reading(np.asarray(l), self.dead_distance, np.asarray(rd.laser_offset),
+                                      np.asarray(rd.laser_scale))
 
     def pivots(self, z):
-        """Pivot centres ``(..., 3, 3)`` mm (leg, xyz) for motor heights ``z (..., 3)`` mm."""
+        """Pivot centres ``(..., 3, 3)`` mm (leg, xyz) for pivot heights ``z (..., 3)`` mm."""
         return pivot_positions(self.origin, self.slope, np.asarray(z))
 
     def forward(self, z, l0=None, check=None) -> Solution:
-        """Rigid-machine truth model: motor heights ``z (..., 3)`` mm -> ``(P, l)`` mm.
+        """Rigid-machine truth model: pivot heights ``z (..., 3)`` mm -> ``(P, l)`` mm.
 
         ``l0`` warm-starts the cosine-rule Newton. The result carries ``.reach``; a single
         pose that breaks a limit raises :class:`ReachError` (``check`` forces either way).
@@ -255,13 +273,13 @@ class Machine:
         return Solution(z, l, reach)
 
     def _inverse(self, P, z0):
-        z, converged, iters = motor_heights(P, self.origin, self.slope, self.cos_beta, z0)
+        z, converged, iters = pivot_heights(P, self.origin, self.slope, self.cos_beta, z0)
         p = self.pivots(z)
         l = norm(p - P[..., None, :])
         return z, l, converged, iters, self._swing(p, P, l)
 
     def dpkm(self, z, l):
-        """DPKM: tip ``(..., 3)`` mm from motor heights ``z (..., 3)`` and leg lengths ``l (..., 3)`` mm.
+        """DPKM: tip ``(..., 3)`` mm from pivot heights ``z (..., 3)`` and leg lengths ``l (..., 3)`` mm.
 
         Trilateration in the pivots' own frame, defined for level pivots too. Raises
         :class:`ValueError` where the legs cannot meet (no real solution).
@@ -284,12 +302,12 @@ class Machine:
                                   self.origin, self.slope, self.cos_beta, np.asarray(z_hint, dtype=float))
 
     def jacobian(self, z):
-        """DDKM ``∂P/∂z (..., 3, 3)`` (row: tip axis, column: motor) at motor heights ``z``."""
+        """DDKM ``∂P/∂z (..., 3, 3)`` (row: tip axis, column: motor) at pivot heights ``z``."""
         E_P, E_z = self._constraint_jacobians(z)
         return -(inv3(E_P) @ E_z)
 
     def inverse_jacobian(self, z):
-        """IDKM ``∂z/∂P (..., 3, 3)`` at motor heights ``z``: the inverse of :meth:`jacobian`."""
+        """IDKM ``∂z/∂P (..., 3, 3)`` at pivot heights ``z``: the inverse of :meth:`jacobian`."""
         E_P, E_z = self._constraint_jacobians(z)
         return -(inv3(E_z) @ E_P)
 
@@ -301,7 +319,7 @@ class Machine:
     # ------------------------------------------------------------ poses, limits
     @property
     def neutral_z(self):
-        """Motor heights ``(3,)`` mm of the neutral pose (pivots level, envelope centre)."""
+        """Pivot heights ``(3,)`` mm of the neutral pose (pivots level, envelope centre)."""
         return np.full(3, self.motor.neutral)
 
     @cached_property
@@ -332,7 +350,7 @@ class Machine:
         return self.envelope_bounds[0] if self.ipp_origin is None else self.ipp_origin.copy()
 
     def leg_directions(self, z, P):
-        """Unit vectors tip→pivot ``(..., 3, 3)`` for motor heights ``z`` and tips ``P``."""
+        """Unit vectors tip→pivot ``(..., 3, 3)`` for pivot heights ``z`` and tips ``P``."""
         u = self.pivots(z) - np.asarray(P)[..., None, :]
         return u / norm(u)[..., None]
 
@@ -343,10 +361,6 @@ class Machine:
         """
         axis = np.sum(self.leg_directions(z, P), axis=-2)
         return np.arccos(np.clip(axis[..., 2] / norm(axis), -1.0, 1.0))
-
-    def laser_reading(self, l):
-        """Laser readings ``r = l − d`` (mm) for leg lengths ``l (..., 3)``."""
-        return np.asarray(l) - self.dead_distance
 
     def _swing(self, p, P, l):
         """Joint swing angles (rad) ``(..., 3)`` of pivots ``p`` holding legs ``l`` to tip ``P``."""

@@ -141,7 +141,7 @@ def _off_line(P, a, b) -> float:
 
 
 def _single_motor_poses(z, dz, parts: int) -> np.ndarray:
-    """Motor heights ``(3 · parts, 3)`` (mm) moving a, then b, then c by ``dz / parts``, ``parts`` times."""
+    """Pivot heights ``(3 · parts, 3)`` (mm) moving a, then b, then c by ``dz / parts``, ``parts`` times."""
     out, q = [], np.array(z, dtype=float)
     for _ in range(parts):
         for axis in range(3):
@@ -160,7 +160,7 @@ class Sequencer:
             raise ValueError(f"unknown move strategy {strategy!r} (one of {', '.join(STRATEGIES)})")
         self.strategy = strategy
         self.link, self.m = link, machine
-        self.zero = machine.motor.home if zero_mm is None else zero_mm  # motor height at step count 0
+        self.zero = machine.motor.home if zero_mm is None else zero_mm  # motor reading (mm) at step count 0
         self.estimator, self.budget = estimator, budget
         self.speed, self.probe_speed = speed_mm_s, probe_speed_mm_s
         self.micro = machine.motor.microstep
@@ -314,7 +314,7 @@ class Sequencer:
         self._ended(done)
 
     def path(self, P0, P1, path_tol: float = 0.05):
-        """Motor heights along the straight path P0 → P1, as few as keep the tip within path_tol (mm)."""
+        """Pivot heights along the straight path P0 → P1, as few as keep the tip within path_tol (mm)."""
         n = 1
         while True:
             t = np.linspace(0, 1, n + 1)[:, None]

@@ -1,7 +1,7 @@
 """The reachable workspace (thesis 4.4, App. B-3): its extent, the cubes inside it, plots.
 
-The workspace is sampled in motor space: every motor height triple inside the travel is
-pushed through the forward model, and the tips whose legs, laser readings and joints stay
+The workspace is sampled in motor space: every triple of motor readings inside the travel is
+pushed through the reading model and the forward model, and the tips whose legs, laser readings and joints stay
 inside their limits make the cloud. Cubes are tested the other way round: points on and in
 a cube go through the IPKM, and the cube fits when every one is reachable.
 """
@@ -21,8 +21,8 @@ AXES = "xyz"
 def motor_space_sample(machine, n: int = 31):
     """Tips ``(M, 3)`` mm over an ``n³`` grid of the motor travel, with a reachability mask ``(M,)``."""
     t = np.linspace(machine.motor.travel_min, machine.motor.travel_max, n)
-    z = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
-    sol = machine.forward(z, check=False)
+    motor = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
+    sol = machine.forward(machine.pivot_height(motor), check=False)
     return sol[0], sol.reach.ok
 
 
@@ -131,14 +131,14 @@ def envelope_report(machine, n: int = 21) -> dict:
     z, l, P = sol[0][solved], sol[1][solved], P[solved]
     sv = np.linalg.svd(J[solved], compute_uv=False)
     regular = sv[:, -1] > 0
-    reading = machine.laser_reading(l)
+    motor, reading = machine.motor_reading(z), machine.laser_reading(l)
     return {
         "bounds_mm": [lo.tolist(), hi.tolist()],
         "inside": bool(ok.all()),
         "points": n,
         "no_jacobian_points": int(n - regular.sum()),  # unsolved, or at a singular pose
         "unreachable_points": int((~ok).sum()),
-        "motor_mm": [float(z.min()), float(z.max())],
+        "motor_mm": [float(motor.min()), float(motor.max())],
         "leg_mm": [float(l.min()), float(l.max())],
         "laser_reading_mm": [float(reading.min()), float(reading.max())],
         "tilt_max_deg": float(np.degrees(machine.tilt(z, P).max())),

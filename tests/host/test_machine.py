@@ -8,7 +8,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from microcmm import Machine, MachineFileError
+from microcmm import Machine, MachineFileError, ReachError
 
 DEFAULT = (resources.files("microcmm") / "machines" / "prototype.toml").read_text()
 
@@ -125,3 +125,30 @@ def test_calibrated_motor_readings_reach_the_motors():
     with_cal, without = cal.inverse(P)[0], m.inverse(P)[0]
     np.testing.assert_allclose(with_cal, without, atol=1e-9)  # the geometry is the same here: only the readings
     assert np.all(np.abs(cal.motor_reading(with_cal) - with_cal) > 0.05)  # the readings to command differ
+
+
+def test_a_calibrated_laser_offset_moves_the_range_check():
+    """The lasers' range bounds what they read, not leg minus dead distance: a calibrated laser offset
+    (or scale) changes the reading of one leg length, so the reach check and the estimator see it."""
+    from microcmm.estimate import geometry_from_readings
+    from microcmm.machine import Readings
+
+    m = Machine.load()
+    P = m.envelope_centre
+    z, l = m.inverse(P)
+    plain = m.laser_reading(l)
+    # an offset (as if the laser were mounted that much further out) that puts laser a's reading
+    # 50 µm below the start of its range at this pose
+    cal = m.copy_with(readings=Readings(laser_offset=(float(plain[0]) + 0.05, 0.0, 0.0),
+                                        laser_scale=(1.0, 1.002, 0.998)))
+    np.testing.assert_allclose(cal.leg_length(cal.laser_reading(l)), l, atol=1e-12)
+    assert cal.laser_reading(l)[0] == pytest.approx(-0.05), cal.laser_reading(l)
+    np.testing.assert_allclose(cal.laser_reading(l)[1:], (l[1:] - m.dead_distance[1:]) / [1.002, 0.998])
+    assert m.inverse(P).reach.ok
+    reach = cal.inverse(P, check=False).reach
+    assert not reach.ok and reach.broken()["laser reading a min"], reach.violations()
+    with pytest.raises(ReachError, match="laser reading a"):
+        cal.inverse(P)
+    z_back, l_back, _ = geometry_from_readings(cal, cal.motor_reading(z), cal.laser_reading(l))
+    np.testing.assert_allclose(l_back, l, atol=1e-12)  # the estimator's path runs the same model
+    np.testing.assert_allclose(z_back, z, atol=1e-12)

@@ -84,7 +84,7 @@ def dead_distances(machine, P_ref, r_read) -> dict:
     """``d_i = l_i − r_i`` from reference tips ``P_ref (k, 3)`` and laser readings ``(k, 3)`` (mm).
 
     Returns per leg the mean, the standard deviation of one pose and that of the mean, and the
-    motor heights the IPKM implies (to compare with the motors' own, thesis 6.2.8).
+    pivot heights the IPKM implies (to compare with the motors' own, thesis 6.2.8).
     """
     P_ref, r_read = np.asarray(P_ref, dtype=float), np.asarray(r_read, dtype=float)
     if len(P_ref) < 2:

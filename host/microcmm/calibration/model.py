@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..kinematics.ipkm import motor_heights
+from ..kinematics.ipkm import pivot_heights
 from ..kinematics.pivots import pivot_positions
 from ..kinematics.trilateration import trilaterate
 from .parameters import Geometry
@@ -20,7 +20,7 @@ def predict_readings(theta, home: float, P, z_start):
     ``z_start`` (N, 3): heights to start the IPKM from (the measured readings will do).
     """
     g = Geometry(theta, home)
-    z, converged, _ = motor_heights(P, g.origin, g.slope, g.cos_beta, z_start)
+    z, converged, _ = pivot_heights(P, g.origin, g.slope, g.cos_beta, z_start)
     if not np.all(converged):
         raise ArithmeticError(f"IPKM did not converge at {int(np.sum(~converged))} reference poses")
     u = pivot_positions(g.origin, g.slope, z) - P[..., None, :]

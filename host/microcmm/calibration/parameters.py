@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kinematics import readings
 from ..machine import Readings
 
 GROUPS = ("g", "m", "h", "n", "beta", "dead_distance", "motor_offset", "motor_scale", "laser_scale",
@@ -53,18 +54,21 @@ class Geometry:
         self.laser_scale, self.laser_offset = t["laser_scale"], t["laser_offset"]
         self.home = home
 
-    def pivot_height(self, motor_reading):
-        """Pivot heights (mm) from motor readings (mm)."""
-        return self.home + self.motor_offset + self.motor_scale * (motor_reading - self.home)
+    def pivot_height(self, motor_mm):
+        """Pivot heights (mm) from motor readings (mm): :func:`kinematics.readings.pivot_height`."""
+        return readings.pivot_height(motor_mm, self.home, self.motor_offset, self.motor_scale)
 
     def motor_reading(self, z):
-        return self.home + (z - self.home - self.motor_offset) / self.motor_scale
+        """Motor readings (mm) for pivot heights ``z`` (mm)."""
+        return readings.motor_reading(z, self.home, self.motor_offset, self.motor_scale)
 
-    def leg_length(self, laser_reading):
-        return self.dead_distance + self.laser_offset + self.laser_scale * laser_reading
+    def leg_length(self, laser_mm):
+        """Leg lengths (mm) from laser readings (mm)."""
+        return readings.leg_length(laser_mm, self.dead_distance, self.laser_offset, self.laser_scale)
 
     def laser_reading(self, l):
-        return (l - self.dead_distance - self.laser_offset) / self.laser_scale
+        """Laser readings (mm) of legs ``l`` (mm) long."""
+        return readings.laser_reading(l, self.dead_distance, self.laser_offset, self.laser_scale)
 
 
 def apply(machine, theta):

@@ -71,13 +71,13 @@ def ball_centres(machine, theta_true, motor_mm, n_swivel: int = 8, holder_mm: fl
 
 def leg_points(machine, theta_true, P, n: int = 10, seed: int = 3, noise_mm: float = 1e-3):
     """Points along each leg's axis (mm) with the tetrahedron at tip ``P (3,)``: three ``(n, 3)`` arrays."""
-    from ..kinematics.ipkm import motor_heights
+    from ..kinematics.ipkm import pivot_heights
     from ..kinematics.pivots import pivot_positions
     from .parameters import Geometry
 
     rng = np.random.default_rng(seed)
     g = Geometry(theta_true, machine.motor.home)
-    z, _, _ = motor_heights(P, g.origin, g.slope, g.cos_beta, machine.inverse(P)[0])
+    z, _, _ = pivot_heights(P, g.origin, g.slope, g.cos_beta, machine.inverse(P)[0])
     p = pivot_positions(g.origin, g.slope, z)
     out = []
     for leg in range(3):

@@ -39,7 +39,7 @@ def render(r: dict) -> None:
     lo, hi = (_v(b, "{:.1f}") for b in e["bounds_mm"])
     c.print(f"work envelope {lo} … {hi} mm: {verdict}")
     t = table("over the envelope", "min", "max")
-    t.add_row("motor height mm", f"{e['motor_mm'][0]:.2f}", f"{e['motor_mm'][1]:.2f}")
+    t.add_row("motor reading mm", f"{e['motor_mm'][0]:.2f}", f"{e['motor_mm'][1]:.2f}")
     t.add_row("leg length mm", f"{e['leg_mm'][0]:.2f}", f"{e['leg_mm'][1]:.2f}")
     t.add_row("laser reading mm", f"{e['laser_reading_mm'][0]:.2f}", f"{e['laser_reading_mm'][1]:.2f}")
     t.add_row("probe tilt °", "", f"{e['tilt_max_deg']:.2f}")

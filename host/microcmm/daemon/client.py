@@ -84,7 +84,7 @@ class DaemonClient:
 
     def where(self) -> dict:
         """The tip now, as the machine measures it: ``{"tip_mm": [3], "cov_mm2": [[3]*3], "motors_mm":
-        [3], "lasers_mm": [3], "estimator"}`` (the motor heights and laser legs it came from, mm)."""
+        [3], "lasers_mm": [3], "estimator"}`` (the motor and laser readings it came from, mm)."""
         return self.ask("where")["ok"]
 
     def record(self, feature: str = "", program: str = "manual") -> dict:

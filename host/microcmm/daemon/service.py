@@ -519,7 +519,7 @@ class Daemon:
 
     def _where(self, link: Link, req: Request) -> dict:
         """The tip as the machine measures it now (mm, mm²) with the readings it came from (motor
-        heights and laser legs, mm); ``record`` also journals it as a point (the operator's "record
+        and laser readings, mm); ``record`` also journals it as a point (the operator's "record
         the last reading") and publishes it on ``points`` after the journal has it."""
         seq = self._sequencer(link)
         th = seq.thermal()

@@ -1,4 +1,4 @@
-"""The IPKM: motor heights that put the tip at a target (thesis 4.3.2, eq. 23–24).
+"""The IPKM: pivot heights that put the tip at a target (thesis 4.3.2, eq. 23–24).
 
 The thesis solved three nonlinear equations per point with ``scipy.optimize.fsolve``.
 Here Newton runs on the whole batch at once with the exact Jacobian ``∂E/∂z`` of the angle
@@ -18,8 +18,8 @@ HEIGHT_TOL_MM = 1e-10
 MAX_ITER = 40
 
 
-def motor_heights(P, origin, slope, cos_beta, z0, tol=HEIGHT_TOL_MM, max_iter=MAX_ITER):
-    """Motor heights ``z (..., 3)`` mm for tips ``P (..., 3)`` mm, from the start ``z0 (..., 3)``.
+def pivot_heights(P, origin, slope, cos_beta, z0, tol=HEIGHT_TOL_MM, max_iter=MAX_ITER):
+    """Pivot heights ``z (..., 3)`` mm for tips ``P (..., 3)`` mm, from the start ``z0 (..., 3)``.
 
     origin, slope ``(3, 3)`` per leg, cos_beta ``(3,)``, real or complex (holomorphic: iterated to
     convergence, the imaginary part carries the exact derivative). Returns ``(z, converged, iters)``.

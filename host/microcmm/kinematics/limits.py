@@ -27,18 +27,20 @@ def joint_swing(u, u_neutral):
 class Reach:
     """Per-point limit report; arrays of shape ``(...)`` or ``(..., 3)`` (per leg).
 
-    Attributes: ``converged`` ``(...)``, ``z``, ``l``, ``reading`` (laser) in mm, ``swing``
-    in rad, all ``(..., 3)``, and ``iterations`` ``(...)``.
+    Attributes: ``converged`` ``(...)``, ``z`` (pivot heights), ``l`` (leg lengths), ``motor`` and
+    ``reading`` (the motors' and the lasers' readings there, through the machine's calibrated reading
+    model: the travel and the lasers' range bound readings) in mm, ``swing`` in rad, all ``(..., 3)``,
+    and ``iterations`` ``(...)``.
     """
 
     def __init__(self, machine, z, l, swing, converged, iterations):
         self.z, self.l, self.swing = z, l, swing
-        self.reading = l - machine.dead_distance
+        self.motor, self.reading = machine.motor_reading(z), machine.laser_reading(l)
         self.converged, self.iterations = converged, iterations
         m = machine
         # (name, values (..., 3), lower, upper, unit, display factor)
         self._limits = (
-            ("motor", z, m.motor.travel_min, m.motor.travel_max, "mm", 1.0),
+            ("motor", self.motor, m.motor.travel_min, m.motor.travel_max, "mm", 1.0),
             ("leg length", l, m.leg_min, m.leg_max, "mm", 1.0),
             ("laser reading", self.reading, 0.0, m.laser.range, "mm", 1.0),
             ("joint swing", swing, -math.inf, m.swing_limit, "°", 180 / math.pi),

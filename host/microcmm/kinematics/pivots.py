@@ -1,4 +1,4 @@
-"""Pivots: where each leg's spherical joint sits for a motor height.
+"""Pivots: where each leg's spherical joint sits for a pivot height.
 
 The pivot of leg i runs on a straight, nearly vertical path,
 ``p_i(z) = (g_i + h_i z, m_i + n_i z, z)`` (thesis eq. 10–11), written here as

@@ -42,7 +42,7 @@ def dpkm_closed_form(pivots, l):
 
 
 def ipkm_fsolve(machine, P, z0=None):
-    """Motor heights ``(3,)`` mm for one tip ``P`` mm by ``fsolve`` on eq. 23–24, as the thesis did."""
+    """Pivot heights ``(3,)`` mm for one tip ``P`` mm by ``fsolve`` on eq. 23–24, as the thesis did."""
     P = np.asarray(P, dtype=float)
     g, m = machine.origin[:, 0], machine.origin[:, 1]
     h, n = machine.slope[:, 0], machine.slope[:, 1]

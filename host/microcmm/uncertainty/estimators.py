@@ -29,7 +29,7 @@ from .sources import LABELS
 
 @dataclass
 class Pose:
-    """True readings at points: motor heights ``z``, leg lengths ``l``, laser readings ``r`` (mm, ``(..., 3)``)."""
+    """True readings at points: pivot heights ``z``, leg lengths ``l``, laser readings ``r`` (mm, ``(..., 3)``)."""
 
     P: np.ndarray
     z: np.ndarray
@@ -66,7 +66,7 @@ def pivot_origins(machine, e: dict):
 
 
 def trilateration(machine, pose: Pose, e: dict, sources):
-    """All three motor heights trusted: the DPKM from the three pivots and lasers."""
+    """All three pivot heights trusted: the DPKM from the three pivots and lasers."""
     p = pivot_positions(pivot_origins(machine, e), machine.slope, pose.z)
     P, _ = trilaterate(p, measured_lengths(machine, pose, e, sources))
     return P

@@ -80,7 +80,7 @@ def number(args: dict, name: str, default: float, lo: float, hi: float) -> float
 
 def verdict(machine, args: dict) -> dict:
     """The IPKM's verdict on a destination (``target_mm``) or a probing move (``point_mm`` and
-    ``direction``, ``prepos_mm``, ``overtravel_mm``): reachable with the motor heights (mm), or
+    ``direction``, ``prepos_mm``, ``overtravel_mm``): reachable with the motor readings (mm) there, or
     the limits it breaks. Nothing is sent anywhere."""
     if "target_mm" in args:
         ends = [vector(args, "target_mm")]
@@ -93,7 +93,7 @@ def verdict(machine, args: dict) -> dict:
     motors = []
     for P in ends:
         try:
-            motors.append(machine.inverse(P)[0].tolist())
+            motors.append(machine.motor_reading(machine.inverse(P)[0]).tolist())
         except ReachError as exc:
             return {"reachable": False, "why": str(exc), "violations": exc.violations,
                     "target_mm": np.round(P, 4).tolist()}

@@ -199,6 +199,25 @@ def test_property_inverse_then_forward(machine, u):
     assert np.abs(P2 - P).max() < TOL_MM and np.abs(l2 - l).max() < TOL_MM
 
 
+reading_scale = st.floats(0.99, 1.01, allow_nan=False)
+reading_offset = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.0, 10.0), st.floats(150.0, 450.0), reading_scale, reading_offset, reading_scale, reading_offset)
+def test_property_reading_model_pairs_invert(machine, laser_mm, motor_mm, k_l, o_l, k_m, o_m):
+    """Each reading model's pair is inverse both ways, per leg, for any calibrated offset and scale."""
+    from microcmm.kinematics import readings
+
+    d, home = machine.dead_distance, machine.motor.home
+    r, q = np.full(3, laser_mm), np.full(3, motor_mm)
+    l = readings.leg_length(r, d, o_l, k_l)
+    np.testing.assert_allclose(readings.laser_reading(l, d, o_l, k_l), r, atol=1e-10)
+    z = readings.pivot_height(q, home, o_m, k_m)
+    np.testing.assert_allclose(readings.motor_reading(z, home, o_m, k_m), q, atol=1e-10)
+    assert np.all(np.abs(z - home - o_m - k_m * (q - home)) < 1e-9)
+
+
 heights = st.floats(150.0, 450.0, allow_nan=False)
 
 

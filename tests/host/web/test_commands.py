@@ -42,11 +42,11 @@ def test_a_well_formed_command_passes_the_envelope():
 
 
 # ------------------------------------------------------------------ the verdict
-def test_the_verdict_on_a_reachable_destination_gives_the_motor_heights(machine):
+def test_the_verdict_on_a_reachable_destination_gives_the_motor_readings(machine):
     for P in envelope_points(machine, 20, seed=4):
         v = commands.verdict(machine, {"target_mm": P.tolist()})
         assert v["reachable"], v
-        back, _ = machine.forward(np.array(v["motors_mm"]))
+        back, _ = machine.forward(machine.pivot_height(v["motors_mm"]))
         np.testing.assert_allclose(back, P, atol=1e-9)
 
 

@@ -93,27 +93,32 @@ def trilateration_draws(machine, pose, draws, sources):
     return out.T
 
 
+@numba.njit(cache=True)
+def _reference_kernel(ref, shift, dead, laser, half_cosine, tan_abbe, cos_beta, origin, slope, z0, l, r, abbe_offset,
+                      out):
+    """The reference-motor method for draws ``k``; ``ref`` an argument (not a closure's constant) so that
+    the compiled kernel is cached on disk: a run compiles it once, not once per leg in every process."""
+    for k in range(out.shape[1]):
+        ls = _lengths(l, r, dead, laser, half_cosine, tan_abbe, abbe_offset, k)
+        o = (_shifted(origin, shift, 0, k), _shifted(origin, shift, 1, k), _shifted(origin, shift, 2, k))
+        p_ref = _on_path(o[ref], slope, ref, z0[ref])
+        h = (_height(0, ref, o, p_ref, slope, ls, cos_beta, z0, k),
+             _height(1, ref, o, p_ref, slope, ls, cos_beta, z0, k),
+             _height(2, ref, o, p_ref, slope, ls, cos_beta, z0, k))
+        p = (_on_path(o[0], slope, 0, h[0]), _on_path(o[1], slope, 1, h[1]), _on_path(o[2], slope, 2, h[2]))
+        _tip(p[0], p[1], p[2], ls[0], ls[1], ls[2], out, k)
+
+
 def reference_draws(ref: int):
     """:func:`estimators.reference_motor` ``(ref)`` at one point for draws ``(n, 24)``: tips ``(n, 3)`` mm."""
-
-    @numba.njit  # ref is a constant of this loop (a closure's), so the leg tests fold away; not cached
-    def kernel(shift, dead, laser, half_cosine, tan_abbe, cos_beta, origin, slope, z0, l, r, abbe_offset, out):
-        for k in range(out.shape[1]):
-            ls = _lengths(l, r, dead, laser, half_cosine, tan_abbe, abbe_offset, k)
-            o = (_shifted(origin, shift, 0, k), _shifted(origin, shift, 1, k), _shifted(origin, shift, 2, k))
-            p_ref = _on_path(o[ref], slope, ref, z0[ref])
-            h = (_height(0, ref, o, p_ref, slope, ls, cos_beta, z0, k),
-                 _height(1, ref, o, p_ref, slope, ls, cos_beta, z0, k),
-                 _height(2, ref, o, p_ref, slope, ls, cos_beta, z0, k))
-            p = (_on_path(o[0], slope, 0, h[0]), _on_path(o[1], slope, 1, h[1]), _on_path(o[2], slope, 2, h[2]))
-            _tip(p[0], p[1], p[2], ls[0], ls[1], ls[2], out, k)
 
     def evaluate(machine, pose, draws, sources):
         part, shift, half_cosine, tan_abbe = _parts(draws)
         cos_beta = np.cos(machine.beta[:, None] + part["leg_angle"])
         out = np.empty((3, draws.shape[0]))
-        kernel(shift, part["dead_distance"], part["laser_reading"], half_cosine, tan_abbe, cos_beta, machine.origin,
-               machine.slope, np.asarray(pose.z, dtype=float), *_reading(pose), float(sources.abbe_offset), out)
+        _reference_kernel(ref, shift, part["dead_distance"], part["laser_reading"], half_cosine, tan_abbe, cos_beta,
+                          machine.origin, machine.slope, np.asarray(pose.z, dtype=float), *_reading(pose),
+                          float(sources.abbe_offset), out)
         return out.T
 
     return evaluate

@@ -21,6 +21,8 @@ from microcmm.daemon import open_session, zenoh_config
 from microcmm.daemon.client import DaemonClient, machines
 from microcmm.journal import Journal
 
+# four virtual boards and daemons at once: a lab run (make test-lab)
+pytestmark = [pytest.mark.lab, pytest.mark.timeout(600)]
 IDS = ("cmm-1", "cmm-2", "cmm-3", "cmm-4")
 # just above the tip's home pose (-159.15 mm): probed from below, a short way from homing
 SPHERE = {"kind": "sphere", "centre": [14.2382, -220.6743, -140.0], "radius": 10.0}

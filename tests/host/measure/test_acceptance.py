@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from microcmm.cli import main
 
 
@@ -17,6 +19,8 @@ def run_accept(capsys, *args, rc=0):
     return json.loads(capsys.readouterr().out)
 
 
+@pytest.mark.lab  # the whole ISO 10360-2 layout: about four minutes of virtual board
+@pytest.mark.timeout(600)
 def test_iso10360_on_a_prototype_sized_virtual_machine(capsys, tmp_path):
     """The shipped test in ISO 10360-2's layout, once round (the standard's three repeats take 9 min
     on the virtual board; the closing note of issue 12 has that run): the virtual operator places
@@ -64,6 +68,8 @@ def short_program(tmp_path, name: str, edits: dict, position: int | None = 0):
     return prog
 
 
+@pytest.mark.lab
+@pytest.mark.timeout(600)
 def test_a_design_sized_virtual_machine_is_an_order_better(capsys, tmp_path):
     """A machine built to the design values, accepted against a tighter MPE (a shorter program:
     12 points on the sphere, the gauge at one space diagonal, twice). The virtual board keeps the

@@ -34,6 +34,8 @@ def wait_port(port: int, timeout: float = 60.0) -> None:
     raise AssertionError(f"nothing listens on {port}")
 
 
+@pytest.mark.lab  # the README's main job, whole: about four minutes
+@pytest.mark.timeout(900)
 def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_path, capsys):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

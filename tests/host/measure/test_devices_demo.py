@@ -20,6 +20,9 @@ from tests.host.measure.calibrated import kinematically_calibrated, within_u
 
 # the emulators work byte by byte: the unix port keeps up at 4x, not at the plain board's 8x; the
 # linux board and its emulator are two CPython processes beside the host, 2x on two cores
+# the whole demo program twice, byte by byte through the emulators: a lab run (make test-lab); the
+# devices' boards themselves are proven in make test (tests/firmware/test_devices_board.py)
+pytestmark = [pytest.mark.lab, pytest.mark.timeout(600)]
 BOARDS = {"sim-zaber-ild": (VirtualBoard, 4.0), "linux": (LinuxRig, 2.0)}
 
 

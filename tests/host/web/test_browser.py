@@ -148,6 +148,8 @@ def test_probe_a_surface_and_see_the_point_in_the_list_and_the_view(ui):
     tab(p, "control")
 
 
+@pytest.mark.lab  # the whole demo program in the page: minutes of virtual board
+@pytest.mark.timeout(420)
 def test_run_the_demo_program_and_see_the_results(ui):
     p = ui["page"]
     tab(p, "program")

@@ -152,6 +152,9 @@ class Controller:
         self.limits = Limits(lo, hi, s.speed_max, s.accel_max)
 
     def configure(self, msg):
+        crc = crc32(BY_NAME["configure"].encode(msg.fields)) & 0xFFFFFFFF
+        if self.configured and crc == self.link.identity["config_crc"]:
+            return OK  # the configuration in force, sent again (a reconnecting host): idempotent
         for axis in range(3):
             lo, hi = msg.travel_min[axis], msg.travel_max[axis]
             # once homed the soft travel must lie within the hard one; before homing the host's
@@ -170,7 +173,7 @@ class Controller:
         self.state_period_us = msg.state_period_ms * 1000
         self.laser_batch = msg.laser_batch
         self.configured = True
-        self.link.identity["config_crc"] = crc32(BY_NAME["configure"].encode(msg.fields)) & 0xFFFFFFFF
+        self.link.identity["config_crc"] = crc
         return OK
 
     def queue_segment(self, msg):

@@ -12,9 +12,9 @@
 import struct
 from binascii import crc32
 
-from .codec import BY_ID, BY_NAME, Message
+from .codec import BY_ID, BY_NAME, Message, Spec
 from .stuffing import max_stuffed, stuff, unstuff
-from .table import PROTOCOL_VERSION
+from .table import H2C, PROTOCOL_VERSION, RELIABLE
 
 HEADER = "<BBH"
 HEADER_SIZE = 4
@@ -71,7 +71,10 @@ class Decoder:
     """Bytes in, messages out. ``accept`` is the direction to accept (None: both). With
     ``malformed``, a frame that is whole (CRC right) but whose payload does not fit its message
     comes out too, as a Message whose ``fields`` is None (still counted as bad_payload): the
-    controller refuses such a command by its number instead of leaving the host to resend it."""
+    controller refuses such a command by its number instead of leaving the host to resend it.
+    A whole frame with an id the table does not know comes out so too (counted as unknown_id), its
+    message named ``unknown``: the controller refuses it by its number, code 1, so that a host's
+    later commands do not stall behind a number that is never acknowledged."""
 
     def __init__(self, accept=None, stats=None, malformed=False):
         self.accept = accept
@@ -162,7 +165,8 @@ class Decoder:
             return self._reject("bad_version")
         spec = BY_ID.get(mid)
         if spec is None:
-            return self._reject("unknown_id")
+            self._reject("unknown_id")
+            return Message(Spec(mid, "unknown", H2C, RELIABLE, ()), seq, None) if self.malformed else None
         if self.accept is not None and spec.direction != self.accept:
             return self._reject("wrong_direction")
         try:

@@ -4,7 +4,7 @@
 from .codec import BY_NAME
 from .framing import Decoder, encode
 from .reliable import EVENT_RING, NONE_YET, EventReceiver, Receiver, Sender, seq_diff
-from .table import C2H, DATAGRAM, E_PAYLOAD, H2C, PROTOCOL_VERSION, TABLE_HASH, URGENT
+from .table import C2H, DATAGRAM, E_PAYLOAD, E_UNKNOWN, H2C, PROTOCOL_VERSION, TABLE_HASH, URGENT
 
 RESYNC_BACKSTEP = 64  # a controller sequence this far behind means it restarted
 # bytes the controller queues for the host: about half a second of its stream (7 kB/s), 16 frames of the
@@ -173,11 +173,11 @@ class ControllerLink:
         acked = False
         for msg in msgs:
             delivery = msg.spec.delivery
-            if msg.fields is None:  # whole but malformed: a command is refused by its number, E_PAYLOAD
+            if msg.fields is None:  # whole but malformed or unknown: refused by its number
                 if delivery != DATAGRAM:
                     acked = True
                     if self.receiver.classify(msg.seq) == Receiver.DELIVER:
-                        self.receiver.delivered(E_PAYLOAD)
+                        self.receiver.delivered(E_UNKNOWN if msg.name == "unknown" else E_PAYLOAD)
             elif msg.name == "identify":
                 self._on_identify(msg)
             elif delivery == DATAGRAM:

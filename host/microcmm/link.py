@@ -62,13 +62,28 @@ class Link:
 
     def open(self) -> Link:
         try:
-            self.port = serial.serial_for_url(self.url, timeout=0)
+            # exclusive: a second host on one serial port (two daemons) is refused by the OS (TIOCEXCL
+            # and flock), not left to take the link from the first; socket:// boards refuse it themselves
+            self.port = serial.serial_for_url(self.url, timeout=0, exclusive=True)
         except (serial.SerialException, ValueError, OSError) as exc:
             raise LinkError(f"{self.url}: cannot open: {exc}") from exc
         sock = getattr(self.port, "_socket", None)  # socket:// (pyserial leaves Nagle on): no 40 ms stalls
         if sock is not None:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.proto = cmmwire.HostLink(session=int.from_bytes(os.urandom(2), "little"))
+        try:
+            self._handshake()
+        except BaseException:
+            self.close()  # a refused handshake leaves no port open behind it
+            raise
+        if self._keepalive is None:
+            self._closing.clear()
+            self._keepalive = threading.Thread(target=self._keep_alive, name=f"keepalive {self.url}", daemon=True)
+            self._keepalive.start()
+        return self
+
+    def _handshake(self) -> None:
+        """identify, repeated every IDENTIFY_S, until the controller's identity (LinkError by ``timeout``)."""
         deadline, last = time.monotonic() + self.timeout, -1.0
         while self.proto.identity is None:
             if time.monotonic() > deadline:
@@ -81,11 +96,6 @@ class Link:
                 last = time.monotonic()
             self.poll(0.01)
         self.inbox = [m for m in self.inbox if m.name != "identity"]
-        if self._keepalive is None:
-            self._closing.clear()
-            self._keepalive = threading.Thread(target=self._keep_alive, name=f"keepalive {self.url}", daemon=True)
-            self._keepalive.start()
-        return self
 
     def _keep_alive(self) -> None:
         """A heartbeat whenever the port has been quiet for HEARTBEAT_S, until the link closes."""
@@ -131,6 +141,9 @@ class Link:
                 self._write(out)
             data = self.port.read(65536)
         except (serial.SerialException, OSError) as exc:
+            if self.proto.identity is None:  # closed before any identity: the board keeps one host
+                raise LinkError(f"{self.url}: the board closed the connection before the handshake ({exc}): "
+                                "another host (a daemon?) is connected to it") from exc
             raise LinkError(f"{self.url}: link lost: {exc}") from exc
         msgs = self.proto.receive_data(data, self.now_us()) if data else []
         if self.proto.stats["resyncs"]:

@@ -34,6 +34,13 @@ def test_workspace_human_output(tmp_path, capsys):
     assert "inside the workspace" in text and "bounded by" in text
 
 
+def test_a_daemon_on_a_device_that_is_not_there_fails_at_once_in_words(capsys):
+    """Not a line and then silence for ever: exit 2, the device named, the ports there are listed."""
+    assert main(["daemon", "--board", "/dev/ttyACM-not-here", "--id", "nowhere"]) == 2
+    err = capsys.readouterr().err
+    assert "--board /dev/ttyACM-not-here: no such device" in err and "serial ports here:" in err, err
+
+
 def test_inverse_refuses_unreachable_target_with_exit_2():
     r = run_cli("inverse", "14.4", "-217.7", "200")
     assert r.returncode == 2

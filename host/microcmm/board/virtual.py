@@ -220,6 +220,7 @@ class VirtualBoard:
         self._wdt_fed = 0.0
         self.heap = None  # (bytes free, least free) as the controller's last feed said
         self.dropped_to_host = 0  # bytes of the board's output a client did not read in time (the relay)
+        self.refused = 0  # hosts refused while another was connected (the relay: one host per board)
         self.port = port or free_port()
         self._own_flash = flash_dir is None  # a folder of our own is removed again at stop()
         self.flash = Path(flash_dir) if flash_dir else Path(tempfile.mkdtemp(prefix="microcmm-board-"))
@@ -337,6 +338,8 @@ class VirtualBoard:
 
     def _relay(self):
         """pty <-> one TCP client; with no client the board's output is drained, as into a closed port.
+        A second client while one is connected is closed at once (counted in ``refused``): two hosts on
+        one controller would take the link from each other; a host that went away has closed its end.
 
         Both ways wait in buffers of their own (RELAY_BUFFER each), so that this thread never blocks:
         input to the board, once its buffer is full, is no longer read from the client (TCP pushes back);
@@ -353,11 +356,18 @@ class VirtualBoard:
             w = ([self.master] if to_board else []) + ([client] if client and to_host else [])
             r, w, _ = select.select(fds, w, [], 0.05)
             if self.server in r:
-                new, _ = self.server.accept()
+                new, peer = self.server.accept()
+                if client and not self._still_open(client, to_board):
+                    client.close()  # it closed just before the next came (a host's reconnect): gone
+                    client = None
+                if client:  # one host per board, as a serial port opened exclusively: the first keeps it
+                    self.refused += 1
+                    logging.getLogger(__name__).warning("virtual board on port %s: refused a second host (%s:%d) "
+                                                        "while one is connected", self.port, *peer[:2])
+                    new.close()
+                    continue
                 new.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # acks must not wait behind Nagle
                 new.setblocking(False)
-                if client:
-                    client.close()
                 client = new
                 to_board.clear()
                 to_host.clear()
@@ -399,6 +409,20 @@ class VirtualBoard:
                     pass
         if client:
             client.close()
+
+    @staticmethod
+    def _still_open(client: socket.socket, to_board: bytearray) -> bool:
+        """Whether a client is still connected; what it sent meanwhile goes on to the board."""
+        while True:
+            try:
+                data = client.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return True
+            except OSError:
+                return False
+            if not data:
+                return False
+            to_board.extend(data)
 
     def truth(self, command: str = "truth") -> dict:
         """The plant's ground truth now: tip, legs, pivots (mm), steps, probe penetration. ``command``:

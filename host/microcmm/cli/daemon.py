@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
 
+from ..errors import MicroCMMError
 from .args import DEFAULT_ENDPOINT, add_estimator, add_machine, add_zenoh, count, endpoint, machine, positive
 
 
@@ -55,6 +57,13 @@ def _stop_on_signals():
     return stop
 
 
+def serial_ports() -> list[str]:
+    """The serial devices this computer has now (pyserial's list), for an error that names them."""
+    from serial.tools import list_ports
+
+    return sorted(p.device for p in list_ports.comports())
+
+
 def run_daemon(args) -> None:
     import faulthandler
     import signal
@@ -62,6 +71,11 @@ def run_daemon(args) -> None:
     from ..daemon import Daemon, zenoh_config
     from ..daemon.service import machine_key
 
+    if "://" not in args.board and not os.path.exists(args.board):
+        # a device file that is not there is a typo or an unplugged cable, said now rather than retried
+        # in silence; once running, a board that goes away is waited for (a replugged USB comes back)
+        raise MicroCMMError(f"--board {args.board}: no such device (is the controller plugged in? "
+                            f"serial ports here: {', '.join(serial_ports()) or 'none'})")
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 PID`: where every thread is, on stderr
     m = machine(args)
     # connected to a router, a daemon listens on nothing unless told: several run on one host

@@ -27,6 +27,7 @@ action slot are explicit state machines (``states``). Payloads are JSON, schema 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import queue
 import re
@@ -62,7 +63,14 @@ MOVING = ("jog", "move", "probe")  # need a known position
 
 
 class MachineIdTaken(MicroCMMError, RuntimeError):
-    """Another daemon on the network serves this machine id."""
+    """Another daemon on the network serves this machine id, or this board."""
+
+
+def board_key(url: str) -> str:
+    """The key expression of a board's claim: ``microcmm-board/<hash of its URL>`` (a URL holds
+    characters a key cannot: ``/``, ``:``; ``localhost`` and ``127.0.0.1`` name one board)."""
+    u = url.strip().lower().replace("://localhost:", "://127.0.0.1:")
+    return "microcmm-board/" + hashlib.sha256(u.encode()).hexdigest()[:20]
 
 
 @dataclass
@@ -231,17 +239,25 @@ class Daemon:
         for q in queryables:
             q.undeclare()
         self.claim.undeclare()
+        self.board_claim.undeclare()
         if self.token is not None:
             self.token.undeclare()
 
     def _claim_id(self, session) -> None:
-        """Hold ``<prefix>/daemon`` (a liveliness token) for as long as this daemon runs; refuse to
-        start if another daemon on the network holds it: two daemons never merge into one machine."""
-        key = f"{self.prefix}/daemon"
+        """Hold ``<prefix>/daemon`` and the board's claim (liveliness tokens) for as long as this daemon
+        runs; refuse to start if another daemon on the network holds either: two daemons never merge
+        into one machine, nor fight over one board (each would take the link from the other)."""
+        key, board = f"{self.prefix}/daemon", board_key(self.url)
         time.sleep(CLAIM_WAIT_S)  # let the session learn the tokens already on the network
         if list(session.liveliness().get(key, timeout=CLAIM_WAIT_S)):
             raise MachineIdTaken(f"machine id {self.id!r} is already served by another daemon on this network")
+        got = session.liveliness().get(f"{board}/*", timeout=CLAIM_WAIT_S)
+        holders = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in got if r.ok is not None]
+        if holders:
+            raise MachineIdTaken(f"board {self.url} is already served by daemon {holders[0]!r} on this network: "
+                                 "one daemon per board")
         self.claim = session.liveliness().declare_token(key)
+        self.board_claim = session.liveliness().declare_token(f"{board}/{self.id}")
 
     def _publish_event(self, kind: str, payload: dict) -> None:
         self.outbox.put(schema.event_key(self.id, kind), json.dumps(payload))

@@ -217,6 +217,30 @@ def test_a_stuck_monitor_never_stalls_the_daemon(rig):
     assert sorted(lat)[10] < 0.05
 
 
+def test_a_second_daemon_on_the_same_board_is_refused_naming_the_first(rig, tmp_path):
+    """One daemon per board: a second one, under another id on the same network, is refused at start
+    (exit 2, naming the daemon that holds the board); a host that goes round zenoh to the board's
+    port is refused by the board itself; the first daemon's link never drops."""
+    from microcmm.link import Link, LinkError
+
+    board, _, s, port = rig
+    refused = board.refused
+    d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "ux2",
+                          "--connect", f"tcp/127.0.0.1:{port}", "--journal", str(tmp_path / "ux2.db")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = d.communicate(timeout=60)
+    finally:
+        if d.poll() is None:  # it was not refused: never leave it running
+            d.kill()
+    assert d.returncode == 2 and "already served by daemon 'lab-1'" in err and board.url in err, out + err
+    with pytest.raises(LinkError, match="another host"):
+        Link(board.url, timeout=5.0).open()
+    assert board.refused == refused + 1
+    status = DaemonClient(s, "lab-1").status()
+    assert status["link"] == "up", status
+
+
 def test_sigterm_stops_within_a_second(rig):
     _, d, s, _ = rig
     t = time.monotonic()

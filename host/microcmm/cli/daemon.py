@@ -94,7 +94,7 @@ def run_daemon(args) -> None:
     return None
 
 
-SHUTDOWN_S = 1.0
+SHUTDOWN_S = 3.0  # past this, the stall is a hang worth its stacks (a busy daemon cancels and stops in ms)
 
 
 def _exit_if_stalled(stop) -> None:

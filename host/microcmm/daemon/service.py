@@ -234,6 +234,11 @@ class Daemon:
         if ready is not None:
             ready()
         stop.wait()
+        # a running action ends at its next step, and the machine stops, as an operator's stop does: a
+        # busy daemon shuts down as quickly and quietly as an idle one (its link thread joins in time)
+        if (cancelled := self.slot.cancel()) is not None and self.link is not None:
+            self.link.urgent.append(("stop", {"flags": 0}))
+            self.say(f"stopping: action {cancelled.n} ({cancelled.verb}) cancelled, the machine stopped")
         worker.join(timeout=2)
         self.outbox.close()  # after the link thread's last word ("link down")
         for q in queryables:

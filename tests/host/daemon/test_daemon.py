@@ -29,7 +29,9 @@ def rig(tmp_journal):
     sphere = {"kind": "sphere", "centre": [14.4187, -217.7315, -30.0], "radius": 10.0}
     cfg = sim_config(Machine.load(), workpieces=[sphere], laser_noise=0.005, time_scale=5.0)
     with VirtualBoard(cfg) as board:
-        d = spawn_daemon(board.url, port, tmp_journal, "lab 1", "--raw-lasers", "--estimator", "trilateration")
+        log = open(tmp_journal.with_suffix(".log"), "w")  # the daemon's stderr, for the tests to read
+        d = spawn_daemon(board.url, port, tmp_journal, "lab 1", "--raw-lasers", "--estimator", "trilateration",
+                         stderr=log)
         try:
             with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s:
                 wait_alive(s, True)
@@ -37,9 +39,10 @@ def rig(tmp_journal):
         finally:
             if d.poll() is None:
                 d.kill()
+            log.close()
 
 
-def spawn_daemon(url, port, journal, machine_id="lab-1", *extra):
+def spawn_daemon(url, port, journal, machine_id="lab-1", *extra, stderr=None):
     """``microcmm daemon`` for the board at ``url``, listening on ``port``, once it printed its banner.
 
     The boards here run at 5x: a dead-man of 2.5 s of board time is the 500 ms of a real machine
@@ -48,7 +51,7 @@ def spawn_daemon(url, port, journal, machine_id="lab-1", *extra):
     d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", url, "--id", machine_id,
                           "--listen", f"tcp/127.0.0.1:{port}", "--journal", str(journal), "--deadman-ms", "2500",
                           *extra],
-                         stdout=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=stderr, text=True)
     assert json.loads(d.stdout.readline())["prefix"] == "microcmm/lab-1"
     return d
 
@@ -241,10 +244,20 @@ def test_a_second_daemon_on_the_same_board_is_refused_naming_the_first(rig, tmp_
     assert status["link"] == "up", status
 
 
-def test_sigterm_stops_within_a_second(rig):
-    _, d, s, _ = rig
+def test_sigterm_mid_move_stops_the_machine_and_the_daemon_quietly_within_a_second(rig, tmp_journal):
+    board, d, s, _ = rig
+    home(s)
+    far = [44.4187, -217.7315, -60.0]  # tens of mm: seconds of motion at the daemon's speed
+    assert "accepted" in ask(s, "microcmm/lab-1/cmd/move", {"target_mm": far}), "the move was not accepted"
+    time.sleep(0.5)
     t = time.monotonic()
     d.send_signal(signal.SIGTERM)
     assert d.wait(timeout=5) == 0
     assert time.monotonic() - t < 1.5
+    before = board.truth()["steps"]
+    time.sleep(1.0)
+    assert board.truth()["steps"] == before, "the machine kept moving after its daemon stopped"
+    log = tmp_journal.with_suffix(".log").read_text()
+    assert "stacks follow" not in log and "Thread 0x" not in log, log[-3000:]
+    assert "cancelled, the machine stopped" in log, log[-3000:]
     wait_alive(s, False, timeout=5)

@@ -2,9 +2,10 @@
 """Start-up time of the command line: how long ``microcmm --help``, ``--version``, ``proto info``
 and ``machine`` take from exec to exit, for this tree and (``--before REV``) for an earlier
 commit's ``host/`` and ``protocol/``, run alternately in one session so the machine's load is
-shared.
+shared. ``--daemon`` adds the client commands ``status`` and ``where`` against a daemon (of this
+tree) on a virtual board, homed.
 
-    .venv/bin/python tools/bench_cli.py [--before REV] [--runs 7] [--json]
+    .venv/bin/python tools/bench_cli.py [--before REV] [--daemon] [--runs 7] [--json]
 
 Each figure is the median wall time of ``--runs`` runs (seconds), output discarded.
 """
@@ -12,6 +13,7 @@ Each figure is the median wall time of ``--runs`` runs (seconds), output discard
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
@@ -50,21 +52,54 @@ def once(tree: Path, argv) -> float | None:
     return dt
 
 
+@contextlib.contextmanager
+def daemon(tmp: Path):
+    """A homed daemon ``bench`` on a virtual board; yields its zenoh endpoint."""
+    from microcmm import Machine
+    from microcmm.board import VirtualBoard, sim_config
+    from microcmm.board.virtual import free_port
+    from microcmm.daemon import open_session, zenoh_config
+    from microcmm.daemon.client import DaemonClient
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with VirtualBoard(sim_config(Machine.load(), time_scale=5.0)) as board:
+        d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "bench",
+                              "--listen", endpoint, "--journal", str(tmp / "bench.db"), "--deadman-ms", "2500",
+                              "--quiet"], stdout=subprocess.PIPE, text=True)
+        try:
+            d.stdout.readline()
+            with open_session(zenoh_config(connect=[endpoint])) as s, DaemonClient(s, "bench") as c:
+                deadline = time.monotonic() + 30
+                while c.status()["link"] != "up" and time.monotonic() < deadline:
+                    time.sleep(0.2)
+                c.home()
+            yield endpoint
+        finally:
+            d.kill()
+            d.wait()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", help="an earlier commit to compare with (e.g. 158a918)")
+    ap.add_argument("--daemon", action="store_true", help="also status and where against a daemon")
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
         trees = {"now": ROOT}
         if args.before:
             trees[args.before] = tree_at(args.before, Path(tmp))
-        times = {name: {" ".join(c): [] for c in COMMANDS} for name in trees}
+        commands = list(COMMANDS)
+        if args.daemon:
+            ep = stack.enter_context(daemon(Path(tmp)))
+            commands += [["status", "bench", "--connect", ep], ["where", "bench", "--connect", ep]]
+        times = {name: {" ".join(c[:2]): [] for c in commands} for name in trees}
         for _ in range(args.runs):
-            for c in COMMANDS:
+            for c in commands:
                 for name, tree in trees.items():  # alternated: both see the same load
-                    times[name][" ".join(c)].append(once(tree, c))
+                    times[name][" ".join(c[:2])].append(once(tree, c))
     result = {name: {c: None if None in v else statistics.median(v) for c, v in per.items()}
               for name, per in times.items()}
     if args.json:

@@ -40,7 +40,7 @@ def register(sub) -> None:
 def _with(args, call):
     from ..daemon import open_session, zenoh_config
     from ..daemon.client import DaemonClient
-    from ..daemon.service import machine_key
+    from ..daemon.session import machine_key
 
     cfg = zenoh_config(connect=args.connect or (None if args.zenoh_config else [DEFAULT_ENDPOINT]),
                        config_file=args.zenoh_config)

@@ -69,7 +69,7 @@ def run_daemon(args) -> None:
     import signal
 
     from ..daemon import Daemon, zenoh_config
-    from ..daemon.service import machine_key
+    from ..daemon.session import machine_key
 
     if "://" not in args.board and not os.path.exists(args.board):
         # a device file that is not there is a typo or an unplugged cable, said now rather than retried
@@ -132,7 +132,7 @@ NO_MACHINE_S = 3.0
 
 def run_monitor(args) -> None:
     from ..daemon import zenoh_config
-    from ..daemon.service import machine_key
+    from ..daemon.session import machine_key
     from ..daemon.watch import describe, watch
     from .screen import Screen
 

@@ -34,7 +34,7 @@ def run_ippd(args) -> None:
     import signal
 
     from ..daemon import zenoh_config
-    from ..daemon.service import machine_key
+    from ..daemon.session import machine_key
     from ..ippdme import serve
     from .daemon import _stop_on_signals
 

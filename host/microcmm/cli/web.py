@@ -22,7 +22,7 @@ def register(sub) -> None:
 
 def run_web(args) -> None:
     from ..daemon import zenoh_config
-    from ..daemon.service import zenoh_reason
+    from ..daemon.session import zenoh_reason
     from ..errors import MicroCMMError
     from ..web import serve
     from ..web.tokens import Tokens

@@ -30,7 +30,6 @@ from __future__ import annotations
 import hashlib
 import json
 import queue
-import re
 import sys
 import threading
 import time
@@ -42,7 +41,7 @@ import zenoh
 import cmmwire
 
 from .. import __version__, estimate
-from ..errors import MicroCMMError, ReachError, UnknownNameError
+from ..errors import MicroCMMError, ReachError
 from ..estimate import geometry_from_readings
 from ..journal import THERMAL_KEYS, Journal, Point, journal_thermal, probed_point
 from ..link import Link, LinkError
@@ -50,6 +49,7 @@ from ..sequencer import MotionError, Sequencer, all_homed, approach
 from . import schema
 from .outbox import Outbox
 from .schema import SCHEMA, PayloadError
+from .session import machine_key, open_session
 from .states import ActionSlot, LinkState, PositionState, StateError
 
 RECONNECT_S = 0.5
@@ -103,68 +103,6 @@ class Request:
 
 def refusal(code: str, text: str, **extra) -> dict:
     return {"error": text, "code": code, **extra}
-
-
-def machine_key(name: str) -> str:
-    """A machine id safe as one zenoh key chunk (no '/', '*', '$', '?', '#', spaces)."""
-    key = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-")
-    if not key:
-        raise UnknownNameError(f"machine id {name!r} has no usable characters")
-    return key
-
-
-def zenoh_config(listen=None, connect=None, config_file=None, mode: str | None = None) -> zenoh.Config:
-    """Safe defaults: multicast scouting and gossip off, explicit endpoints only; a session that
-    only connects is a client (through a router it then sees every machine's liveliness and
-    queryables: a peer behind a router does not get other peers' liveliness), one that listens a
-    peer, and a router when asked. A file or an endpoint zenoh refuses raises :class:`NoZenoh`."""
-    try:
-        cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    except zenoh.ZError as exc:
-        raise NoZenoh(f"{config_file}: not a zenoh configuration: {zenoh_reason(exc)}") from None
-    if not config_file:
-        cfg.insert_json5("mode", json.dumps(mode or ("client" if connect and not listen else "peer")))
-        cfg.insert_json5("scouting/multicast/enabled", "false")
-        cfg.insert_json5("scouting/gossip/enabled", "false")
-    for key, endpoints in (("listen", listen), ("connect", connect)):
-        if endpoints:
-            try:
-                cfg.insert_json5(f"{key}/endpoints", json.dumps(list(endpoints)))
-            except zenoh.ZError as exc:
-                raise NoZenoh(f"--{key} {' '.join(endpoints)}: {zenoh_reason(exc)}") from None
-    return cfg
-
-
-def zenoh_reason(exc: Exception) -> str:
-    """zenoh's error text without its source locations (`` at /…/file.rs:61.``) and wrappers."""
-    text = re.sub(r"\s+at /\S+?\.rs:\d+\.?", "", str(exc))
-    text = re.sub(r'^Json5Err\(Message \{ msg: "(.*?)(?:", location.*)?$', r"\1", text)
-    return text.strip().rstrip(".")
-
-
-class NoZenoh(MicroCMMError, ConnectionError):
-    """No zenoh session could be opened: nothing answers at the endpoints."""
-
-
-def open_session(cfg: zenoh.Config, wait_s: float | None = 15.0, stop: threading.Event | None = None,
-                 waiting=None) -> zenoh.Session:
-    """``zenoh.open(cfg)``, tried again while its endpoints are not up yet: a client cannot open
-    without one (a daemon started a moment before its router, a test before its daemon).
-    ``wait_s`` None: until ``stop`` is set; ``waiting(exc)`` is called once, on the first refusal."""
-    t0 = time.monotonic()
-    told = False
-    while True:
-        try:
-            return zenoh.open(cfg)
-        except zenoh.ZError as exc:
-            if "listener" in str(exc):  # a --listen endpoint that cannot be bound: waiting will not help
-                raise NoZenoh(f"zenoh: {zenoh_reason(exc)}") from None
-            if (wait_s is not None and time.monotonic() - t0 > wait_s) or (stop is not None and stop.is_set()):
-                raise NoZenoh(f"zenoh: {zenoh_reason(exc)}") from None
-            if waiting is not None and not told:
-                waiting(exc)
-                told = True
-            time.sleep(0.2)
 
 
 class Daemon:

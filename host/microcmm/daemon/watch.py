@@ -18,7 +18,7 @@ import numpy as np
 import zenoh
 
 from .schema import state_words
-from .service import open_session
+from .session import open_session
 
 
 def watch(cfg, who: str, stop, show, every_s: float = 0.0, idle=None, waiting=None) -> None:

@@ -26,7 +26,7 @@ def serve(machine, zenoh_cfg, host: str = "127.0.0.1", port: int = 8080, tokens=
     import uvicorn
 
     from ..daemon import open_session
-    from ..daemon.service import NoZenoh
+    from ..daemon.session import NoZenoh
     from ..errors import MicroCMMError
     from .app import create_app
     from .hub import Hub

@@ -15,7 +15,7 @@ from microcmm.board import VirtualBoard, sim_config
 from microcmm.board.virtual import free_port
 from microcmm.daemon import open_session, zenoh_config
 from microcmm.daemon.client import DaemonClient
-from microcmm.daemon.service import machine_key
+from microcmm.daemon.session import machine_key
 
 
 @pytest.fixture(scope="module")

@@ -121,7 +121,7 @@ BAD = [
     (["calibrate", "plan", "--poses", "-1"], "must be ≥ 1"),
     (["calibrate", "plan", "--poses", "x"], "not a whole number"),
     (["calibrate", "probe", "{demo}"], "required: --out"),
-    (["calibrate", "probe", "{demo}", "--out", "{d}/q.toml"], "--board URL or --daemon"),
+    (["calibrate", "probe", "{artefacts}", "--out", "{d}/q.toml"], "--board URL or --daemon"),
     (["calibrate", "artefacts", "{demo}", "--board", "socket://127.0.0.1:1"], "probes spheres"),  # before any motion
     (["calibrate", "artefacts", "{artefacts}"], "--board URL or --daemon"),
     (["calibrate", "artefacts", "{artefacts}", "--from-journal", "{d}/none.db"], "no such journal"),
@@ -176,6 +176,13 @@ BAD = [
      "--connect is used only with --daemon"),
     (["measure", "{demo}", "--board", "x", "--daemon", "y"], "not allowed with argument"),
     (["measure", "{demo}", "--out", "{d}/a-file"], "not a folder"),
+    # outputs and the program's fitness are checked before the board is even opened ({port} is no board)
+    (["measure", "{demo}", "--board", "socket://127.0.0.1:{port}", "--out", "/proc/nope"], "cannot be written"),
+    (["measure", "{demo}", "--board", "socket://127.0.0.1:{port}", "--qif", "{d}"], "is a folder"),
+    (["calibrate", "probe", "{demo}", "--board", "socket://127.0.0.1:{port}", "--out", "{d}/p.toml"],
+     "needs a sphere with certified_diameter_mm"),
+    (["calibrate", "artefacts", "{artefacts}", "--board", "socket://127.0.0.1:{port}", "--out", "/proc/nope/m.toml"],
+     "cannot be written"),
     (["measure", "{demo}", "--daemon", "cmm-1", "--estimator", "fused"], "--estimator is used only with --board"),
     (["measure", "{demo}", "--board", "x", "--estimator", "magic"], "invalid choice"),
     (["export", "qif", "{d}/missing.db", "--program", "{demo}", "--out", "{d}/x.qif"], "no such journal"),

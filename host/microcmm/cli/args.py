@@ -78,6 +78,29 @@ def folder(text: str) -> str:
     return text
 
 
+def writable(path: str | None, is_folder: bool = False) -> None:
+    """Refuse, before anything moves, an output that cannot be written (MicroCMMError naming it and
+    why): a folder is made and a file tried in it; a file's folder must take a file. None: nothing."""
+    import errno
+    import tempfile
+
+    from ..errors import MicroCMMError
+
+    if path is None:
+        return
+    p = Path(path)
+    where = p if is_folder else (p.parent if str(p.parent) else Path("."))
+    if not is_folder and p.is_dir():
+        raise MicroCMMError(f"{path}: is a folder, not a file to write; nothing was measured")
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=where):
+            pass
+    except OSError as exc:
+        why = exc.strerror or errno.errorcode.get(exc.errno, str(exc))
+        raise MicroCMMError(f"{path}: cannot be written ({why}); nothing was measured") from None
+
+
 class Triple(argparse.Action):
     """Three finite numbers, given as ``X Y Z`` or as one ``X,Y,Z``."""
 

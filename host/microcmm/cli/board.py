@@ -19,7 +19,8 @@ def register(sub) -> None:
     q.add_argument("--time-scale", type=positive, default=1.0, help="board time per real time (default 1)")
     q.add_argument("--true-machine", metavar="FILE", help="machine file of the simulated machine (default: --machine)")
     q.add_argument("--workpieces", type=workpieces, default=[], metavar="JSON", help="JSON list of workpieces, e.g. "
-                   "'[{\"kind\": \"sphere\", \"centre\": [14.4, -217.7, -30], \"radius\": 10}]'")
+                   "'[{\"kind\": \"sphere\", \"centre\": [14.4, -217.7, -30], \"radius\": 10}]', or demo: the "
+                   "shipped demo program's sphere and gauge block (default: an empty table)")
     q.add_argument("--faults", type=int, metavar="SEED", help="give the simulated machine its devices' faults "
                    "(laser linearity, motor accuracy, backlash, repeatability, joint run-out), drawn with this seed "
                    "from the machine file's data")
@@ -48,7 +49,12 @@ def register(sub) -> None:
 
 
 def workpieces(text: str) -> list:
-    """The --workpieces JSON, parsed (its fields are checked by the board's plant description)."""
+    """The --workpieces JSON, parsed (its fields are checked by the board's plant description), or
+    ``demo``: the artefacts the shipped demo program measures, where it expects them."""
+    if text == "demo":
+        from ..scene import WORKPIECES
+
+        return [dict(w) for w in WORKPIECES]
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from .args import add_common, count, folder, machine, positive
+from .args import add_common, count, folder, machine, positive, writable
 from .measure import add_machine_options
 from .output import console, table
 
@@ -87,6 +87,8 @@ def run_probe(args) -> dict:
 
     m = machine(args)
     program = load(args.program, m)
+    qualify.check(program)  # before any motor moves
+    writable(args.out)
     res = run_program(args, m, program)
     q = qualify.probe(res, m, time.time())
     q["written"] = io.write_probe(m, args.out, q)
@@ -101,6 +103,7 @@ def run_artefacts(args) -> dict:
     m = machine(args)
     program = load(args.program, m)
     artefacts.check(program)  # before any motor moves
+    writable(args.out)
     if args.from_journal:
         from ..errors import MicroCMMError
         from ..measure import replay

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import sys
 
+from ..errors import MicroCMMError
 from .args import (
     DEFAULT_ENDPOINT,
     DEFAULT_ESTIMATOR,
@@ -16,6 +17,7 @@ from .args import (
     folder,
     machine,
     positive,
+    writable,
 )
 from .output import console, table
 
@@ -97,7 +99,6 @@ def _progress(quiet: bool, total: int):
 
 def _refuse_unused(option: str, used_with: str) -> None:
     """An option given where it would do nothing is refused, not ignored."""
-    from ..errors import MicroCMMError
 
     raise MicroCMMError(f"{option} is used only with {used_with}")
 
@@ -110,13 +111,20 @@ def run_measure(args) -> dict:
     if args.check:
         return {"program": program.name, "points": program.n_points, "features": [f.name for f in program.features],
                 "valid": True}
-    return deliver(run_program(args, m, program), m, args)
+    writable(args.out, is_folder=True)
+    writable(args.qif)
+    res = run_program(args, m, program)
+    out = deliver(res, m, args)
+    if not any(len(f.points) for f in res.features):
+        missed = sum(f.missed for f in res.features)
+        raise MicroCMMError(f"the run measured nothing: all {missed} probings found no surface (is the workpiece "
+                            f"on the table, where {args.program} expects it?)")
+    return out
 
 
 def run_program(args, m, program):
     """Run ``program`` on the machine the options name (a board, or a daemon over zenoh); ``Results``."""
     from ..daemon import open_session, zenoh_config
-    from ..errors import MicroCMMError
     from ..journal import Journal
     from ..measure import LocalProber, measure
     from ..measure.remote import DaemonProber
@@ -155,11 +163,29 @@ def deliver(res, m, args) -> dict:
     from ..measure import qif, report
 
     out = res.as_dict()
-    if args.out:
-        out["report"] = report.write(res, m, args.out, budget=args.budget, estimator=res.header.estimator)
-    if args.qif:
-        out["qif"] = qif.write(res, m, args.qif)
+    try:
+        if args.out:
+            out["report"] = report.write(res, m, args.out, budget=args.budget, estimator=res.header.estimator)
+        if args.qif:
+            out["qif"] = qif.write(res, m, args.qif)
+    except OSError as exc:  # checked before the run, and still it failed (a disk full): keep the results
+        kept = keep_results(out)
+        raise MicroCMMError(f"{exc.filename or args.out}: {exc.strerror or exc}: the results are kept in {kept} "
+                            "(and every point in the journal)") from None
     return out
+
+
+def keep_results(out: dict) -> str:
+    """The results as JSON in a folder of their own under the system's temporary folder; its path."""
+    import json
+    import tempfile
+    import time
+
+    folder = tempfile.mkdtemp(prefix=time.strftime("microcmm-results-%Y%m%d-%H%M%S-"))
+    path = f"{folder}/results.json"
+    with open(path, "w") as f:
+        json.dump(out, f, indent=2, default=str)
+    return path
 
 
 def run_accept(args) -> dict:

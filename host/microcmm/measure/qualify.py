@@ -14,13 +14,18 @@ from ..errors import MicroCMMError
 from .header import iso_utc
 
 
+def check(program) -> None:
+    """Refuse, before any motor moves, a program a probe qualification cannot use: it needs a sphere
+    with a certified diameter (MicroCMMError naming the file)."""
+    if not any(f.kind == "sphere" and "certified" in f.nominal for f in program.features):
+        raise MicroCMMError(f"{program.source}: a probe qualification needs a sphere with "
+                            f"certified_diameter_mm (its certificate's diameter); nothing was probed")
+
+
 def probe(res, machine, now_s: float) -> dict:
     """The qualification from results ``res`` of a program whose first certified sphere was measured."""
-    spheres = [f for f in res.features if f.feature.kind == "sphere" and "certified" in f.feature.nominal]
-    if not spheres:
-        raise MicroCMMError(f"{res.program.source}: a probe qualification needs a sphere with "
-                            f"certified_diameter_mm (its certificate's diameter)")
-    f = spheres[0]
+    check(res.program)
+    f = [f for f in res.features if f.feature.kind == "sphere" and "certified" in f.feature.nominal][0]
     if f.fit is None:
         raise MicroCMMError(f"the reference sphere '{f.feature.name}' was not determined: {f.error}")
     (row,) = [r for r in res.rows if r.feature == f.feature.name and r.characteristic == "diameter"]

@@ -144,3 +144,31 @@ def test_an_acceptance_error_names_its_line(tmp_path, machine):
         load(write(tmp_path, text), machine)
     assert exc.value.field == "acceptance.length_repeats" and "integer ≥ 1" in exc.value.reason
     assert exc.value.line == line_of(text, "length_repeats = 0")
+
+
+def test_a_run_that_measured_nothing_exits_non_zero_and_says_so(tmp_path, capsys):
+    """The demo's block face on an empty table: every probing misses, and the run is refused (exit 2),
+    not reported as a 4-point run that exits 0; the journal holds no point."""
+    from microcmm.board import VirtualBoard, sim_config
+    from microcmm.cli import main
+    from microcmm.journal import Journal
+
+    prog = tmp_path / "face.toml"
+    prog.write_text(programs.path("demo").read_text().split("[[feature]]")[0] + """
+[[feature]]
+name = "block face A"
+kind = "plane"
+point_mm = [25.0, -217.7315, -35.5]
+normal = [-1, 0, 0]
+strategy = "grid"
+size_mm = [3.0, 3.0]
+points = [2, 2]
+""")
+    with VirtualBoard(sim_config(Machine.load(), time_scale=8.0)) as board:
+        rc = main(["measure", str(prog), "--board", board.url, "--journal", str(tmp_path / "j.db"),
+                   "--deadman-ms", "4000", "--home", "--json"])
+    said = capsys.readouterr()
+    said = json.loads(said.out)["error"] if said.out.strip() else said.err  # --json: the refusal as JSON
+    assert rc == 2 and "the run measured nothing: all 4 probings found no surface" in said, said
+    with Journal(tmp_path / "j.db") as j:
+        assert j.points() == []

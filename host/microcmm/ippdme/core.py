@@ -113,10 +113,12 @@ class Core:
 
     # ------------------------------------------------------------ bytes
     def receive(self, data: bytes) -> None:
-        """Bytes from the client: each complete CR LF line is taken at once."""
+        """Bytes from the client: each complete CR LF line is taken at once. A line that ends in a
+        bare LF (§6.1: lines end in CR LF) is refused at once, 0007 on that line's tag, and only that
+        line goes: the next line is read as it comes."""
         self._inbuf += data
         while True:
-            i = self._inbuf.find(b"\r\n")
+            i = self._inbuf.find(b"\n")
             if i < 0:
                 if len(self._inbuf) > grammar.MAX_LINE + 1:  # its CR may be here, its LF still on the way
                     if not self._discarding:
@@ -125,12 +127,15 @@ class Core:
                     self._discarding = True  # the rest of that line, up to its CR LF, goes too
                     self._inbuf.clear()
                 return
-            raw = bytes(self._inbuf[:i])
-            del self._inbuf[:i + 2]
+            bare = i == 0 or self._inbuf[i - 1] != 0x0D
+            raw = bytes(self._inbuf[:i if bare else i - 1])
+            del self._inbuf[:i + 1]
             if self._discarding:
                 self._discarding = False
-                continue
-            self._line(raw)
+            elif bare:
+                self._error_line(raw[:5].decode("latin-1"), IppError(7, "receive", "a line ended by LF without CR"))
+            else:
+                self._line(raw)
 
     def data_to_send(self) -> bytes:
         text = "".join(line + "\r\n" for line in self.out)
@@ -396,9 +401,12 @@ class Core:
         self.daemons.clear()
 
     def _do_OnMoveReportE(self, cmd):
-        every, dis, items = math.inf, 0.0, []
+        every, dis, items, given = math.inf, 0.0, [], set()
         for a in cmd.args:
             if isinstance(a, Prop) and a.name in ("Time", "Dis") and len(a.args) == 1:
+                if a.name in given:
+                    raise IppError(502, cmd.name, f"{a.name}() appears twice")
+                given.add(a.name)
                 if a.name == "Time":
                     every = a.args[0]
                 else:

@@ -91,6 +91,29 @@ def test_bad_lines_get_the_spec_errors_and_lose_nothing():
     c.job_failed(c.next_job(), IppError(1011, "GoTo"))
 
 
+def test_a_bare_lf_line_is_refused_at_once_and_the_next_line_runs():
+    """§6.1: lines end in CR LF. A line ended by LF alone gets 0007 on its own tag at once, and does
+    not swallow the line after it."""
+    c = core()
+    send(c, "00001 StartSession()")
+    out = send(c, b"00010 Get(X())\n")
+    assert out == ["00010 &", '00010 ! Error(3, 0007, "receive", "Illegal character")', "00010 %"], out
+    c.errors.clear()
+    out = send(c, b"00011 IsHomed()\r\n")
+    assert out[-2:] == ["00011 # IsHomed(1)", "00011 %"], out
+
+
+def test_a_repeated_item_is_refused_in_a_move_report_as_in_get():
+    c = core()
+    send(c, "00001 StartSession()")
+    out = send(c, "E0002 OnMoveReportE(Time(1), Dis(10), X(), Y(), Dis(8))")
+    assert out[1].startswith('E0002 ! Error(3, 0502, "OnMoveReportE"'), out
+    c.errors.clear()
+    assert send(c, "00003 Get(X(), X())")[1].startswith('00003 ! Error(3, 0502, "Get"')
+    c.errors.clear()
+    assert not c.daemons  # the refused report runs no daemon
+
+
 def test_a_target_outside_the_envelope_is_refused_before_any_job():
     c = core()
     send(c, "00001 StartSession()")

@@ -63,3 +63,53 @@ def test_nothing_acknowledged_is_lost_after_sigkill(tmp_path):
         stored = [q.id for q in j.points()]
     assert set(acked) <= set(stored)  # every acknowledged point survived
     assert stored == list(range(1, len(stored) + 1))  # and nothing half-written
+
+
+def test_runs_are_records_and_a_run_never_ended_is_interrupted(tmp_path):
+    with Journal(tmp_path / "j.db") as j:
+        a = j.begin_run("prog", "p-sha", "m-sha", "ann", "SN-1", started_s=100.0)
+        for k in range(2):
+            p = point(k)
+            p.run_id = a
+            j.record(p)
+        j.end_run(a, "complete", ended_s=130.0)
+        b = j.begin_run("prog", "p-sha", "m-sha", "bob", "SN-2", started_s=200.0)  # its process dies: never ended
+        c = j.begin_run("other", "o-sha", "m-sha", "cy", "", started_s=300.0)
+        runs = {r.id: r for r in j.runs()}
+        assert runs[a].complete and (runs[a].operator, runs[a].serial, runs[a].ended_s) == ("ann", "SN-1", 130.0)
+        assert runs[b].state == "interrupted" and "never ended" in runs[b].note, runs[b]
+        assert runs[c].state == "running"  # the newest: perhaps still measuring
+        assert [r.id for r in j.runs("prog")] == [a, b]
+        assert [p.run_id for p in j.points(run_id=a)] == [a, a] and j.points(run_id=b) == []
+        with pytest.raises(ValueError, match="complete, interrupted or failed"):
+            j.end_run(c, "done")
+        j.end_run(c, "failed", "move ended early (fault)")
+        with pytest.raises(Exception, match="no running run"):
+            j.end_run(c, "complete")  # ended once, for good
+        j.export_csv(tmp_path / "p.csv")
+    rows = list(csv.DictReader(open(tmp_path / "p.csv")))
+    assert [(r["run"], r["run_state"]) for r in rows] == [(str(a), "complete")] * 2
+
+
+def test_a_journal_of_points_only_opens_and_keeps_its_points(tmp_path):
+    """Schema 1 (before runs): opened by this version, it gains runs; its points belong to none."""
+    import sqlite3
+
+    db = tmp_path / "old.db"
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT)")
+    con.execute("INSERT INTO meta VALUES ('schema', '1')")
+    con.execute("""CREATE TABLE points (id INTEGER PRIMARY KEY AUTOINCREMENT, time_s REAL NOT NULL,
+        machine_sha256 TEXT NOT NULL, estimator TEXT NOT NULL, program TEXT, feature TEXT, trigger_tick INTEGER,
+        steps TEXT, laser TEXT, x_mm REAL NOT NULL, y_mm REAL NOT NULL, z_mm REAL NOT NULL, cov_mm2 TEXT NOT NULL,
+        extra TEXT)""")
+    con.execute("INSERT INTO points VALUES (1, 5.0, 'sha', 'fused', 'prog', 'f', 7, '[1,2,3]', '[]', 1.0, 2.0, 3.0, "
+                "'[1e-6,0,0,0,1e-6,0,0,0,1e-6]', '{}')")
+    con.commit()
+    con.close()
+    with Journal(db) as j:
+        (p,) = j.points()
+        assert p.P == (1.0, 2.0, 3.0) and p.run_id is None and j.runs() == []
+        assert j.record(point()) == 2
+    with Journal(db) as j:  # and opens again as schema 2
+        assert len(j.points()) == 2

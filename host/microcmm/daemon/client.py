@@ -118,18 +118,28 @@ class DaemonClient:
         return self.action("move", args, wait)
 
     def probe(self, point_mm, direction, prepos_mm: float = 3.0, overtravel_mm: float = 2.0, feature: str = "",
-              program: str = "", strategy: str | None = None, wait: bool = True, speed_mm_s: float | None = None):
+              program: str = "", strategy: str | None = None, wait: bool = True, speed_mm_s: float | None = None,
+              run: int | None = None):
         """Probe the surface point ``point_mm`` along ``direction`` (into it), the slow move at
         ``speed_mm_s`` (default: the daemon's); result: hit and the journaled point (point_mm: the
-        contact point on the surface, cov_mm2, id, ...)."""
+        contact point on the surface, cov_mm2, id, ...), journaled under ``run`` (:meth:`run_begin`)."""
         args = {"point_mm": [float(v) for v in point_mm], "direction": [float(v) for v in direction],
                 "prepos_mm": float(prepos_mm), "overtravel_mm": float(overtravel_mm), "feature": feature,
-                "program": program}
+                "program": program, "run": int(run or 0)}
         if strategy:
             args["strategy"] = strategy
         if speed_mm_s is not None:
             args["speed_mm_s"] = float(speed_mm_s)
         return self.action("probe", args, wait)
+
+    def run_begin(self, program: str, program_sha256: str, operator: str = "", serial: str = "") -> int:
+        """A program run recorded in the daemon's journal; its id, for :meth:`probe` and :meth:`run_end`."""
+        return self.ask("run_begin", {"program": program, "program_sha256": program_sha256, "operator": operator,
+                                      "serial": serial})["ok"]["run"]
+
+    def run_end(self, run: int, state: str, note: str = "") -> None:
+        """End a run: ``complete``, ``interrupted`` or ``failed`` (``note``: why)."""
+        self.ask("run_end", {"run": run, "state": state, "note": note[:500]})
 
     def action(self, verb: str, args: dict, wait: bool = True):
         """Ask for an action; its result when ``wait`` (DaemonError if it failed), else its number."""

@@ -143,6 +143,9 @@ def command_schemas(max_speed_mm_s: float, overtravel_mm: float, travel_mm: floa
         "status": {}, "where": {}, "info": {}, "stop": {},
         "record": {"feature": Text(), "program": Text(default="manual")},
         "point": {"id": Number(1, 2**62, "(journal id)", integer=True)},
+        "run_begin": {"program": Text(), "program_sha256": Text(max_len=64), "operator": Text(), "serial": Text()},
+        "run_end": {"run": Number(1, 2**62, "(journal run id)", integer=True),
+                    "state": Choice(("complete", "interrupted", "failed")), "note": Text(max_len=500)},
         "clear_fault": {"code": Number(0, 255, "(FAULT_* code, 0 = all)", default=0, integer=True)},
         "home": {},
         "jog": {"speed_mm_s": Vector("mm/s per motor", bound=max_speed_mm_s),
@@ -153,6 +156,7 @@ def command_schemas(max_speed_mm_s: float, overtravel_mm: float, travel_mm: floa
                   "prepos_mm": Number(0.1, 20.0, "mm", default=3.0),
                   "overtravel_mm": Number(0.01, overtravel_mm, "mm", default=min(2.0, overtravel_mm)),
                   "feature": Text(), "program": Text(), "strategy": strategy,
+                  "run": Number(0, 2**62, "(journal run id, 0: none)", default=0, integer=True),
                   "speed_mm_s": Number(1e-3, max_speed_mm_s, "mm/s (the slow approach)", optional=True)},
     }
 

@@ -164,7 +164,7 @@ class Daemon:
         self.outbox = Outbox(session, self.say)  # events and points: these must arrive
         queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info),
                       session.declare_queryable(f"{self.prefix}/points/history", self._on_history)]
-        for verb in ("status", "where", "record", "point", "stop", "clear_fault", *ACTIONS):
+        for verb in ("status", "where", "record", "point", "run_begin", "run_end", "stop", "clear_fault", *ACTIONS):
             queryables.append(session.declare_queryable(schema.command_key(self.id, verb),
                                                         lambda q, v=verb: self._on_command(q, v)))
         worker = threading.Thread(target=self._link_loop, args=(stop,), name="link", daemon=True)
@@ -243,6 +243,8 @@ class Daemon:
                 return refusal("refused", f"no point {args['id']} in this daemon's journal")
             return {"ok": {**self._point_json(p), "steps": list(p.steps),
                            "laser": list(p.laser), "extra": p.extra}}
+        if verb in ("run_begin", "run_end"):  # the journal's record of a program run, link or no link
+            return self._run_record(verb, args)
         link = self.link
         if not self.link_state.up or link is None:
             return refusal("link_down", "the controller is not connected")
@@ -550,6 +552,19 @@ class Daemon:
         return {"reached_mm": r.P.tolist(), "sigma_mm": np.sqrt(np.diag(r.cov)).tolist(),
                 "error_mm": r.error_mm, "strategy": r.strategy, "corrections": r.corrections}
 
+    def _run_record(self, verb: str, args: dict) -> dict:
+        """Begin a run in this daemon's journal (with this daemon's machine file hash), or end one."""
+        if self.journal is None:
+            return refusal("refused", "this daemon keeps no journal: no run can be recorded")
+        if verb == "run_begin":
+            return {"ok": {"run": self.journal.begin_run(args["program"], args["program_sha256"], self.machine.sha256,
+                                                        args["operator"], args["serial"])}}
+        try:
+            self.journal.end_run(args["run"], args["state"], args["note"])
+        except MicroCMMError as exc:
+            return refusal("refused", str(exc))
+        return {"ok": "ended"}
+
     def _do_probe(self, link: Link, action) -> dict:
         a = action.args
         speeds = {"probe_speed_mm_s": a["speed_mm_s"]} if "speed_mm_s" in a else {}
@@ -558,6 +573,7 @@ class Daemon:
         result = {"hit": r.hit}
         if r.hit:
             p = probed_point(r, seq.estimator, self.machine.sha256, a["program"], a["feature"])
+            p.run_id = a["run"] or None
             if self.journal is not None:
                 self.journal.record(p)  # in the journal before anyone is told
             result.update(self._point_json(p))

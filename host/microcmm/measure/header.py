@@ -58,6 +58,12 @@ class Header:
     coordinates: str = "machine"
     temperature: str = NO_TEMPERATURE
     extra: dict = field(default_factory=dict)
+    run: int | None = None  # the journal's run id
+    run_state: str = "complete"  # of journal.RUN_STATES, or "unrecorded" (a journal before runs)
+
+    @property
+    def incomplete(self) -> bool:
+        return self.run_state not in ("complete", "unrecorded")
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -67,7 +73,11 @@ class Header:
         cal = self.calibration
         cal_text = cal["state"] if cal["state"] == "uncalibrated" else (
             f"calibrated ({cal.get('method', '?')}, {cal.get('date', '?')})")
+        run = ("—" if self.run is None else f"{self.run}") + (
+            f" — INCOMPLETE: the run was {self.run_state}; its results are partial" if self.incomplete else
+            f" ({self.run_state})")
         return [("program", f"{self.program} ({self.program_file}, sha256 {self.program_sha256[:16]}…)"),
+                ("run", run),
                 ("part", self.part or "—"), ("serial number", self.serial or "—"), ("operator", self.operator),
                 ("measured", f"{self.started} to {self.ended}"),
                 ("machine", f"{self.machine} ({self.machine_file}, sha256 {self.machine_sha256[:16]}…)"),
@@ -80,13 +90,16 @@ class Header:
 
 
 def make(program, machine, started_s: float, ended_s: float, operator: str | None = None, serial: str = "",
-         estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype", thermal: dict | None = None) -> Header:
+         estimator: str = DEFAULT_ESTIMATOR, budget: str = "prototype", thermal: dict | None = None,
+         run: int | None = None, run_state: str = "complete") -> Header:
     """The header of one run of ``program`` on ``machine`` between two Unix times (s); the operator
-    defaults to the login name; ``thermal``: the run's temperatures (``run.thermal_summary``), if measured."""
+    defaults to the login name; ``thermal``: the run's temperatures (``run.thermal_summary``), if measured;
+    ``run``, ``run_state``: the journal's record of the run."""
     return Header(program.name, program.source, program.sha256, program.part, serial,
                   operator or getpass.getuser(), iso_utc(started_s), iso_utc(ended_s), machine.name, machine.source,
                   machine.sha256, calibration_state(machine), probe_state(machine), estimator, budget,
-                  coordinates(program), thermal_line(thermal, program.settings.part_cte_per_K) or NO_TEMPERATURE)
+                  coordinates(program), thermal_line(thermal, program.settings.part_cte_per_K) or NO_TEMPERATURE,
+                  run=run, run_state=run_state)
 
 
 def thermal_line(th: dict | None, part_cte_per_K: float | None) -> str:

@@ -189,7 +189,8 @@ def document(res, machine) -> ET.ElementTree:
     app = doc.sub(head, "Application")
     doc.sub(app, "Name", "microcmm")
     doc.sub(app, "Organization", f"microcmm {__version__}")
-    doc.sub(head, "Description", f"{h.program}: results of {h.part or 'a part'} measured on {h.machine}")
+    doc.sub(head, "Description", f"{h.program}: results of {h.part or 'a part'} measured on {h.machine}"
+            + (f" (INCOMPLETE: run {h.run} was {h.run_state}; results are partial)" if h.incomplete else ""))
     standard_id = doc.id()
     standard = doc.sub(doc.sub(root, "StandardsDefinitions", n=1), "Standard", id=standard_id)
     doc.sub(doc.sub(standard, "Organization"), "StandardsOrganizationEnum", "ISO")
@@ -257,6 +258,8 @@ def document(res, machine) -> ET.ElementTree:
     for s in [*sections, cms]:
         s.set("n", str(len(s)))
     status = _overall(res.rows)
+    if h.incomplete and status == "PASS":
+        status = "UNKNOWN"  # what was not measured may not conform: a partial run proves no conformance
     doc.sub(doc.sub(mres, "InspectionStatus"), "InspectionStatusEnum", status)
     if h.serial:
         comp_id = doc.id()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import zenoh
 
-from ..daemon.client import DaemonClient
+from ..daemon.client import DaemonClient, DaemonError
 from ..journal import thermal_record
 from .run import Measured
 
@@ -21,6 +21,20 @@ class DaemonProber:
                  strategy: str | None = None):
         self.client = DaemonClient(session, machine_id, action_timeout_s=timeout_s)
         self.program, self.strategy = program, strategy  # the daemon's own strategy when None
+        self.run_id: int | None = None
+
+    def begin_run(self, program, operator: str, serial: str) -> int:
+        """The run recorded in the daemon's journal: its points carry its id."""
+        self.run_id = self.client.run_begin(program.name, program.sha256, operator, serial)
+        return self.run_id
+
+    def end_run(self, state: str, note: str = "") -> None:
+        if self.run_id is not None:
+            try:
+                self.client.run_end(self.run_id, state, note)
+            except DaemonError:
+                pass  # the daemon went away: its journal shows the run unended, reported as interrupted
+        self.run_id = None
 
     def ask(self, verb: str, args: dict | None = None, timeout: float = 5.0) -> dict:
         return self.client.ask(verb, args, timeout)
@@ -32,7 +46,8 @@ class DaemonProber:
         self.client.move(P, tol, self.strategy)
 
     def probe(self, point, direction, prepos_mm, overtravel_mm, feature=""):
-        r = self.client.probe(point, direction, prepos_mm, overtravel_mm, feature, self.program, self.strategy)
+        r = self.client.probe(point, direction, prepos_mm, overtravel_mm, feature, self.program, self.strategy,
+                              run=self.run_id)
         if not r["hit"]:
             return Measured(False, None, None)
         readings = np.array(r["motors_mm"] + r["lasers_mm"]) if "motors_mm" in r else None

@@ -1,7 +1,7 @@
-"""Results again from the journal: a program's newest run, every feature fitted from its journaled
-points (with the covariances they were measured with), the characteristics derived as the run
-derived them. What ``microcmm export`` writes afterwards comes from here, so a report or a QIF
-file can be made from the record, not only while measuring."""
+"""Results again from the journal: one run of a program (its newest complete one by default), every
+feature fitted from its journaled points (with the covariances they were measured with), the
+characteristics derived as the run derived them. What ``microcmm export`` writes afterwards comes
+from here, so a report or a QIF file can be made from the record, not only while measuring."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from .run import evaluate, feature_result, thermal_summary
 
 
 class ReplayError(MicroCMMError, ValueError):
-    """The journal has no run of this program."""
+    """The journal has no (such, or complete) run of this program, or its points do not fit the files."""
 
 
 def newest_run(program, points) -> dict[str, list]:
@@ -36,13 +36,44 @@ def newest_run(program, points) -> dict[str, list]:
     return run
 
 
-def results(program, journal, machine, budget: str = "prototype", operator=None, serial: str = ""):
-    """``run.Results`` of the program's newest run in ``journal`` (``journal.Journal``), with U from
-    the ``budget`` as a measurement gives it, and its header (start and end: the first and last
-    point). The points must have been computed with ``machine``'s file and one estimator."""
-    run = newest_run(program, journal.points(program=program.name))
-    pts = [p for ps in run.values() for p in ps]
-    shas, estimators = {p.machine_sha256 for p in pts}, {p.estimator for p in pts}
+def select_run(journal, program, run_id: int | None = None):
+    """The run to report: ``run_id``, else the program's newest complete run (``journal.Run``); None
+    for a journal written before runs were recorded (its points belong to none). ReplayError where
+    the run is not this program's, or the program has runs but none complete (naming them)."""
+    if run_id is not None:
+        run = journal.run(run_id)
+        if run is None or run.program != program.name:
+            raise ReplayError(f"the journal has no run {run_id} of program '{program.name}'")
+        return run
+    runs = journal.runs(program.name)
+    complete = [r for r in runs if r.complete]
+    if complete:
+        return complete[-1]
+    if runs:
+        listed = ", ".join(f"{r.id} ({r.state})" for r in runs[-5:])
+        raise ReplayError(f"the journal has no complete run of program '{program.name}' (runs {listed}): "
+                          "give one with --run ID to report it as incomplete")
+    return None
+
+
+def results(program, journal, machine, budget: str = "prototype", operator=None, serial: str = "",
+            run_id: int | None = None):
+    """``run.Results`` of one run of the program in ``journal`` (``journal.Journal``: ``run_id``, else
+    its newest complete run), with U from the ``budget`` as a measurement gives it, and its header:
+    the run's operator, serial, start and end and state (``operator`` and ``serial`` given here
+    override what the run recorded). The points must have been computed with ``machine``'s file and
+    one estimator. A journal from before runs were recorded gives its newest run by the points."""
+    run = select_run(journal, program, run_id)
+    if run is None:
+        by_feature = newest_run(program, [p for p in journal.points(program=program.name) if p.run_id is None])
+    else:
+        by_feature = {f.name: [] for f in program.features}
+        for p in journal.points(run_id=run.id):
+            by_feature.setdefault(p.feature, []).append(p)
+    every = [p for ps in by_feature.values() for p in ps]
+    if not every:
+        raise ReplayError(f"run {run.id} of program '{program.name}' has no points ({run.state})")
+    shas, estimators = {p.machine_sha256 for p in every}, {p.estimator for p in every}
     if shas != {machine.sha256}:
         raise ReplayError(f"the run was measured with machine file sha256 {', '.join(sorted(shas))}, not "
                           f"{machine.source} ({machine.sha256[:16]}…): give that file with --machine")
@@ -51,23 +82,29 @@ def results(program, journal, machine, budget: str = "prototype", operator=None,
     (estimator,) = estimators
     frs = []
     for f in program.features:
-        pts = run[f.name]
+        pts = by_feature.get(f.name, [])
         raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) for p in pts]
         R = np.array(raw, dtype=float).reshape(-1, 6) if all(len(r) == 6 for r in raw) else None
         temps = [thermal_record(p.extra) for p in pts]
         frs.append(feature_result(program, f, [p.P for p in pts], [p.cov for p in pts],
-                                  program.settings.repeats * len(f.points) - len(pts), R, temps))
+                                  max(0, program.settings.repeats * len(f.points) - len(pts)), R, temps))
     res = evaluate(program, frs, (machine, estimator, budget))
-    times = [p.time_s for p in pts]
-    res.header = header.make(program, machine, min(times), max(times), operator, serial, estimator, budget,
-                             thermal_summary(frs))
+    times = [p.time_s for p in every]
+    started = min(times) if run is None else run.started_s
+    ended = max(times) if run is None or run.ended_s is None else run.ended_s
+    res.header = header.make(program, machine, started, ended,
+                             operator or (run.operator if run is not None else None) or None,
+                             serial or (run.serial if run is not None else ""), estimator, budget,
+                             thermal_summary(frs), run=None if run is None else run.id,
+                             run_state="unrecorded" if run is None else run.state)
     return res
 
 
-def from_file(path, program, machine, budget: str = "prototype", operator=None, serial: str = ""):
+def from_file(path, program, machine, budget: str = "prototype", operator=None, serial: str = "",
+              run_id: int | None = None):
     """:func:`results` from the journal file at ``path``; JournalError where there is none (opening
     one would make an empty journal)."""
     if not Path(path).is_file():
         raise JournalError(f"{path}: no such journal")
     with Journal(path) as j:
-        return results(program, j, machine, budget, operator, serial)
+        return results(program, j, machine, budget, operator, serial, run_id)

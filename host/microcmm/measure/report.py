@@ -158,15 +158,19 @@ def plot_budget(budget: dict, out: Path) -> str:
 
 
 def write_points_csv(res, path) -> str:
-    """The measured points (mm) with their σ per axis and their residual from the fitted feature."""
+    """The measured points (mm) with their σ per axis, their residual from the fitted feature, and
+    the journal's run they belong to with its state (an incomplete run says so on every row)."""
+    h = res.header
+    run = ("" if h is None or h.run is None else h.run, "" if h is None else h.run_state)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["feature", "x_mm", "y_mm", "z_mm", "sigma_x_mm", "sigma_y_mm", "sigma_z_mm", "residual_mm"])
+        w.writerow(["feature", "x_mm", "y_mm", "z_mm", "sigma_x_mm", "sigma_y_mm", "sigma_z_mm", "residual_mm",
+                    "run", "run_state"])
         for fr in res.features:
             resid = fr.fit.residuals if fr.fit is not None else [None] * len(fr.points)
             for p, c, e in zip(fr.points, fr.covs, resid, strict=True):
                 w.writerow([fr.feature.name, *(f"{v:.6f}" for v in p), *(f"{v:.6f}" for v in np.sqrt(np.diag(c))),
-                            "" if e is None else f"{e:.6f}"])
+                            "" if e is None else f"{e:.6f}", *run])
     return str(path)
 
 

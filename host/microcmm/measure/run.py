@@ -10,6 +10,7 @@ returns it.
 
 from __future__ import annotations
 
+import getpass
 import time
 from dataclasses import dataclass, field, replace
 
@@ -74,6 +75,18 @@ class LocalProber:
 
     def __init__(self, sequencer, journal=None, program: str = ""):
         self.seq, self.journal, self.program = sequencer, journal, program
+        self.run_id: int | None = None
+
+    def begin_run(self, program, operator: str, serial: str) -> int | None:
+        """A run record in the journal (None without one): its points will carry its id."""
+        if self.journal is not None:
+            self.run_id = self.journal.begin_run(program.name, program.sha256, self.seq.m.sha256, operator, serial)
+        return self.run_id
+
+    def end_run(self, state: str, note: str = "") -> None:
+        if self.journal is not None and self.run_id is not None:
+            self.journal.end_run(self.run_id, state, note)
+        self.run_id = None
 
     def where(self):
         return self.seq.where()[0]
@@ -87,8 +100,9 @@ class LocalProber:
             return Measured(False, None, None)
         jid = None
         if self.journal is not None:
-            jid = self.journal.record(probed_point(r, self.seq.estimator, self.seq.m.sha256, self.program,
-                                                   feature))
+            point = probed_point(r, self.seq.estimator, self.seq.m.sha256, self.program, feature)
+            point.run_id = self.run_id
+            jid = self.journal.record(point)
         return Measured(True, r.point, r.cov, jid, None if r.readings is None else np.concatenate(r.readings),
                         journal_thermal(r.thermal or {}) or None)
 
@@ -257,21 +271,38 @@ def measure(program, prober, ball_r: float, on_point=None, error_model=None, on_
     ``error_model``: ``(machine, estimator, budget)`` the points were computed with; with it every
     U also covers the budget's errors as shared by all points (see :func:`evaluate`), and the
     results carry their ``header`` (``operator``, default the login name; the part's ``serial``).
+
+    The run is a record in the prober's journal (where it keeps one: ``begin_run``/``end_run``), ended
+    complete, interrupted (Ctrl-C, a stop) or failed (an error, named), so that a report made later
+    from the journal is made from this run alone and says how it ended.
     """
     started = time.time()
-    here = np.asarray(prober.where(), dtype=float)
-    out = []
-    for f in program.features:
-        r, here = probe_feature(prober, program, f, here, ball_r, on_point)
-        out.append(r)
-        if on_feature:
-            on_feature(r)
-    leave(prober, program, here)  # the probe clear of the table for whatever comes next
+    operator = operator or getpass.getuser()
+    run_id = prober.begin_run(program, operator, serial)
+    state, note = "failed", ""
+    try:
+        here = np.asarray(prober.where(), dtype=float)
+        out = []
+        for f in program.features:
+            r, here = probe_feature(prober, program, f, here, ball_r, on_point)
+            out.append(r)
+            if on_feature:
+                on_feature(r)
+        leave(prober, program, here)  # the probe clear of the table for whatever comes next
+        state = "complete"
+    except KeyboardInterrupt:
+        state, note = "interrupted", "stopped by the operator (Ctrl-C)"
+        raise
+    except BaseException as exc:
+        note = f"{type(exc).__name__}: {exc}"[:500]
+        raise
+    finally:
+        prober.end_run(state, note)
     res = evaluate(program, out, error_model)
     if error_model is not None:
         machine, estimator, budget = error_model
         res.header = header.make(program, machine, started, time.time(), operator, serial, estimator, budget,
-                                 thermal_summary(out))
+                                 thermal_summary(out), run=run_id, run_state=state)
     return res
 
 

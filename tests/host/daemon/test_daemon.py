@@ -220,6 +220,30 @@ def test_a_stuck_monitor_never_stalls_the_daemon(rig):
     assert sorted(lat)[10] < 0.05
 
 
+def test_a_run_is_a_record_in_the_daemons_journal(rig, tmp_journal):
+    """measure --daemon's run: begun in the daemon's journal (with the daemon's machine file hash),
+    its probes journaled under it, ended; an unknown run cannot be ended."""
+    from microcmm.daemon.client import DaemonError
+    from microcmm.journal import Journal
+
+    _, _, s, _ = rig
+    home(s)
+    with DaemonClient(s, "lab-1") as c:
+        run = c.run_begin("sphere", "p" * 64, "ann", "SN-9")
+        c.move([44.4187, -217.7315, -5.0], tol_mm=0.05)  # beside the sphere, above its top: a clear approach
+        r = c.probe([14.4187, -217.7315, -20.0], [0, 0, -1], prepos_mm=4.0, feature="top", program="sphere", run=run)
+        assert r["hit"], r
+        c.move([44.4187, -217.7315, -5.0], tol_mm=0.05)  # and clear of it again, as a program leaves
+        c.run_end(run, "complete")
+        with pytest.raises(DaemonError, match="no running run"):
+            c.run_end(run, "failed")
+    with Journal(tmp_journal) as j:
+        (rec,) = [x for x in j.runs() if x.id == run]
+        assert rec.complete and (rec.operator, rec.serial) == ("ann", "SN-9"), rec
+        assert rec.machine_sha256 == Machine.load().sha256
+        assert [p.id for p in j.points(run_id=run)] == [r["id"]]
+
+
 def test_a_second_daemon_on_the_same_board_is_refused_naming_the_first(rig, tmp_path):
     """One daemon per board: a second one, under another id on the same network, is refused at start
     (exit 2, naming the daemon that holds the board); a host that goes round zenoh to the board's

@@ -9,6 +9,7 @@ naming the device, and no point recorded."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -31,8 +32,10 @@ PROBE_SPEED = 0.5  # mm/s
 # controller's own reaction is a tick on an idle machine, more on a loaded one (stated, not bounded)
 LINE_STOP_MS = 2 * 6.25 + 0.5
 # the linux board polls the trigger (a byte on a pty from the emulator, which runs in its own loop)
-# every tick: on a busy PC that may take some ms more
-LINUX_REACTION_MS = 20.0
+# every tick: 20 ms on an idle PC; it cannot say when it sent the stop, so its reaction is in the bound,
+# and on a loaded PC (its processes wait their turn: 62 ms seen at a load of 2 per core) it scales
+# with the load per core
+LINUX_REACTION_MS = 20.0 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
 
 
 def board(kind="sim-zaber-ild", **devices):

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from .args import add_common, count, folder, machine, positive, writable
-from .measure import add_machine_options
+from .measure import add_machine_options, machine_for
 from .output import console, table
 
 # the inputs' headers (microcmm.calibration.io, which loads numpy): for the help text only
@@ -85,7 +85,7 @@ def run_probe(args) -> dict:
     from ..measure import load, qualify
     from .measure import run_program
 
-    m = machine(args)
+    m = machine_for(args)
     program = load(args.program, m)
     qualify.check(program)  # before any motor moves
     writable(args.out)
@@ -100,7 +100,7 @@ def run_artefacts(args) -> dict:
     from ..measure import load
     from .measure import run_program
 
-    m = machine(args)
+    m = machine_for(args)
     program = load(args.program, m)
     artefacts.check(program)  # before any motor moves
     writable(args.out)

@@ -103,10 +103,30 @@ def _refuse_unused(option: str, used_with: str) -> None:
     raise MicroCMMError(f"{option} is used only with {used_with}")
 
 
+def machine_for(args):
+    """The machine file to compute with: with ``--daemon``, the daemon's own (its U, its verdicts; a
+    ``--machine`` that is another file is refused, naming both); else ``--machine``'s."""
+    if not getattr(args, "daemon", None):
+        return machine(args)
+    from ..daemon import open_session, zenoh_config
+    from ..daemon.client import DaemonClient
+
+    with open_session(zenoh_config(connect=args.connect or [DEFAULT_ENDPOINT]), wait_s=5) as s, \
+            DaemonClient(s, args.daemon) as client:
+        theirs = client.machine()
+    if args.machine is not None:
+        mine = machine(args)
+        if mine.sha256 != theirs.sha256:
+            raise MicroCMMError(f"--machine {args.machine} (sha256 {mine.sha256[:12]}…) is not the file daemon "
+                                f"{args.daemon} computes with ({theirs.name}, sha256 {theirs.sha256[:12]}…): leave "
+                                "--machine out to use the daemon's, or run the daemon with this file")
+    return theirs
+
+
 def run_measure(args) -> dict:
     from ..measure import load
 
-    m = machine(args)
+    m = machine_for(args)
     program = load(args.program, m)  # every refusal here comes before any motion
     if args.check:
         return {"program": program.name, "points": program.n_points, "features": [f.name for f in program.features],

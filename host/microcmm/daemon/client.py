@@ -82,6 +82,29 @@ class DaemonClient:
             raise DaemonError(f"{self.keys['info']}: no daemon answered", "no_daemon")
         return json.loads(replies[0].ok.payload.to_string())
 
+    def machine(self):
+        """The machine file the daemon computes with, as a ``Machine`` (its sha256 the daemon's): kept
+        in the user's cache folder under its hash, so a client's U comes from the daemon's own file."""
+        import hashlib
+        import os
+        from pathlib import Path
+
+        from ..machine import Machine
+
+        replies = list(self.s.get(self.keys["machine"], timeout=self.timeout))
+        if not replies or replies[0].ok is None:
+            raise DaemonError(f"{self.keys['machine']}: no daemon answered", "no_daemon")
+        body = json.loads(replies[0].ok.payload.to_string())
+        raw = body["text"].encode()
+        if hashlib.sha256(raw).hexdigest() != body["sha256"]:
+            raise DaemonError(f"{self.id}: its machine file did not arrive whole (sha256 differs)", "refused")
+        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "microcmm" / "machines"
+        cache.mkdir(parents=True, exist_ok=True)
+        path = cache / f"{body['sha256'][:16]}-{body['file']}"
+        if not path.is_file():
+            path.write_bytes(raw)
+        return Machine.load(path)
+
     def where(self) -> dict:
         """The tip now, as the machine measures it: ``{"tip_mm": [3], "cov_mm2": [[3]*3], "motors_mm":
         [3], "lasers_mm": [3], "estimator"}`` (the motor and laser readings it came from, mm)."""

@@ -26,7 +26,8 @@ def keys(machine_id: str) -> dict[str, str]:
     p = f"{ROOT}/{machine_id}"
     return {"prefix": p, "alive": f"{p}/alive", "info": f"{p}/info", "state": f"{p}/telemetry/state",
             "stats": f"{p}/telemetry/stats", "laser": f"{p}/telemetry/laser", "events": f"{p}/events/*",
-            "points": f"{p}/points", "history": f"{p}/points/history", "cmd": f"{p}/cmd"}
+            "points": f"{p}/points", "history": f"{p}/points/history", "cmd": f"{p}/cmd",
+            "machine": f"{p}/machine"}
 
 
 def command_key(machine_id: str, verb: str) -> str:

@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -163,6 +164,7 @@ class Daemon:
         self.pub_laser = session.declare_publisher(f"{self.prefix}/telemetry/laser", congestion_control=drop)
         self.outbox = Outbox(session, self.say)  # events and points: these must arrive
         queryables = [session.declare_queryable(f"{self.prefix}/info", self._on_info),
+                      session.declare_queryable(f"{self.prefix}/machine", self._on_machine),
                       session.declare_queryable(f"{self.prefix}/points/history", self._on_history)]
         for verb in ("status", "where", "record", "point", "run_begin", "run_end", "stop", "clear_fault", *ACTIONS):
             queryables.append(session.declare_queryable(schema.command_key(self.id, verb),
@@ -214,6 +216,13 @@ class Daemon:
         return {"id": p.id, "time_s": p.time_s, "point_mm": list(p.P), "cov_mm2": list(p.cov),
                 "estimator": p.estimator, "program": p.program, "feature": p.feature, "trigger_tick": p.trigger_tick,
                 **{k: p.extra[k] for k in ("motors_mm", "lasers_mm", *THERMAL_KEYS) if k in p.extra}}
+
+    def _on_machine(self, query) -> None:
+        """The machine file this daemon computes with (its text, name and sha256): a client's U and
+        verdicts must come from this file, not from one of its own."""
+        query.reply(f"{self.prefix}/machine", json.dumps({
+            "name": self.machine.name, "sha256": self.machine.sha256, "file": Path(self.machine.source).name,
+            "text": Path(self.machine.source).read_bytes().decode("utf-8")}))  # bytes as hashed: no newline edits
 
     def _on_info(self, query) -> None:
         with self.lock:

@@ -50,7 +50,7 @@ def serve(machine, zenoh_cfg, host: str = "127.0.0.1", port: int = 8080, tokens=
         raise
     with sock, session:
         hub = Hub(session, machine)
-        app = create_app(hub, Runs(hub, machine, out_dir), tokens or Tokens(None), out_dir)
+        app = create_app(hub, Runs(hub, out_dir), tokens or Tokens(None), out_dir)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", ws_max_size=4 * 1024 * 1024,
                                                lifespan="off"))
 

@@ -134,9 +134,9 @@ def run(hub, runs, msg: dict, role: str) -> dict:
     if role != "operator" and cmd not in WATCHER_VERBS:
         raise CommandError(f"{cmd} needs the operator's token (this page has the {role}'s)", "forbidden")
     if cmd == "verdict":
-        return {"ok": verdict(hub.machine, args)}
+        return {"ok": verdict(hub.machine_of(msg.get("machine")), args)}
     if cmd == "check_program":
-        return {"ok": check(args, hub.machine)}
+        return {"ok": check(args, hub.machine_of(msg.get("machine")))}
     mid = msg["machine"]
     if cmd == "run_program":
         return {"ok": runs.start(mid, args)}
@@ -156,18 +156,19 @@ def run(hub, runs, msg: dict, role: str) -> dict:
         return {"ok": client.clear_fault()}
     if cmd == "record":
         return {"ok": client.record(str(args.get("feature", ""))[:200])}
+    m = hub.machine_of(mid)  # the geometry of the machine moved, not of this server's file
     if cmd == "jog":
-        speed, ms = jog_args(hub.machine, hub.watched(mid).state, args)
+        speed, ms = jog_args(m, hub.watched(mid).state, args)
         return {"accepted": client.jog(speed, ms, wait=False)}
-    v = verdict(hub.machine, args)
+    v = verdict(m, args)
     if not v["reachable"]:
         raise CommandError(v["why"], "unreachable", "target_mm" if cmd == "move" else "point_mm",
                            violations=v["violations"])
     if cmd == "move":
         return {"accepted": client.move(args["target_mm"], number(args, "tol_mm", 0.005, 1e-4, 1.0), wait=False)}
     return {"accepted": client.probe(args["point_mm"], args["direction"], number(args, "prepos_mm", 3.0, 0.1, 20.0),
-                                     number(args, "overtravel_mm", min(2.0, hub.machine.probe.overtravel_z), 0.01,
-                                            hub.machine.probe.overtravel_z),
+                                     number(args, "overtravel_mm", min(2.0, m.probe.overtravel_z), 0.01,
+                                            m.probe.overtravel_z),
                                      feature=str(args.get("feature", ""))[:200], program="web", wait=False)}
 
 

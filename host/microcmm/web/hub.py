@@ -71,6 +71,7 @@ class Hub:
         self.session, self.machine = session, machine
         self.lock = threading.Lock()
         self.machines: dict[str, Watched] = {}
+        self.files: dict = {}  # machine id -> the Machine its daemon computes with (machine_of)
         self.listeners: list = []
         self.stopping = threading.Event()
         self.tasks: queue.Queue = queue.Queue()  # (function, args) for the worker, from zenoh's callbacks
@@ -148,6 +149,8 @@ class Hub:
         setattr(w, which, up)
         if which == "daemon" and not up:
             w.alive, w.info = False, None  # a daemon that comes back may run another machine file
+            with self.lock:
+                self.files.pop(w.id, None)
         self._event(w, "token", f"{'daemon' if which == 'daemon' else 'controller link'} "
                                 f"{'appeared' if up else 'vanished'}", {"token": which, "up": up})
         self.changed()
@@ -155,7 +158,8 @@ class Hub:
     def _on_state(self, sample) -> None:
         w = self.watched(self._machine_of(sample))
         st = json.loads(sample.payload.to_string())
-        m = self.machine.motor
+        with self.lock:  # never a query from zenoh's callback: the file machine_of already fetched, or ours
+            m = self.files.get(w.id, self.machine).motor
         st["motors_mm"] = (m.home + np.asarray(st["steps"]) * m.microstep).round(6).tolist()
         st["words"] = flag_words(st)
         st["rx_s"] = time.time()
@@ -212,6 +216,25 @@ class Hub:
         self.publish({"t": "point", "machine": w.id, **keep})
 
     # ---------------------------------------------------------------- daemons
+    def machine_of(self, machine_id: str | None):
+        """The machine file ``machine_id``'s daemon computes with (its laser codes, reach, U), asked of
+        the daemon once per daemon and kept; this server's own file where no machine is named, or where
+        the daemon runs that very file. DaemonError where the daemon cannot say."""
+        if machine_id is None:
+            return self.machine
+        w = self.watched(machine_id)
+        sha = (w.info or {}).get("machine_sha256")
+        if sha == self.machine.sha256:
+            return self.machine
+        with self.lock:
+            known = self.files.get(machine_id)
+        if known is not None and sha in (None, known.sha256):
+            return known
+        m = self.client(machine_id).machine()
+        with self.lock:
+            self.files[machine_id] = m
+        return m
+
     def client(self, machine_id: str) -> DaemonClient:
         """The machine's client (made on first use); DaemonError if no daemon serves it."""
         w = self.watched(machine_id)

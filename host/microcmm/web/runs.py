@@ -93,10 +93,11 @@ def rows_of(feature_result) -> list[dict]:
 
 
 class Runs:
-    """``Runs(hub, machine, out_dir)``: ``check(source)``, ``start(machine_id, source)``."""
+    """``Runs(hub, out_dir)``: ``start(machine_id, source)``, each run with the machine file of the
+    machine's own daemon (``Hub.machine_of``)."""
 
-    def __init__(self, hub, machine, out_dir, budget: str = "prototype"):
-        self.hub, self.machine, self.out, self.budget = hub, machine, Path(out_dir), budget
+    def __init__(self, hub, out_dir, budget: str = "prototype"):
+        self.hub, self.out, self.budget = hub, Path(out_dir), budget
         self.lock = threading.Lock()
         self.running: dict[str, threading.Thread] = {}
 
@@ -114,11 +115,12 @@ class Runs:
             if t is not None and t.is_alive():
                 raise RunError(f"a program is already running on {machine_id}")
             n, folder = self._folder(machine_id)
-            program = load(read_source(source, folder), self.machine)
+            machine = self.hub.machine_of(machine_id)  # its daemon's file: the U and verdicts are that machine's
+            program = load(read_source(source, folder), machine)
             if client.status().get("needs_homing"):
                 raise RunError(f"{machine_id} needs homing before a program runs")
             info = {"run": n, **summary(program), "folder": str(folder)}
-            t = threading.Thread(target=self._run, args=(machine_id, program, n, folder), daemon=True,
+            t = threading.Thread(target=self._run, args=(machine_id, machine, program, n, folder), daemon=True,
                                  name=f"web-run-{machine_id}-{n}")
             self.running[machine_id] = t
             self._state(machine_id, {"run": n, "name": program.name, "done": 0, "total": program.n_points,
@@ -130,7 +132,7 @@ class Runs:
         self.hub.watched(machine_id).program = program
         self.hub.changed()
 
-    def _run(self, machine_id: str, program, n: int, folder: Path) -> None:
+    def _run(self, machine_id: str, machine, program, n: int, folder: Path) -> None:
         done = [0]
         say = lambda kind, **kw: self.hub.publish({"t": kind, "machine": machine_id, "run": n, **kw})  # noqa: E731
 
@@ -146,9 +148,9 @@ class Runs:
         prober = DaemonProber(self.hub.session, machine_id, program.name)
         try:
             estimator = prober.client.info().get("estimator", DEFAULT_ESTIMATOR)  # the points are the daemon's
-            res = measure(program, prober, self.machine.probe.ball_diameter / 2, on_point,
-                          error_model=(self.machine, estimator, self.budget), on_feature=on_feature)
-            paths = report.write(res, self.machine, folder, budget=self.budget, estimator=estimator)
+            res = measure(program, prober, machine.probe.ball_diameter / 2, on_point,
+                          error_model=(machine, estimator, self.budget), on_feature=on_feature)
+            paths = report.write(res, machine, folder, budget=self.budget, estimator=estimator)
             base = f"/reports/{machine_id}/{n}/"
             links = {k: base + Path(paths[k]).name for k in ("html", "markdown", "points_csv", "results_csv")}
             out = res.as_dict()

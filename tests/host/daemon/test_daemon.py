@@ -244,6 +244,26 @@ def test_a_run_is_a_record_in_the_daemons_journal(rig, tmp_journal):
         assert [p.id for p in j.points(run_id=run)] == [r["id"]]
 
 
+def test_a_client_computes_with_the_daemons_machine_file(rig, tmp_path, capsys):
+    """measure --daemon takes the daemon's machine file (its U is the daemon's machine's), and refuses a
+    --machine that is another file, before anything moves."""
+    from pathlib import Path
+
+    from microcmm import programs
+    from microcmm.cli import main
+
+    _, _, s, port = rig
+    with DaemonClient(s, "lab-1") as c:
+        m = c.machine()
+    assert m.sha256 == Machine.load().sha256, (m.source, m.sha256)
+    other = tmp_path / "other.toml"
+    other.write_text(Path(Machine.load().source).read_text() + "\n# another file\n")
+    rc = main(["measure", str(programs.path("demo")), "--daemon", "lab-1", "--connect", f"tcp/127.0.0.1:{port}",
+               "--machine", str(other)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "is not the file daemon lab-1 computes with" in err, err
+
+
 def test_a_second_daemon_on_the_same_board_is_refused_naming_the_first(rig, tmp_path):
     """One daemon per board: a second one, under another id on the same network, is refused at start
     (exit 2, naming the daemon that holds the board); a host that goes round zenoh to the board's

@@ -189,9 +189,12 @@ def test_an_uploaded_program_is_checked_whole_and_its_error_names_the_line(page)
 
 def test_every_machine_on_the_network_appears_and_vanishes(page, lab, tmp_path):
     """A second machine's daemon, on a machine file of its own, joins the network (through the
-    first's endpoint) and goes."""
+    first's endpoint) and goes; the page's verdicts for it come from its daemon's file, not from the
+    web server's (its motors are calibrated 0.5 mm off: the same tip needs other motor readings)."""
     own = tmp_path / "lab-2.toml"
-    own.write_text(Path(lab["machine"].source).read_text() + "\n# lab-2's own copy\n")
+    own.write_text(Path(lab["machine"].source).read_text() + "\n# lab-2's own copy\n[readings]\n"
+                   "motor_scale = [1, 1, 1]\nmotor_offset_mm = [0.5, 0.5, 0.5]\n"
+                   "laser_scale = [1, 1, 1]\nlaser_offset_mm = [0, 0, 0]\n")
     with VirtualBoard(scene.virtual_config(lab["machine"], "prototype", [], 5.0)) as board:
         d = subprocess.Popen([sys.executable, "-m", "microcmm", "daemon", "--board", board.url, "--id", "lab-2",
                               "--connect", f"tcp/127.0.0.1:{lab['zport']}", "--quiet", "--deadman-ms", "2500",
@@ -205,6 +208,10 @@ def test_every_machine_on_the_network_appears_and_vanishes(page, lab, tmp_path):
             assert [x["machine"] for x in both["machines"]] == ["lab-1", "lab-2"]
             # lab-1's daemon runs this server's machine file; lab-2's another: the page says so
             assert [x["same_machine_file"] for x in both["machines"]] == [True, False], both
+            target = {"target_mm": lab["machine"].envelope_centre.tolist()}
+            one, two = (page.ask("verdict", target, machine=mid)["ok"] for mid in ("lab-1", "lab-2"))
+            assert one["reachable"] and two["reachable"], (one, two)
+            np.testing.assert_allclose(np.subtract(one["motors_mm"], two["motors_mm"]), 0.5, atol=1e-9)
         finally:
             d.kill()
             d.wait()

@@ -7,7 +7,8 @@ heap (the launcher's HEAP_BYTES) through stalls and reading pauses, and counts: 
 heap's free figure the same at the end as at the start, what the host did not read dropped and counted
 (by the relay, as a USB host that stops reading loses a device's data, and by the host's frame counter).
 The transmit queue's own bound is tested in tests/protocol/test_reliable.py.
-The lab tier runs ten minutes of board time; the default tier one.
+The lab tier runs an hour of board time on the plain twin and ten minutes through the device
+emulators; the default tier one minute of each.
 """
 
 from __future__ import annotations
@@ -61,12 +62,13 @@ def flat(stats, share: float = 0.2):
 
 
 LAB = pytest.mark.lab, pytest.mark.timeout(400)  # ten minutes of board time: two of real time at 5x
+HOUR = pytest.mark.lab, pytest.mark.timeout(2400)  # an hour of board time: 12 minutes of real time at 5x
 
 
 @pytest.mark.parametrize("devices, scale, board_s", [
     (None, 5.0, 60.0), ("zaber-ild", 4.0, 60.0),
-    pytest.param(None, 5.0, 600.0, marks=LAB), pytest.param("zaber-ild", 4.0, 600.0, marks=LAB),
-], ids=["sim", "zaber-ild", "sim-10min", "zaber-ild-10min"])
+    pytest.param(None, 5.0, 3600.0, marks=HOUR), pytest.param("zaber-ild", 4.0, 600.0, marks=LAB),
+], ids=["sim", "zaber-ild", "sim-1h", "zaber-ild-10min"])
 def test_a_starved_board_keeps_its_heap_and_runs_on(devices, scale, board_s):
     cfg = sim_config(Machine.load(), laser_noise=0.002, time_scale=scale, power_up=NEUTRAL, devices=devices)
     with VirtualBoard(cfg) as board:

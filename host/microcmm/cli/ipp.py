@@ -47,7 +47,7 @@ def run_ippd(args) -> None:
                        config_file=args.zenoh_config)
     say = None if args.quiet else (lambda text: print(f"ippd: {text}", file=sys.stderr, flush=True))
     mid = machine_key(args.machine_id)
-    serve(mid, machine(args), cfg, host, port, _stop_on_signals(), say,
+    serve(mid, machine(args) if args.machine else None, cfg, host, port, _stop_on_signals(), say,
           ready=lambda a: print(json.dumps({"ippdme": f"{a[0]}:{a[1]}", "machine": mid}), flush=True))
 
 

@@ -103,11 +103,21 @@ def _refuse_unused(option: str, used_with: str) -> None:
     raise MicroCMMError(f"{option} is used only with {used_with}")
 
 
+def check_options(args) -> None:
+    """Refuse an option that the way to the machine (--board or --daemon) does not use."""
+    for option, value, needs in (("--connect", args.connect, args.daemon), ("--journal", args.journal, args.board),
+                                 ("--deadman-ms", args.deadman_ms, args.board), ("--estimator", args.estimator,
+                                                                                 args.board)):
+        if value is not None and not needs:
+            _refuse_unused(option, "--daemon" if option == "--connect" else "--board")
+
+
 def machine_for(args):
     """The machine file to compute with: with ``--daemon``, the daemon's own (its U, its verdicts; a
     ``--machine`` that is another file is refused, naming both); else ``--machine``'s."""
     if not getattr(args, "daemon", None):
         return machine(args)
+    check_options(args)  # before the network is asked anything
     from ..daemon import open_session, zenoh_config
     from ..daemon.client import DaemonClient
 
@@ -152,11 +162,7 @@ def run_program(args, m, program):
 
     if not (args.board or args.daemon):
         raise MicroCMMError("say where the machine is: --board URL or --daemon MACHINE_ID")
-    for option, value, needs in (("--connect", args.connect, args.daemon), ("--journal", args.journal, args.board),
-                                 ("--deadman-ms", args.deadman_ms, args.board), ("--estimator", args.estimator,
-                                                                                 args.board)):
-        if value is not None and not needs:
-            _refuse_unused(option, "--daemon" if option == "--connect" else "--board")
+    check_options(args)
     bar, on_point = _progress(args.json, program.n_points)
     with contextlib.ExitStack() as stack:
         if args.board:

@@ -16,11 +16,15 @@ from __future__ import annotations
 
 import threading
 
+from ..errors import MicroCMMError
+
 
 def serve(machine_id: str, machine, zenoh_cfg, host: str = "127.0.0.1", port: int = 1294,
           stop: threading.Event | None = None, say=None, ready=None) -> None:
     """Serve I++ DME on ``host:port`` for the daemon of ``machine_id`` until ``stop`` is set.
 
+    ``machine``: the machine file to serve with; None takes the daemon's own (its I++ origin, its
+    envelope, its probe); one that is not the daemon's file is refused, naming both (MicroCMMError).
     ``ready(address)`` is called once the port is bound."""
     from ..daemon import open_session
     from ..daemon.client import DaemonClient
@@ -32,9 +36,13 @@ def serve(machine_id: str, machine, zenoh_cfg, host: str = "127.0.0.1", port: in
     with open_session(zenoh_cfg, stop=stop) as session:
         client = DaemonClient(session, machine_id)
         info = _wait_for_daemon(client, stop, say)
-        if info.get("machine_sha256") != machine.sha256:
-            say and say(f"warning: the daemon of {machine_id} runs another machine file "
-                        f"({info.get('machine_sha256', '?')[:12]}…, here {machine.sha256[:12]}…)")
+        if machine is None:
+            machine = client.machine()
+        elif info.get("machine_sha256") != machine.sha256:
+            client.close()
+            raise MicroCMMError(f"--machine {machine.source} (sha256 {machine.sha256[:12]}…) is not the file the "
+                                f"daemon of {machine_id} computes with ({info.get('machine_sha256', '?')[:12]}…): "
+                                "leave --machine out to serve with the daemon's")
         core = Core(machine)
         server = Server(core, DaemonBackend(client, machine.probe.ball_diameter / 2), host, port, say)
         if ready is not None:

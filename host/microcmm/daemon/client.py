@@ -28,6 +28,7 @@ import zenoh
 from ..errors import MicroCMMError
 from . import schema
 
+ALIVE_CHECK_S = 2.0  # while waiting on an action: how often to ask whether the daemon still runs
 
 class DaemonError(MicroCMMError, RuntimeError):
     """A daemon refused, failed or did not answer; ``code`` and ``field`` as the daemon said."""
@@ -174,13 +175,21 @@ class DaemonClient:
     def result(self, n: int, verb: str = "action", timeout_s: float | None = None) -> dict:
         """Wait for action ``n``'s final report: its result, or DaemonError with the daemon's reason."""
         q = self._queue(n)
-        t0 = time.monotonic()
+        t0 = checked = time.monotonic()
+        misses = 0
         try:
             while True:
                 timeout = timeout_s or self.action_timeout  # read each turn: another thread may shorten it
                 try:
                     ev = q.get(timeout=min(max(t0 + timeout - time.monotonic(), 0.0), 0.5))
                 except queue.Empty:
+                    if time.monotonic() - checked > ALIVE_CHECK_S:  # a daemon that died sends no report
+                        checked = time.monotonic()
+                        misses = 0 if self.daemon_alive() else misses + 1
+                        if misses >= 2:  # twice: one slow answer on a loaded PC is not a death
+                            raise DaemonError(f"{verb} (action {n}): the daemon of {self.id} went away while it "
+                                              "ran; its result is unknown (the controller's dead-man stops the "
+                                              "machine)", "no_daemon") from None
                     if time.monotonic() - t0 < timeout:
                         continue
                     raise DaemonError(f"{verb} (action {n}): no report within {timeout:g} s", "timeout") from None
@@ -198,6 +207,10 @@ class DaemonClient:
             for ev in self._early.pop(n, []):
                 q.put(ev)
             return q
+
+    def daemon_alive(self, timeout_s: float = 1.0) -> bool:
+        """Whether the daemon's liveliness token (held while it runs) answers now."""
+        return bool(list(self.s.liveliness().get(f"{self.keys['prefix']}/daemon", timeout=timeout_s)))
 
     def _on_action(self, sample) -> None:
         ev = json.loads(sample.payload.to_string())

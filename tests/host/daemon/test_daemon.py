@@ -264,6 +264,30 @@ def test_a_client_computes_with_the_daemons_machine_file(rig, tmp_path, capsys):
     assert rc == 2 and "is not the file daemon lab-1 computes with" in err, err
 
 
+def test_a_daemon_that_dies_mid_action_is_said_at_once_not_after_the_timeout(tmp_path):
+    """measure --daemon waited its whole action timeout (120 s) and then said "no report": a client
+    waiting on an action now hears the daemon's liveliness token vanish and says the daemon went away."""
+    from microcmm.daemon.client import DaemonError
+
+    port = free_port()
+    with VirtualBoard(sim_config(Machine.load(), time_scale=5.0)) as board:
+        d = spawn_daemon(board.url, port, tmp_path / "j.db", "lab-1", "--quiet")
+        try:
+            with open_session(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"])) as s, DaemonClient(s, "lab-1") as c:
+                wait_alive(s, True)
+                c.home()
+                n = c.move([44.4187, -217.7315, -60.0], wait=False)  # seconds of motion
+                time.sleep(0.3)
+                d.kill()
+                t = time.monotonic()
+                with pytest.raises(DaemonError, match="went away while it ran") as exc:
+                    c.result(n, "move", timeout_s=120)
+                assert exc.value.code == "no_daemon" and time.monotonic() - t < 10, exc.value
+        finally:
+            if d.poll() is None:
+                d.kill()
+
+
 def test_a_second_daemon_on_the_same_board_is_refused_naming_the_first(rig, tmp_path):
     """One daemon per board: a second one, under another id on the same network, is refused at start
     (exit 2, naming the daemon that holds the board); a host that goes round zenoh to the board's

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from .args import add_common, add_json, port, positive
+from .args import add_common, add_json, finite, port, positive
 from .output import console
 
 
@@ -24,9 +24,9 @@ def register(sub) -> None:
     q.add_argument("--faults", type=int, metavar="SEED", help="give the simulated machine its devices' faults "
                    "(laser linearity, motor accuracy, backlash, repeatability, joint run-out), drawn with this seed "
                    "from the machine file's data")
-    q.add_argument("--temperature", type=float, default=20.0, metavar="C", help="the machine's temperature at start "
+    q.add_argument("--temperature", type=finite, default=20.0, metavar="C", help="the machine's temperature at start "
                    "(°C, default 20): its legs and workpieces expand with it")
-    q.add_argument("--ramp", type=float, default=0.0, metavar="K_PER_H", help="temperature drift, K per hour of "
+    q.add_argument("--ramp", type=finite, default=0.0, metavar="K_PER_H", help="temperature drift, K per hour of "
                    "board time (default 0)")
     q.add_argument("--devices", choices=["zaber-ild"], help="drive the simulated machine through emulators of the "
                    "thesis's devices (a Zaber T-LSR chain, ILD 1302 digital outputs) on serial lines, the firmware's "
@@ -61,6 +61,24 @@ def workpieces(text: str) -> list:
         raise argparse.ArgumentTypeError(f"not JSON: {exc}") from None
 
 
+def check_ports(port: int | None, truth: int | None) -> None:
+    """Refuse, before the board starts, a serial port and a truth port that are one, or taken."""
+    import socket
+
+    from ..errors import MicroCMMError
+
+    if port is not None and port == truth:
+        raise MicroCMMError(f"--port and --truth-port are both {port}: the board needs two ports")
+    for option, p in (("--port", port), ("--truth-port", truth)):
+        if p is None:
+            continue
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", p))
+            except OSError as exc:
+                raise MicroCMMError(f"{option} {p}: {exc.strerror or exc} (another program listens there)") from None
+
+
 def run_sim(args) -> None:
     import signal
     import threading
@@ -73,6 +91,7 @@ def run_sim(args) -> None:
     check_workpieces(args.workpieces, "--workpieces")
     m = Machine.load(args.true_machine or args.machine)
     truth = args.truth_port or (args.port + 1 if args.port else None)
+    check_ports(args.port, truth)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

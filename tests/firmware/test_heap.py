@@ -61,7 +61,8 @@ def flat(stats, share: float = 0.2):
     return first, last
 
 
-LAB = pytest.mark.lab, pytest.mark.timeout(400)  # ten minutes of board time: two of real time at 5x
+# the limits lie beyond soak()'s own deadline (three times the real time the board time needs, + 30 s)
+LAB = pytest.mark.lab, pytest.mark.timeout(600)  # ten minutes of board time: two or three of real time
 HOUR = pytest.mark.lab, pytest.mark.timeout(2400)  # an hour of board time: 12 minutes of real time at 5x
 
 
@@ -74,19 +75,22 @@ def test_a_starved_board_keeps_its_heap_and_runs_on(devices, scale, board_s):
     with VirtualBoard(cfg) as board:
         stats, faults, lost = soak(board, board_s, scale)
         resets, boots, dropped = board.watchdog_resets, board.boots, board.dropped_to_host
+    first, last = flat(stats)
+    print(f"{devices or 'sim'}: {board_s:.0f} s of board time, {len(stats)} stats; heap free {first / 1024:.0f} kB "
+          f"(first fifth) → {last / 1024:.0f} kB (last), least {min(s['heap_low'] for s in stats) / 1024:.0f} kB; "
+          f"{stats[-1]['gc_count']} collections; frames dropped {stats[-1]['tx_dropped']} (controller), {lost} lost "
+          f"(host), {dropped} B (relay); laser frames lost {stats[-1]['laser_lost']}; faults {faults}, watchdog "
+          f"resets {resets}, boots {boots}")
     assert not faults, faults
     assert resets == 0 and boots == 1, f"watchdog resets {resets}, boots {boots}"
-    assert len(stats) >= 0.5 * board_s, f"{len(stats)} stats in {board_s:.0f} s of board time"  # 1 Hz, less deafness
-    first, last = flat(stats)
-    print(f"{devices or 'sim'}: heap free {first / 1024:.0f} kB (first fifth) → {last / 1024:.0f} kB (last), "
-          f"least {min(s['heap_low'] for s in stats) / 1024:.0f} kB; {stats[-1]['gc_count']} collections; "
-          f"frames dropped {stats[-1]['tx_dropped']} (controller), {lost} lost (host), {dropped} B (relay); "
-          f"laser frames lost {stats[-1]['laser_lost']}")
+    # 1 Hz, less the deaf spells (a third of the board time at 5x) and what a starved host did not read
+    # in time (the relay drops it): 1353 in an hour beside four busy processes
+    assert len(stats) >= 0.25 * board_s, f"{len(stats)} stats in {board_s:.0f} s of board time"
     assert abs(last - first) < 0.05 * first, (first, last)  # nothing accumulates
     # the link came back after every deaf spell: stats kept coming to the end (loopback TCP buffers the
     # stream of a 5 s deaf spell whole; the queue's own drops are tested in tests/protocol)
     gaps = [(b["tick"] - a["tick"]) / 1e6 for a, b in zip(stats, stats[1:], strict=False)]
-    assert max(gaps) < 0.5 * board_s, gaps
+    assert max(gaps) < min(0.5 * board_s, 120.0), max(gaps)
 
 
 def test_a_reset_leaves_its_cause_for_the_next_identity(caplog):

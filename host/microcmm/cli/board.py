@@ -76,7 +76,8 @@ def check_ports(port: int | None, truth: int | None) -> None:
             try:
                 s.bind(("127.0.0.1", p))
             except OSError as exc:
-                raise MicroCMMError(f"{option} {p}: {exc.strerror or exc} (another program listens there)") from None
+                raise MicroCMMError(f"{option} 127.0.0.1:{p}: {exc.strerror or exc} "
+                                    "(another program listens there)") from None
 
 
 def run_sim(args) -> None:

@@ -152,18 +152,10 @@ def test_a_run_that_measured_nothing_exits_non_zero_and_says_so(tmp_path, capsys
     from microcmm.board import VirtualBoard, sim_config
     from microcmm.cli import main
     from microcmm.journal import Journal
+    from tests.host.measure.test_runs import FACE_A
 
     prog = tmp_path / "face.toml"
-    prog.write_text(programs.path("demo").read_text().split("[[feature]]")[0] + """
-[[feature]]
-name = "block face A"
-kind = "plane"
-point_mm = [25.0, -217.7315, -35.5]
-normal = [-1, 0, 0]
-strategy = "grid"
-size_mm = [3.0, 3.0]
-points = [2, 2]
-""")
+    prog.write_text(programs.path("demo").read_text().split("[[feature]]")[0] + FACE_A)
     with VirtualBoard(sim_config(Machine.load(), time_scale=8.0)) as board:
         rc = main(["measure", str(prog), "--board", board.url, "--journal", str(tmp_path / "j.db"),
                    "--deadman-ms", "4000", "--home", "--json"])

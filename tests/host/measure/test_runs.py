@@ -20,7 +20,8 @@ from microcmm.measure import LocalProber, load, measure
 from microcmm.sequencer import session
 
 NS = {"q": "http://qifstandards.org/xsd/qif3"}
-FACES = """
+# the demo's two block faces, as features of a short program (test_program.py probes face A alone)
+FACE_A = """
 [[feature]]
 name = "block face A"
 kind = "plane"
@@ -29,7 +30,8 @@ normal = [-1, 0, 0]
 strategy = "grid"
 size_mm = [3.0, 3.0]
 points = [2, 2]
-
+"""
+FACES = FACE_A + """
 [[feature]]
 name = "block face B"
 kind = "plane"

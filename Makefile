@@ -1,11 +1,15 @@
 # The two quick-start commands: `make demo` (the main job) and `make test` (the suite that proves
-# behaviour, in about ten minutes); `make test-lab` runs the long lab runs beside it (-m lab).
+# behaviour, in about ten minutes); `make test-lab` runs the long lab runs beside it (-m lab), and
+# `make soak` the hour-long heap soak (-m soak, by hand: not CI).
 # All create the project's virtual environment in .venv on first use.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# the suite waits on virtual boards more than it computes: three workers on CI's two cores take it
+# from 21 to under 10 minutes; --dist loadfile keeps a module's board and its tests in one worker
+WORKERS ?= 3
 
-.PHONY: demo test test-lab bench clean
+.PHONY: demo test test-lab soak bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,10 +22,13 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(BIN)/ruff check host tests tools protocol firmware
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(WORKERS) --dist loadfile
 
 test-lab: $(VENV)/.installed
 	$(BIN)/pytest -m lab
+
+soak: $(VENV)/.installed
+	$(BIN)/pytest -m soak -s
 
 bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_kinematics.py

@@ -7,8 +7,8 @@ heap (the launcher's HEAP_BYTES) through stalls and reading pauses, and counts: 
 heap's free figure the same at the end as at the start, what the host did not read dropped and counted
 (by the relay, as a USB host that stops reading loses a device's data, and by the host's frame counter).
 The transmit queue's own bound is tested in tests/protocol/test_reliable.py.
-The lab tier runs an hour of board time on the plain twin and ten minutes through the device
-emulators; the default tier one minute of each.
+The default tier runs one minute of board time on each, the lab tier five minutes through the device
+emulators, and `make soak` an hour on the plain twin.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def soak(board, board_s: float, scale: float, stall_s: float = 1.0, deaf_s: floa
     link = Link(board.url).open()
     link.on("stats", lambda m: stats.append(m.fields))
     link.on("fault", lambda m: faults.append(m.text))
-    deadline = time.monotonic() + 3 * board_s / scale + 30
+    allowed = 1.5 * board_s + 30  # the board must keep two thirds of real time, its stalls included
+    deadline = time.monotonic() + allowed
     elapsed = lambda: (stats[-1]["tick"] - stats[0]["tick"]) / 1e6 if stats else 0.0  # noqa: E731
     k = 0
     try:
@@ -49,7 +50,7 @@ def soak(board, board_s: float, scale: float, stall_s: float = 1.0, deaf_s: floa
         lost = link.proto.all_stats()["lost"]
     finally:
         link.close()
-    assert elapsed() >= board_s, f"{elapsed():.0f} s of board time in {3 * board_s / scale + 30:.0f} s"
+    assert elapsed() >= board_s, f"{elapsed():.0f} s of board time in {allowed:.0f} s"
     return stats, faults, lost
 
 
@@ -61,15 +62,16 @@ def flat(stats, share: float = 0.2):
     return first, last
 
 
-# the limits lie beyond soak()'s own deadline (three times the real time the board time needs, + 30 s)
-LAB = pytest.mark.lab, pytest.mark.timeout(600)  # ten minutes of board time: two or three of real time
-HOUR = pytest.mark.lab, pytest.mark.timeout(2400)  # an hour of board time: 12 minutes of real time at 5x
+# the limits lie beyond soak()'s own deadline (1.5 s of real time per s of board time, + 30 s); CI's
+# busy 2 cores ran the device emulators at about 1x, so the lab tier's soak is five minutes of board time
+LAB = pytest.mark.lab, pytest.mark.timeout(540)
+HOUR = pytest.mark.soak, pytest.mark.timeout(5500)  # an hour of board time: `make soak`, not CI (31 min there)
 
 
 @pytest.mark.parametrize("devices, scale, board_s", [
     (None, 5.0, 60.0), ("zaber-ild", 4.0, 60.0),
-    pytest.param(None, 5.0, 3600.0, marks=HOUR), pytest.param("zaber-ild", 4.0, 600.0, marks=LAB),
-], ids=["sim", "zaber-ild", "sim-1h", "zaber-ild-10min"])
+    pytest.param(None, 5.0, 3600.0, marks=HOUR), pytest.param("zaber-ild", 4.0, 300.0, marks=LAB),
+], ids=["sim", "zaber-ild", "sim-1h", "zaber-ild-5min"])
 def test_a_starved_board_keeps_its_heap_and_runs_on(devices, scale, board_s):
     cfg = sim_config(Machine.load(), laser_noise=0.002, time_scale=scale, power_up=NEUTRAL, devices=devices)
     with VirtualBoard(cfg) as board:

@@ -83,14 +83,19 @@ def tab(page, name: str) -> None:
     page.click(f"button[data-tab={name}]")
 
 
-def test_home(ui):
-    p = ui["page"]
+def home(p) -> None:
+    """Home the machine from the page and wait until it says so, with the lasers' tip shown."""
+    tab(p, "control")
     p.click("[data-testid=home]")
     message_says(p, "home (action")
     message_says(p, "done")
     p.wait_for_function("document.querySelector('[data-testid=state-words]').textContent.startsWith('homed')")
     p.wait_for_function("document.getElementById('meas-x').textContent !== '—'")  # the lasers' tip and σ
-    shot(p, "control")
+
+
+def test_home(ui):
+    home(ui["page"])
+    shot(ui["page"], "control")
 
 
 def test_jog_a_motor_and_see_the_position_change(ui):
@@ -152,12 +157,15 @@ def test_probe_a_surface_and_see_the_point_in_the_list_and_the_view(ui):
 @pytest.mark.timeout(420)
 def test_run_the_demo_program_and_see_the_results(ui):
     p = ui["page"]
+    if not p.inner_text("[data-testid=state-words]").startswith("homed"):
+        home(p)  # the lab tier runs this test alone, on a machine no other test has homed
     tab(p, "program")
     p.click("[data-testid=prog-check]")
     p.wait_for_selector("[data-testid=prog-verdict].ok")
     assert "33 points" in p.inner_text("[data-testid=prog-verdict]")
     p.click("[data-testid=prog-run]")
-    p.wait_for_selector("[data-testid=results] tbody tr.provisional", timeout=300_000)  # rows fill as it goes
+    wait(p, "document.querySelector('[data-testid=results] tbody tr.provisional') !== null", timeout_ms=300_000,
+         what="the first feature's provisional rows")  # rows fill as it goes
     p.wait_for_selector("[data-testid=report-html]", timeout=300_000)
     rows = [r.split("\t") for r in p.locator("[data-testid=results] tbody tr").all_inner_texts()]
     by = {(r[0], r[1]): r for r in rows}

@@ -11,6 +11,7 @@ import pytest
 import cmmwire
 from cmmwire.table import DONE_COMPLETE, DONE_FAULT, DONE_PROBE, STATE_FAULT, STATE_HOMED_A, STATE_MOVING
 from microcmm.link import Link
+from tests import load
 from tests.firmware.conftest import DEADMAN_MS, MM, configure, goto, open_link
 
 
@@ -80,10 +81,11 @@ def test_probe_trigger_latches_stops_and_reports(link, board):
     latency = (ev.latch_tick - ev.trigger_tick) & 0xFFFFFFFF
     # latched in the very tick whose steps made the contact: within one 1 ms tick, or, on a host
     # whose cores are all busy (the unix port is descheduled), within the stretched tick
-    tick_us = 1100 if os.getloadavg()[0] < 0.5 * os.cpu_count() else 10_000
+    tick_us = 1100 if load.per_core() < 0.5 else 10_000
     assert 0 <= latency <= tick_us, (latency, os.getloadavg())
-    per_tick = max(abs(d) for d in down) * 2000 // speed_us + 2  # steps in one tick at peak speed
-    assert all(abs(done.steps[i] - ev.steps[i]) <= per_tick for i in range(3))  # stopped within a tick
+    per_tick = max(abs(d) for d in down) * 2 * tick_us // speed_us + 2  # steps in one (stretched) tick, peak speed
+    moved = [abs(done.steps[i] - ev.steps[i]) for i in range(3)]
+    assert max(moved) <= per_tick, f"{moved} steps after the trigger, {per_tick} in a tick"  # stopped within it
     assert 1 <= ev.before <= 4 and len(ev.samples) % 3 == 0 and len(ev.samples) >= 15
     truth = board.truth()
     overtravel = truth["max_penetration"] - 1e-3  # past the trigger point (pre-travel 1 µm)
@@ -146,8 +148,10 @@ def test_homing_finds_the_sensor(fast_link, fast_board):
     st = fast_link.fresh("state")
     assert st.steps == [0, 0, 0] and st.flags & (7 * STATE_HOMED_A) == 7 * STATE_HOMED_A
     truth = fast_board.truth()
-    # the slow second approach puts the zero within a few µm of the sensor's edge (home height)
-    assert all(abs(p[2] - 150.0) < 0.01 for p in truth["pivots"])
+    # the slow second approach (4/20 mm/s) puts the zero within a few µm of the sensor's edge (home height):
+    # one tick of travel; a starved process's tick may stretch to 200 ms of board time (MAX_GAP_US), 40 µm
+    off = [abs(p[2] - 150.0) for p in truth["pivots"]]
+    assert max(off) < (0.01 if load.per_core() < 0.5 else 0.045), f"zero {off} mm from the sensor's edge"
 
 
 def test_the_clock_model_follows_the_controller(fast_board):

@@ -56,7 +56,9 @@ class DeviceSimBoard(WithDevices, SimBoard):
 
     def hold(self):
         if self.emulation.last_trigger is not None and self.stop_sent is None:
-            self.stop_sent = self.ticks_us()  # the controller's reaction to the trigger, for the latency figure
+            # the controller's reaction to the trigger, for the latency figure: on the lines' clock (the
+            # stop goes out stamped with it), not a fresh ticks_us, which a starved process has moved on
+            self.stop_sent = self.now
         self.dev.driver.stop()
 
     # ground truth and faults for tests, on the truth port ------------------------------

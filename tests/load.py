@@ -1,0 +1,19 @@
+"""How busy the PC running the suite is, for the few bounds that are real time (a stop's latency, a
+tick's steps): the 1-minute load average lags a load that has just started, so the suite's own load
+(``MICROCMM_TEST_LOAD`` busy processes, xdist's other workers) counts from the first second."""
+
+from __future__ import annotations
+
+import os
+
+
+def per_core() -> float:
+    """Runnable processes per core (≥ 0): the larger of the load average and the suite's own load."""
+    own = int(os.environ.get("MICROCMM_TEST_LOAD", "0") or 0)
+    own += max(0, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1) - 1)
+    return max(os.getloadavg()[0], float(own)) / (os.cpu_count() or 1)
+
+
+def stretch() -> float:
+    """How much longer than on an idle PC a real-time interval may take now (≥ 1)."""
+    return max(1.0, per_core())

@@ -233,7 +233,7 @@ class Controller:
                                   "text": text})
 
     def stop_all(self, reason):
-        seg = self.motion.current
+        seg = self.motion.head()
         moving = self.motion.moving() or self.jog is not None or self.homing is not None
         self.motion.flush()
         self.jog = None
@@ -274,7 +274,8 @@ class Controller:
             self.send_done(self.done_pending[0], now, self.done_pending[1])
         if self.armed_until is not None and now >= self.armed_until and self.triggered is None:
             self.armed_until = None
-            if self.motion.current and self.motion.current.flags & SEGMENT_PROBE:
+            seg = self.motion.head()
+            if seg and seg.flags & SEGMENT_PROBE:
                 self.stop_all(DONE_EXPIRED)
         moving = self.motion.moving() or self.jog is not None or self.homing is not None
         if moving and now - self.last_rx > self.deadman_us:
@@ -410,7 +411,7 @@ class Controller:
         tick, steps, frame = trig
         now = self.board.ticks_us()  # the instant the loop takes it over from the IRQ's latch
         self.stats["irq_max"] = max(self.stats["irq_max"], now - tick)
-        seg = self.motion.current
+        seg = self.motion.head()  # an armed search is a chain of segments: a contact may fall between two
         if self.armed_until is None or seg is None or not seg.flags & SEGMENT_PROBE:
             self.stop_all(DONE_FAULT)
             self.latch(FAULT_PROBE, frame, "probe trigger outside an armed move")
@@ -426,7 +427,7 @@ class Controller:
             if self.next_frame is not None and index != self.next_frame:
                 self.lost_frames(index - self.next_frame)
             self.next_frame = index + 1
-            seg = self.motion.current
+            seg = self.motion.head()
             if seg is not None and seg.flags & SEGMENT_PROBE and max(raw) >= LASER_ERROR_CODE:
                 # a probed point needs the three lengths at its trigger: a lost target ends the move
                 self.stop_all(DONE_FAULT)

@@ -106,6 +106,10 @@ class MotionQueue:
     def moving(self):
         return self.current is not None or bool(self.queue)
 
+    def head(self):
+        """The segment running, or, in the tick between two, the one that starts next (or None)."""
+        return self.current or (self.queue[0] if self.queue else None)
+
     def update(self, now, positions):
         """Commanded step positions at tick ``now`` and the segment finished in this tick (or None)."""
         done = None

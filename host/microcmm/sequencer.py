@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from binascii import crc32
 from contextlib import contextmanager
@@ -42,6 +43,9 @@ from .link import Link
 SOFT_MARGIN_MM = 0.5
 DONE_REASONS = {DONE_PROBE: "probe triggered", DONE_STOPPED: "stopped", DONE_FAULT: "fault", DONE_EXPIRED: "expired"}
 RETRACT_TOL = 0.5  # mm: a retract only has to get clear of the surface, no laser correction needed
+# the probing search: straight within 0.5 µm, in at most 16 armed segments (the controller queues 32),
+# each ramping in 50 ms (0.5 mm/s needs 25 ms at the motors' 20 mm/s²), so the speed is nearly steady
+SEARCH_PATH_TOL, SEARCH_SEGMENTS, SEARCH_RAMP_US = 5e-4, 16, 50_000
 HOME_SLACK_S = 40.0  # homing's back-off and slow second approach, and margin, beyond the travel at speed
 TEMPERATURE_WAIT_S = 3.0  # the controller reports its sensors once a second: the first report after a connection
 
@@ -149,6 +153,34 @@ def _single_motor_poses(z, dz, parts: int) -> np.ndarray:
             q[axis] += dz[axis] / parts
             out.append(q)
     return np.array(out)
+
+
+def path(machine, z_now, here, P, path_tol: float = 0.05, max_segments: int = 256) -> np.ndarray:
+    """Pivot heights (n + 1, 3) mm for a straight move of the tip from ``here`` (as the lasers measure it)
+    to ``P`` (mm), cut into as few segments (a power of two, at most ``max_segments``) as keep the file's
+    tip within ``path_tol`` (mm) of the line; the first row is ``z_now``, where the pivots stand.
+
+    The path runs through the file's kinematics from the pose the motors give, ``forward(z_now)``, to
+    ``P`` shifted by that pose's difference from ``here``: on a machine off its file the two differ (by
+    mm before calibration), and a path from ``inverse(here)`` would make its first segment jump the tip
+    by that much at once; the shift keeps the move straight and leaves what is left to the corrections.
+    Raises ReachError (before anything moves) if a pose on the way is out of reach.
+    """
+    z_now = np.asarray(z_now, dtype=float)
+    P0 = machine.forward(z_now, check=False)[0]
+    P1 = np.asarray(P, dtype=float) + (P0 - np.asarray(here, dtype=float))
+    n = 1
+    while True:
+        t = np.linspace(0, 1, n + 1)[1:, None]
+        way = P0 + t * (P1 - P0)
+        z = np.concatenate([z_now[None], machine.inverse(way, z0=np.broadcast_to(z_now, way.shape).copy(),
+                                                         check=True)[0]])
+        mid = 0.5 * (z[1:] + z[:-1])
+        Pm, _ = machine.forward(mid, check=False)
+        line = P0 + (t - 0.5 / n) * (P1 - P0)
+        if np.max(np.linalg.norm(Pm - line, axis=-1)) <= path_tol or n >= max_segments:
+            return z
+        n *= 2
 
 
 class Sequencer:
@@ -293,12 +325,14 @@ class Sequencer:
         return self.tip(z, r, th)
 
     # -------------------------------------------------------------- moves
-    def _segment(self, steps, speed_mm_s, flags=0):
+    def _segment(self, steps, speed_mm_s, flags=0, ramp_us: int = 200_000):
         self._check_abort()
         steps = [int(s) for s in steps]
         dist = max(abs(s) for s in steps) * self.micro
-        ramp = 200_000
-        duration = int(dist / speed_mm_s * 1e6) + ramp
+        ramp = ramp_us
+        # rounded up: a duration a µs short makes the peak a hair over the motors' maximum, and the
+        # controller refuses the segment at exactly the advertised speed
+        duration = math.ceil(dist / speed_mm_s * 1e6) + ramp
         self.seg_id = (self.seg_id + 1) & 0xFFFF
         code = self.link.command("segment", segment_id=self.seg_id, start_tick=0, duration_us=max(duration, 2 * ramp),
                                  accel_us=ramp, decel_us=ramp, steps=steps, flags=flags)
@@ -313,18 +347,6 @@ class Sequencer:
         done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
         self._ended(done)
 
-    def path(self, P0, P1, path_tol: float = 0.05):
-        """Pivot heights along the straight path P0 → P1, as few as keep the tip within path_tol (mm)."""
-        n = 1
-        while True:
-            t = np.linspace(0, 1, n + 1)[:, None]
-            z, _ = self.m.inverse(P0 + t * (P1 - P0))
-            mid = 0.5 * (z[1:] + z[:-1])
-            Pm, _ = self.m.forward(mid, check=False)
-            line = P0 + (0.5 * (t[1:] + t[:-1])) * (P1 - P0)
-            if np.max(np.linalg.norm(Pm - line, axis=-1)) <= path_tol or n >= 256:
-                return z[1:]
-            n *= 2
 
     def move_to(self, P, tol: float = 0.005, path_tol: float = 0.05, max_corrections: int = 4) -> Reached:
         """Move the tip to ``P`` (mm) by this sequencer's strategy; a target out of reach raises
@@ -369,7 +391,8 @@ class Sequencer:
         P = np.asarray(P, dtype=float)
         self.m.inverse(P)  # ReachError before anything moves
         here, _ = self.where()
-        for z in self.path(here, P, path_tol):
+        z_now = self.heights(self.link.fresh("state").steps)
+        for z in path(self.m, z_now, here, P, path_tol)[1:]:
             self.run_to_steps(self.steps_for(z), self.speed)
         for k in range(max_corrections + 1):
             got, cov = self.where()
@@ -388,14 +411,23 @@ class Sequencer:
         start, end = approach(nominal, d, ball, prepos_mm, overtravel_mm)
         self.m.inverse(start)
         self.m.inverse(end)  # both ends reachable, or refused before moving
-        self.move_to(start, tol=0.05)
-        z_end, _ = self.m.inverse(end)
+        reached = self.move_to(start, tol=0.05)
         pos = np.array(self.link.fresh("state").steps)
+        # the search straight along the approach from where the lasers put the tip: a segment is
+        # straight in pivot heights, which bends the tip's path by 0.1 mm over 10 mm
+        way = path(self.m, self.heights(pos), reached.P, reached.P + (end - start), SEARCH_PATH_TOL,
+                   max_segments=SEARCH_SEGMENTS)[1:]
         code = self.link.command("arm_probe", expiry_ms=60_000)
         if code:
             raise MotionError(f"arm_probe refused: {cmmwire.ERRORS[code]}")
-        sid, duration = self._segment(self.steps_for(z_end) - pos, self.probe_speed, flags=SEGMENT_PROBE)
-        done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sid, timeout=duration / 1e6 * 2 + 5)
+        sids, total = [], 0
+        for z in way:
+            step_to = self.steps_for(z)
+            sid, duration = self._segment(step_to - pos, self.probe_speed, flags=SEGMENT_PROBE, ramp_us=SEARCH_RAMP_US)
+            sids.append(sid)
+            pos, total = step_to, total + duration
+        done = self.link.wait_for("move_done", where=lambda m: m.segment_id == sids[-1] or m.reason != DONE_COMPLETE,
+                                  timeout=total / 1e6 * 2 + 5)
         if done.reason != DONE_PROBE:
             self._check_abort()  # stopped: no retract either
             if done.reason != DONE_COMPLETE:

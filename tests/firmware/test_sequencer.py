@@ -60,6 +60,35 @@ def test_probing_a_sphere_gives_its_centre_and_radius(seq):
     assert f.params["radius"] == pytest.approx(RADIUS, abs=0.03)
 
 
+def test_the_search_runs_straight_along_the_approach(seq):
+    """A CMM approaches along the surface normal: its ball correction assumes so. A search of 10 mm
+    (one segment straight in pivot heights bent it by 0.15 mm) stays on its line to the contact."""
+    n = np.array([0.0, -1.0, 0.0])
+    nominal, prepos = CENTRE + RADIUS * n, 10.0
+    seq.move_to(CENTRE + [30.0, -30.0, 0.0], tol=0.05)  # beside the sphere, round it
+    seq.move_to(nominal + (prepos + seq.m.probe.ball_diameter / 2) * n, tol=0.05)
+    start = np.array(seq.board.truth()["tip"])
+    res = seq.probe(nominal, -n, prepos_mm=prepos, overtravel_mm=1.5)
+    assert res.hit
+    stop = res.centre  # the ball's centre at the contact, as the lasers measured it (σ a few µm here)
+    along = (stop - start) @ -n
+    off = np.linalg.norm((stop - start) - along * -n)
+    assert along > prepos - 0.5, f"contact {along:.3f} mm along a {prepos} mm approach"
+    assert off < 0.003 + 3 * np.sqrt(np.trace(res.cov)), f"the tip left its line by {off * 1e3:.1f} µm"
+
+
+def test_moves_at_the_motors_top_speed_are_accepted_in_26_directions(seq):
+    top = Sequencer(seq.link, seq.m, speed_mm_s=seq.m.motor.max_speed)
+    top.seg_id = seq.seg_id + 100  # its own segment ids on the shared link
+    centre = CENTRE + [0.0, -30.0, 20.0]  # clear of the sphere
+    top.move_to(centre, tol=0.05)
+    for d in [np.array(v) for v in np.ndindex(3, 3, 3) if v != (1, 1, 1)]:
+        u = (d - 1) / np.linalg.norm(d - 1)
+        for P in (centre + 2.0 * u, centre):
+            got = top.move_to(P, tol=0.05)  # a refused segment raises MotionError
+            assert got.error_mm <= 0.05, (u, got)
+
+
 def test_a_missed_surface_is_a_result(seq):
     res = seq.probe(CENTRE + [30.0, 0, 0], [-1.0, 0, 0], prepos_mm=2.0, overtravel_mm=1.0)  # nothing there
     assert not res.hit and res.point is None

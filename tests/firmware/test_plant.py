@@ -17,8 +17,8 @@ from microcmm.calibration import faults
 HERE = Path(__file__).resolve().parent
 
 
-def run_plant(tmp_path, probe_points=(), **kw):
-    m = Machine.load()
+def run_plant(tmp_path, probe_points=(), machine=None, **kw):
+    m = machine or Machine.load()
     cfg = {**sim_config(m, laser_noise=0.0, **kw), "probe_points": [list(p) for p in probe_points]}
     (tmp_path / "cfg.json").write_text(json.dumps(cfg))
     r = subprocess.run([micropython(), str(HERE / "mp" / "plant_checks.py"), str(FIRMWARE), str(tmp_path / "cfg.json")],
@@ -40,6 +40,24 @@ def test_plant_kinematics_agree_with_the_host(tmp_path):
         expect = np.round((r / m.laser.range + 0.01) / 1.02 * 16368)
         assert np.all(codes[inside] == expect[inside])  # noise-free: the 14-bit code of the true reading
         assert np.all(codes[~inside] == 16371)  # out of range: the sensor's error code
+
+
+def test_the_plant_reads_through_the_true_machines_reading_model(tmp_path):
+    """A true machine's motor offsets (where its home sensors switch) and its lasers' scale and offset
+    reach the twin, so a calibration can be tried on every parameter it identifies."""
+    nominal = Machine.load()
+    true = nominal.copy_with(readings=replace(nominal.readings, motor_offset=(0.2, -0.15, 0.1),
+                                              laser_scale=(1.002, 0.998, 1.0015), laser_offset=(0.05, -0.04, 0.03)))
+    m, out = run_plant(tmp_path, machine=true, lag_frames=0)
+    assert out["home"] == [[True] * 3, [False] * 3], out["home"]  # switching at home + offset, not at home
+    for pose in out["poses"]:
+        codes = np.array(pose["codes"])
+        r = true.laser_reading(np.array(pose["legs"]))
+        inside = codes != 16371
+        expect = np.round((r / m.laser.range + 0.01) / 1.02 * 16368)
+        assert inside.any() and np.all(codes[inside] == expect[inside]), (codes, expect)
+        off = np.round(((np.array(pose["legs"]) - m.dead_distance) / m.laser.range + 0.01) / 1.02 * 16368)
+        assert np.all(np.abs(codes[inside] - off[inside]) > 5)  # the scale and offset are in the codes
 
 
 def test_plant_motor_errors_move_the_tip(tmp_path):

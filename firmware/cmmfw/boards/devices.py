@@ -99,8 +99,9 @@ class Emulation:
         d = settings or {}
         p = self.plant = plant
         self.zaber_end, self.latency = zaber_end, latency_us
-        self.stages = [zaber.Stage(0, counts, speed, accel, home_at=-p.power_up[k] / (p.microstep * p.motor_scale[k]))
-                       for k in range(3)]
+        # each stage's home sensor in its counts from where it powered up: where the plant's switches
+        home_at = [(p.motor_offset[k] - p.power_up[k]) / (p.microstep * p.motor_scale[k]) for k in range(3)]
+        self.stages = [zaber.Stage(0, counts, speed, accel, home_at=home_at[k]) for k in range(3)]
         for k in d.get("missing_stages", []):  # a chain built without them (stages from 1)
             self.stages[k - 1].gone = True
         self.chain = zaber.Chain(self.stages)

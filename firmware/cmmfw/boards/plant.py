@@ -130,6 +130,8 @@ class Plant:
         self.dead = m["dead_distance"]
         self.home, self.microstep = m["home"], m["microstep"]
         self.motor_scale = m.get("motor_scale", [1.0, 1.0, 1.0])
+        # where each home sensor switches, above the home height (mm): once homed, the pivot stands there
+        self.motor_offset = m.get("motor_offset", [0.0, 0.0, 0.0])
         self.backlash = m.get("backlash", [0.0, 0.0, 0.0])
         self.position_error = m.get("position_error", [0.0, 0.0, 0.0])  # amplitude, mm, over the travel
         # where the carriages stand at power-up, above home (mm): step counts start at 0 there and mean
@@ -140,6 +142,8 @@ class Plant:
         self.runout = m.get("runout", [0.0, 0.0, 0.0])
         las = cfg["laser"]
         self.range, self.noise = las["range"], las["noise"]
+        # the reading model's laser scale and offset (leg = dead + offset + scale * reading), per laser
+        self.laser_scale, self.laser_offset = las.get("scale", [1.0] * 3), las.get("offset", [0.0] * 3)
         lin = las["linearity"]  # amplitude (mm) of one sine period over the range, per laser, with its phase
         self.lin = lin if isinstance(lin, list) else [lin] * 3
         self.lin_phase = las.get("linearity_phase", [0.0, 0.0, 0.0])
@@ -211,8 +215,8 @@ class Plant:
         return z + self.position_error[axis] * math.sin((z - self.home) / 300.0 * math.pi) + self.stop_error[axis]
 
     def at_home(self, axis):
-        """The magnetic home sensor: the carriage at or below the home height."""
-        return axis not in self.dead_sensors and self.carriage(axis) <= self.home
+        """The magnetic home sensor: the carriage at or below its switching height."""
+        return axis not in self.dead_sensors and self.carriage(axis) <= self.home + self.motor_offset[axis]
 
     def zero(self, axis):
         """Homing found the sensor: the carriage is at home, its step count becomes 0."""
@@ -322,7 +326,7 @@ class Plant:
     def code(self, i, length):
         """The raw code laser ``i`` reads for leg length ``length`` (mm): its dead distance, linearity,
         noise, range and resolution; the error code outside its range."""
-        r = length - self.dead[i]
+        r = (length - self.dead[i] - self.laser_offset[i]) / self.laser_scale[i]
         r += self.lin[i] * math.sin(2 * math.pi * r / self.range + self.lin_phase[i])
         r += self.rng.gauss(0.0, self.noise)
         if not 0.0 <= r <= self.range:

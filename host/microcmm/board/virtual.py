@@ -79,8 +79,10 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                motor_repeatability=0.0, devices=None, placements=()) -> dict:
     """The sim board's configuration (sim.json) for a true ``machine`` and workpieces (mm, s).
 
-    The true machine's pivot paths, angles and dead distances are the plant's; its
-    ``readings.motor_scale`` is the motors' scale error unless ``motor_scale`` is given.
+    The true machine's pivot paths, angles and dead distances are the plant's, and so is its reading
+    model: ``readings.motor_scale`` the motors' scale error unless ``motor_scale`` is given,
+    ``motor_offset`` where the home sensors switch (above the home height), the lasers' scale and
+    offset.
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     ``ball_diameter``: the stylus ball the plant really has (default the machine file's); ``pretravel``:
     how far (mm) the ball goes into the surface before the probe triggers. ``thermal``: the plant's
@@ -112,13 +114,15 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                     "travel_min": m.motor.travel_min, "travel_max": m.motor.travel_max,
                     "microstep": m.motor.microstep, "max_speed": m.motor.max_speed,
                     "max_accel": m.motor.max_accel if max_accel is None else max_accel,
-                    "motor_scale": list(motor_scale), "backlash": list(backlash),
+                    "motor_scale": list(motor_scale), "motor_offset": list(m.readings.motor_offset),
+                    "backlash": list(backlash),
                     "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout),
                     "repeatability": motor_repeatability,
                     "dead_home_sensors": list(dead_home_sensors)},
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
                   "linearity": list(laser_linearity) if isinstance(laser_linearity, (list, tuple)) else laser_linearity,
-                  "linearity_phase": list(linearity_phase),
+                  "linearity_phase": list(linearity_phase), "scale": list(m.readings.laser_scale),
+                  "offset": list(m.readings.laser_offset),
                   "lag_frames": m.laser.lag_frames if lag_frames is None else lag_frames,
                   "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter if ball_diameter is None else ball_diameter,

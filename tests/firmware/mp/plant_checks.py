@@ -13,6 +13,14 @@ out = {"poses": []}
 for steps in ([0, 0, 0], [1511811, 1511811, 1511811], [1000000, 2000000, 500000], [2500000, 300000, 1800000]):
     plant.move(steps)
     out["poses"].append({"steps": steps, "tip": plant.P, "legs": plant.l, "codes": plant.laser_codes()})
+# the home sensors: carriages 1 µm below and above where each switches (home + the motor offset)
+out["home"] = []
+for dz in (-1e-3, 1e-3):
+    for k in range(3):
+        z = plant.home + plant.motor_offset[k] + dz
+        plant.steps[k] = round((z - plant.home - plant.power_up[k]) / (plant.microstep * plant.motor_scale[k]))
+    plant.update()
+    out["home"].append([plant.at_home(k) for k in range(3)])
 w = {"sphere": Workpiece({"kind": "sphere", "centre": [0, 0, 0], "radius": 10}),
      "plane": Workpiece({"kind": "plane", "point": [0, 0, 5], "normal": [0, 0, 2]}),
      "block": Workpiece({"kind": "block", "lo": [0, 0, 0], "hi": [10, 20, 30]}),

@@ -19,6 +19,7 @@ import asyncio
 import csv
 import io
 import json
+import math
 import threading
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -73,6 +74,23 @@ class Page:
             self.armed = False
         return batch
 
+
+
+def finite(obj):
+    """``obj`` with every non-finite float as None: JSON has no Infinity or NaN, and a page's
+    JSON.parse refuses the whole message over one (a 1e308 destination overflowed to inf)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    return obj
+
+
+def page_json(obj) -> str:
+    """The text a page is sent: strict JSON (non-finite numbers as null)."""
+    return json.dumps(finite(obj), allow_nan=False)
 
 def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
     """The app for ``hub`` (the zenoh side), ``runs`` (programs) and ``tokens`` (who may do what)."""
@@ -131,7 +149,7 @@ def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
         await ws.accept()
         role = tokens.role(ws.query_params.get("token"))
         if role is None:
-            await ws.send_text(json.dumps({"batch": [{"t": "denied", "error": "this server needs a token: open "
+            await ws.send_text(page_json({"batch": [{"t": "denied", "error": "this server needs a token: open "
                                                       "the address it printed (…/?token=…)"}]}))
             await ws.close(4401)
             return
@@ -142,7 +160,7 @@ def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
                  "machine_sha256": hub.machine.sha256, "programs": list(programs.NAMES),
                  "envelope_mm": [hub.machine.envelope_centre.tolist(), float(hub.machine.envelope_size / 2)],
                  "motor": {"travel_min": hub.machine.motor.travel_min, "travel_max": hub.machine.motor.travel_max}}
-        await ws.send_text(json.dumps({"batch": [hello, *first]}))
+        await ws.send_text(page_json({"batch": [hello, *first]}))
         pump = asyncio.create_task(_pump(ws, p))
         running: set[asyncio.Task] = set()  # held here: the loop keeps only weak references to tasks
         try:
@@ -173,7 +191,7 @@ def create_app(hub, runs, tokens: Tokens, out_dir) -> Starlette:
                     return
                 batch = p.take()
                 if batch:
-                    await ws.send_text(json.dumps({"batch": batch}))
+                    await ws.send_text(page_json({"batch": batch}))
                 await asyncio.sleep(FRAME_S)
         except (WebSocketDisconnect, RuntimeError):
             return  # the page went while a batch was on its way: the receive loop ends it

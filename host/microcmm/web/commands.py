@@ -26,6 +26,7 @@ from .runs import check
 MAX_MESSAGE_BYTES = 512 * 1024  # a program upload fits; anything larger is refused unread
 WATCHER_VERBS = ("verdict", "check_program", "where", "point", "stop")
 JOG_SPEED_MM_S = 1.0  # a jog step runs at this speed (lower for steps under 0.2 mm: at least 200 ms)
+FAR_MM = 10_000.0  # a point or destination this far off is a typo (1e308 overflowed the kinematics)
 
 
 class CommandError(MicroCMMError, ValueError):
@@ -63,6 +64,8 @@ def vector(args: dict, name: str, unit: bool = False) -> np.ndarray:
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)):
         raise CommandError(f"{name} must be three finite numbers (mm)", field=name)
     v = np.asarray(v, dtype=float)
+    if not unit and np.max(np.abs(v)) > FAR_MM:
+        raise CommandError(f"{name} must lie within ±{FAR_MM:g} mm of the machine's origin", field=name)
     if unit:
         n = np.linalg.norm(v)
         if n < 1e-9:

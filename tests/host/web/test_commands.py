@@ -83,6 +83,8 @@ def test_a_probing_verdict_checks_both_ends_of_the_approach(machine):
     ({"target_mm": [1, 2]}, "target_mm"),
     ({"target_mm": [1, 2, float("nan")]}, "target_mm"),
     ({"target_mm": [1, True, 3]}, "target_mm"),
+    ({"target_mm": [0, 0, 1e308]}, "target_mm"),  # finite, but it overflowed the kinematics to inf
+    ({"point_mm": [-1e12, 0, 0], "direction": [0, 0, -1]}, "point_mm"),
     ({"point_mm": [0, 0, 0], "direction": [0, 0, 0]}, "direction"),
     ({"point_mm": [0, 0, 0], "direction": [0, 0, -1], "prepos_mm": -1}, "prepos_mm"),
 ])
@@ -90,6 +92,14 @@ def test_bad_numbers_in_a_verdict_name_their_field(machine, args, field):
     with pytest.raises(CommandError) as e:
         commands.verdict(machine, args)
     assert e.value.field == field, str(e.value)
+
+
+def test_what_a_page_is_sent_is_strict_json():
+    from microcmm.web.app import page_json
+
+    text = page_json({"t": "reply", "ok": {"target_mm": [1.0, float("inf"), float("nan")], "n": (2, -float("inf"))}})
+    assert json.loads(text) == {"t": "reply", "ok": {"target_mm": [1.0, None, None], "n": [2, None]}}
+    assert "Infinity" not in text and "NaN" not in text
 
 
 # ------------------------------------------------------------------ jogs

@@ -464,7 +464,8 @@ function drawPlots(force) {
     rows.forEach((r, i) => { if (i && r[0] - rows[i - 1][0] > 2) { x.push(null); y.push(null); } x.push(new Date(1000 * r[0])); y.push(r[k + 1]); });
     return { type: "scattergl", mode: "lines+markers", marker: { size: 3 }, name: n, x, y };
   });
-  const layout = (y) => ({ margin: { l: 50, r: 10, t: 10, b: 30 }, uirevision: "keep", yaxis: { title: y } });
+  const layout = (y) => ({ margin: { l: 50, r: 10, t: 10, b: 40 }, uirevision: "keep", yaxis: { title: y },
+                           xaxis: { title: "host time (local clock)" } });
   Plotly.react($("plot-lasers"), series(d.laser, ["a", "b", "c"]), layout("leg / mm"), { displaylogo: false });
   Plotly.react($("plot-loop"), series(d.loop, ["loop avg", "loop max", "irq latency max", "gc max"]), layout("µs"), { displaylogo: false });
 }

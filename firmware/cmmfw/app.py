@@ -183,6 +183,8 @@ class Controller:
             return E_PAST
         if msg.flags & SEGMENT_PROBE and self.armed_until is None:
             return E_NOT_ARMED
+        if not msg.flags & SEGMENT_PROBE and self.post_trigger is None:
+            self.triggered = None  # the move away from the contact (its event is out): no longer "triggered"
         start = self.extend(msg.start_tick, now) if msg.start_tick else 0
         seg = Segment(msg.segment_id, start, msg.duration_us, msg.accel_us, msg.decel_us, msg.steps, msg.flags)
         return self.motion.push(seg, self.board.step_positions(), self.limits)

@@ -9,7 +9,15 @@ import time
 import pytest
 
 import cmmwire
-from cmmwire.table import DONE_COMPLETE, DONE_FAULT, DONE_PROBE, STATE_FAULT, STATE_HOMED_A, STATE_MOVING
+from cmmwire.table import (
+    DONE_COMPLETE,
+    DONE_FAULT,
+    DONE_PROBE,
+    STATE_FAULT,
+    STATE_HOMED_A,
+    STATE_MOVING,
+    STATE_TRIGGERED,
+)
 from microcmm.link import Link
 from tests import load
 from tests.firmware.conftest import DEADMAN_MS, MM, configure, goto, open_link
@@ -90,6 +98,12 @@ def test_probe_trigger_latches_stops_and_reports(link, board):
     truth = board.truth()
     overtravel = truth["max_penetration"] - 1e-3  # past the trigger point (pre-travel 1 µm)
     assert 0 <= overtravel < 0.01  # at 1 mm/s: µm, far below the TP8's 5.5 mm
+    link.drain("state")
+    assert link.fresh("state").flags & STATE_TRIGGERED, "standing at the contact: triggered"
+    assert segment(link, [int(2 * MM)] * 3, segment_id=5) == 0  # the retract
+    link.wait_for("move_done", where=lambda m: m.segment_id == 5, timeout=10)
+    link.drain("state")
+    assert not link.fresh("state").flags & STATE_TRIGGERED, "off the contact the probe is no longer triggered"
 
 
 def test_trigger_outside_an_armed_move_is_a_fault(link):

@@ -209,7 +209,8 @@ def flag_words(state: dict) -> list[str]:
     from cmmwire import table
 
     flags = state["flags"]
-    words = ["homed" if state.get("homed") else "needs homing"]
+    homing = flags & table.STATE_HOMING
+    words = [] if homing else ["homed" if state.get("homed") else "needs homing"]  # homing: neither yet
     words += [w for name, w in FLAG_WORDS if flags & getattr(table, name)]
     if not flags & table.STATE_CONFIGURED:
         words.append("not configured")

@@ -128,6 +128,8 @@ def test_state_in_words():
                                 "tip_mm": [1.0, 2.0, 3.0]})
     assert words == "homed, moving, tip (1.0000, 2.0000, 3.0000) mm"
     assert "fault" in schema.state_words({"flags": table.STATE_FAULT, "homed": False})
+    homing = table.STATE_HOMING | table.STATE_MOVING | table.STATE_CONFIGURED
+    assert schema.state_words({"flags": homing, "homed": True}) == "homing, moving"  # not "homed, homing"
 
 
 def test_a_daemons_first_tip_estimate_imports_nothing():

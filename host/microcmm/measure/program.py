@@ -59,7 +59,8 @@ class Acceptance:
     positions: list = field(default_factory=list)  # [layout.Position]: where the operator places it
 
     def mpe_length(self, length_mm: float) -> float:
-        return self.mpe_length_a_mm + length_mm / self.mpe_length_k
+        """E0,MPE (mm) at a length (mm): ISO 10360-2's A + L/K, whose L/K is in µm with L in mm."""
+        return self.mpe_length_a_mm + length_mm / self.mpe_length_k * 1e-3
 
 
 @dataclass

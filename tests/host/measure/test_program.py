@@ -164,3 +164,12 @@ def test_a_run_that_measured_nothing_exits_non_zero_and_says_so(tmp_path, capsys
     assert rc == 2 and "the run measured nothing: all 4 probings found no surface" in said, said
     with Journal(tmp_path / "j.db") as j:
         assert j.points() == []
+
+
+def test_the_length_mpe_follows_iso10360_units(machine):
+    """E0,MPE = A + L/K with L/K in µm for L in mm: the shipped A = 100 µm, K = 200 give 100.55 µm
+    at 110 mm (read in mm throughout, the length term came to 550 µm)."""
+    acc = load(programs.path("iso10360"), machine).acceptance
+    assert (acc.mpe_length_a_mm, acc.mpe_length_k) == (0.1, 200.0)
+    assert acc.mpe_length(110.0) == pytest.approx(0.10055, abs=1e-12)
+    assert acc.mpe_length(0.0) == pytest.approx(0.1)

@@ -26,6 +26,7 @@ from .kinds import KINDS
 from .kinds.base import moved
 from .obstacles import Obstacle
 from .run import CLEAR_MARGIN
+from .strategy import MAX_FEATURE_POINTS
 
 
 class ProgramError(MicroCMMError, ValueError):
@@ -187,6 +188,14 @@ class _Entry(Table):
         v = self.raw(key)
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             self.fail(key, f"must be an integer ≥ {lo}, got {v!r}")
+        return v
+
+    def points(self, key: str = "points", lo: int = 1) -> int:
+        """A feature's point count: an integer ≥ ``lo`` and at most MAX_FEATURE_POINTS."""
+        v = self.integer(key, lo)
+        if v > MAX_FEATURE_POINTS:
+            self.fail(key, f"{v} points is over the {MAX_FEATURE_POINTS} a feature may have (at a few seconds a "
+                           f"touch, {MAX_FEATURE_POINTS} points is already hours of probing)")
         return v
 
     def flag(self, key: str, default: bool) -> bool:

@@ -13,6 +13,7 @@ from ..fit.feature import perpendicular_frame
 # ISO 10360-5 (probing error): 25 points on a hemisphere - the pole, then 4, 8, 4, 8 points
 # at 22.5°, 45°, 67.5° and 90° from the pole, each ring turned 22.5° from the one before
 ISO_RINGS = ((0.0, 1), (22.5, 4), (45.0, 8), (67.5, 4), (90.0, 8))
+MAX_FEATURE_POINTS = 10_000  # a feature's targets: more is a typo (points = 1e8 hung the check for good)
 
 
 def _unit(v):

@@ -47,6 +47,9 @@ def test_the_demo_program_loads(machine):
     ("diameter_mm = 20.0", "diameter_mm = -20.0", "feature[0].diameter_mm", "must be > 0", "diameter_mm"),
     ("normal = [1, 0, 0]", "normal = [1, 0]", "feature[2].normal", "list of 3 numbers", "normal = [1, 0]"),
     ("points = [2, 2]", "points = [2, 2.5]", "feature[1].points", "two positive integers", "points = [2, 2.5]"),
+    ("points = [2, 2]", "points = [100000, 1000]", "feature[1].points", "over the 10000 points", "points = [1000"),
+    ('strategy = "iso10360-5"', 'strategy = "hemisphere"\npoints = 100000000', "feature[0].points",
+     "over the 10000 a feature may have", "points = 1000"),  # before: the check hung generating them
     ('between = ["block face A", "block face B"]', 'between = ["block face A", "block face C"]', "derived[0].between",
      "no feature called 'block face C'", "between = ["),
     ("diameter = 0.05, form", "radius = 0.05, form", "feature[0].tolerance_mm",

@@ -31,7 +31,7 @@ class Cone(Kind):
 
     def targets(self, t, how, nom):
         """A ring of ``points`` at each of ``levels_mm`` (mm from the apex along the axis), turned by half a step."""
-        levels, count = levels_mm(t, 2, positive=True), t.integer("points", 3)
+        levels, count = levels_mm(t, 2, positive=True), t.points("points", 3)
         d, psi = nom["axis"], nom["half_angle"]
         e1, e2 = perpendicular_frame(d)
         P, N = [], []

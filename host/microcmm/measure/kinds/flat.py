@@ -8,6 +8,7 @@ import numpy as np
 from ...fit import fit_line, fit_plane, fit_point
 from .. import strategy
 from ..results import K95, Row
+from ..strategy import MAX_FEATURE_POINTS
 from . import wire
 from .base import Kind, coordinate_rows, coordinates_qif, unit
 
@@ -71,7 +72,7 @@ class Line(_Flat):
 
     def targets(self, t, how, nom):
         return strategy.line_row(nom["point"], nom["direction"], nom["normal"], t.number("length_mm", positive=True),
-                                 t.integer("points", 2))
+                                 t.points("points", 2))
 
     def datum(self, geom):
         return "line", geom["point"], geom["direction"]
@@ -110,6 +111,9 @@ class Plane(_Flat):
         counts = t.raw("points")
         if not (isinstance(counts, list) and len(counts) == 2 and all(isinstance(c, int) and c > 0 for c in counts)):
             t.fail("points", f"must be [n1, n2], two positive integers, got {counts!r}")
+        if counts[0] * counts[1] > MAX_FEATURE_POINTS:
+            t.fail("points", f"a {counts[0]} × {counts[1]} grid is over the {MAX_FEATURE_POINTS} points a feature "
+                             "may have")
         return strategy.plane_grid(nom["point"], nom["normal"], size, counts)
 
     def datum(self, geom):

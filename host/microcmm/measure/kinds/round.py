@@ -33,7 +33,7 @@ class Sphere(Kind):
         if how == "iso10360-5":
             return strategy.sphere_iso10360_5(nom["centre"], nom["diameter"] / 2)
         elev = t.number("min_elevation_deg", lo=-90, hi=90) if "min_elevation_deg" in t.data else 0.0
-        return strategy.sphere_hemisphere(nom["centre"], nom["diameter"] / 2, t.integer("points", 5), elev)
+        return strategy.sphere_hemisphere(nom["centre"], nom["diameter"] / 2, t.points("points", 5), elev)
 
     def normals(self, nom, points):
         return unit(np.asarray(points, dtype=float) - nom["centre"])
@@ -126,7 +126,7 @@ class Circle(_Axial):
     fitter = staticmethod(fit_circle)
 
     def targets(self, t, how, nom):
-        return strategy.circle_ring(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
+        return strategy.circle_ring(nom["centre"], nom["axis"], nom["diameter"] / 2, t.points("points", 3),
                                     nom["inside"])
 
     def datum(self, geom):
@@ -171,7 +171,7 @@ class Cylinder(_Axial):
 
     def targets(self, t, how, nom):
         levels = levels_mm(t, 2)
-        return strategy.cylinder_rings(nom["centre"], nom["axis"], nom["diameter"] / 2, t.integer("points", 3),
+        return strategy.cylinder_rings(nom["centre"], nom["axis"], nom["diameter"] / 2, t.points("points", 3),
                                        levels, nom["inside"])
 
     def datum(self, geom):

@@ -11,12 +11,18 @@ import socket
 import time
 from dataclasses import dataclass, field
 
+from ..errors import MicroCMMError
 from . import grammar
 from .grammar import Response, SyntaxFault
 
 
-class ClientError(RuntimeError):
-    """The server did not complete a transaction in time, or the connection closed."""
+class ClientError(MicroCMMError, RuntimeError):
+    """No server there, not an I++ one, a transaction not completed in time, or the connection closed."""
+
+
+# an I++ server acknowledges any line at once (its '&' or an error): one that has said nothing in this
+# long, or whose first words are not I++, is not an I++ server (a web server, a daemon's zenoh port)
+FIRST_REPLY_S = 10.0
 
 
 @dataclass
@@ -27,9 +33,14 @@ class Exchange:
 
 
 class Client:
-    def __init__(self, host: str = "127.0.0.1", port: int = 1294, timeout_s: float = 120.0):
-        self.sock = socket.create_connection((host, port), timeout=10)
-        self.timeout = timeout_s
+    def __init__(self, host: str = "127.0.0.1", port: int = 1294, timeout_s: float = 120.0,
+                 first_reply_s: float = FIRST_REPLY_S):
+        try:
+            self.sock = socket.create_connection((host, port), timeout=10)
+        except OSError as exc:
+            raise ClientError(f"cannot connect to the I++ server at {host}:{port}: {exc.strerror or exc}") from None
+        self.address, self.timeout, self.first_reply_s = f"{host}:{port}", timeout_s, first_reply_s
+        self.heard = False  # a line of the I++ grammar has come from this server
         self.buf = b""
         self.faults: list[tuple[str, str]] = []  # (line, why) of replies that break the grammar
         self._left: list[str] = []  # lines read with a transaction's end, not yet handed out
@@ -76,10 +87,17 @@ class Client:
             left = t0 + self.timeout - time.monotonic()
             if left <= 0:
                 raise ClientError(f"{command!r}: no '%' within {self.timeout:g} s")
+            if not self.heard and time.monotonic() - t0 > self.first_reply_s:
+                raise ClientError(f"{self.address} said nothing to {command!r} in {self.first_reply_s:g} s: is it "
+                                  "an I++ DME server?")
             batch = self.lines(min(left, 0.5))
             for k, line in enumerate(batch):
                 ex.lines.append(line)
                 r = self.parse(line)
+                if r is None and not self.heard:
+                    raise ClientError(f"{self.address} answered {line[:60]!r}, which is not I++ DME: is it an I++ "
+                                      "server?")
+                self.heard = self.heard or r is not None
                 done = r is not None and r.tag == tag and r.kind == "%"
                 # a line the server could not tag: no transaction
                 done = done or (r is not None and r.tag == "E0000" and r.kind == "!" and r.items[0].code in (1, 2, 7, 8)

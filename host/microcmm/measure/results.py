@@ -5,8 +5,32 @@ rows (``kinds``), the derived characteristics theirs (``derived``)."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import lru_cache
+
+import numpy as np
 
 K95 = 2.0  # coverage factor
+FORMS = ("form", "straightness", "flatness", "roundness", "cylindricity")  # max - min residual characteristics
+
+
+@lru_cache(maxsize=256)
+def expected_range(n: int) -> float:
+    """E[max - min] of ``n`` independent standard normal values (d2 of the range chart: 3.931 for 25),
+    by integrating 1 - Φ(x)ⁿ - (1 - Φ(x))ⁿ over x."""
+    from scipy import integrate
+    from scipy.stats import norm
+
+    if n < 2:
+        return 0.0
+    return float(integrate.quad(lambda x: 1.0 - norm.cdf(x) ** n - norm.sf(x) ** n, -np.inf, np.inf)[0])
+
+
+def noise_floor(covs, normals) -> float:
+    """What the points' noise alone makes of a form value (mm): the expected range of as many normal
+    deviations as points, of the points' RMS σ along their normals (``covs (n, 3, 3)`` mm², ``normals
+    (n, 3)``). A perfect feature measures about this much form."""
+    var = np.einsum("ni,nij,nj->n", normals, covs, normals)
+    return float(np.sqrt(np.mean(var)) * expected_range(len(var))) if len(var) else 0.0
 
 
 @dataclass
@@ -19,6 +43,7 @@ class Row:
     note: str = ""
     tolerance: tuple | None = None  # (lower, upper) limits of the deviation, in ``unit``
     unit: str = "mm"  # of nominal, measured, U and tolerance: mm, or deg for an angle
+    noise_floor: float | None = None  # a form's: what the points' noise alone measures as form (mm)
 
     @property
     def deviation(self) -> float | None:
@@ -28,11 +53,15 @@ class Row:
     def verdict(self) -> str | None:
         """ISO 14253-1 against the tolerance: "pass" when the deviation ± U lies inside it
         (conformance proven), "fail" when it lies wholly outside (nonconformance proven),
-        "inconclusive" between; a form with no stated U is judged on its value. None: no
+        "inconclusive" between. A form (a range, which the points' noise can only enlarge) passes on its
+        value and fails only when its value less its noise floor is over the limit. None: no
         tolerance, or nothing measured."""
         if self.tolerance is None or self.deviation is None:
             return None
         lo, hi = self.tolerance
+        if self.noise_floor is not None:  # noise only adds to a range: below the limit passes, above it
+            d = self.deviation  # fails only once the noise floor could not have made the excess
+            return "pass" if d <= hi else "fail" if d - self.noise_floor > hi else "inconclusive"
         d, u = self.deviation, self.U95 or 0.0
         if lo + u <= d <= hi - u:
             return "pass"

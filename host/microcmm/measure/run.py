@@ -316,6 +316,17 @@ def feature_rows(feature, fit) -> list:
     return rows
 
 
+def with_noise_floor(rows, f: FeatureResult) -> list:
+    """``rows`` with each form row's noise floor from ``f``'s points (their σ along the feature's normals)."""
+    forms = [r for r in rows if r.characteristic in results.FORMS]
+    if forms and len(f.points):
+        floor = results.noise_floor(f.covs, KINDS[f.feature.kind].normals(f.feature.nominal, f.points))
+        for r in forms:
+            r.noise_floor = floor
+            r.note = "; ".join(x for x in (r.note, f"noise floor {floor * 1e3:.1f} µm") if x)
+    return rows
+
+
 def _machine_rows(program, features: list[FeatureResult]) -> list:
     """The rows of fitted features and of the derived characteristics, in the fits' coordinates."""
     rows = []
@@ -324,7 +335,7 @@ def _machine_rows(program, features: list[FeatureResult]) -> list:
         if f.fit is None:
             rows.append(results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}"))
         else:
-            rows.extend(feature_rows(f.feature, f.fit))
+            rows.extend(with_noise_floor(feature_rows(f.feature, f.fit), f))
     for d in program.derived:
         a, b = (by_name[n].fit for n in d.features)
         if a is None or b is None:

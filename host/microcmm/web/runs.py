@@ -26,7 +26,7 @@ from ..estimate import DEFAULT_ESTIMATOR
 from ..measure import load, measure, report, results
 from ..measure.kinds import KINDS, wire
 from ..measure.remote import DaemonProber
-from ..measure.run import feature_rows
+from ..measure.run import feature_rows, with_noise_floor
 
 MAX_PROGRAM_BYTES = 256 * 1024
 
@@ -89,7 +89,7 @@ def rows_of(feature_result) -> list[dict]:
     f = feature_result
     if f.fit is None:
         return [results.Row(f.feature.name, f.feature.kind, None, None, None, f"not determined: {f.error}").as_dict()]
-    return [r.as_dict() for r in feature_rows(f.feature, f.fit)]
+    return [r.as_dict() for r in with_noise_floor(feature_rows(f.feature, f.fit), f)]
 
 
 class Runs:

@@ -132,3 +132,40 @@ def test_every_kind_reports_the_characteristics_its_tolerances_name():
         assert tuple(r.characteristic for r in rows) == KINDS[kind].characteristics, kind
         assert all(r.unit == KINDS[kind].units.get(r.characteristic, "mm") for r in rows), kind
     assert cone.units == {"axis direction": "deg", "half-angle": "deg"}
+
+
+def test_the_expected_range_is_the_range_charts_d2():
+    from microcmm.measure.results import expected_range
+
+    for n, d2 in ((2, 1.128), (5, 2.326), (10, 3.078), (25, 3.931)):  # the SPC tables' d2
+        assert expected_range(n) == pytest.approx(d2, abs=5e-4), n
+    z = np.random.default_rng(3).normal(size=(20000, 25))
+    assert np.mean(z.max(1) - z.min(1)) == pytest.approx(expected_range(25), rel=0.01)
+
+
+@pytest.mark.parametrize("form, verdict", [(0.045, "pass"), (0.0588, "inconclusive"), (0.09, "inconclusive"), (0.12, "fail")])
+def test_a_form_fails_only_beyond_what_its_noise_could_make(form, verdict):
+    """A perfect Ø 20 mm sphere measured form 58.8 µm against 50 µm and was failed; with points of
+    σ 15 µm (25 points: a noise floor of 59 µm) it is inconclusive, and fails only past 50 + 59 µm."""
+    row = Row("ball", "form", 0.0, form, None, tolerance=(-0.05, 0.05), noise_floor=0.015 * 3.931)
+    assert row.verdict == verdict
+
+
+def test_a_perfect_spheres_form_is_its_noise_floor_and_the_row_says_so():
+    from microcmm.fit import fit_sphere
+    from microcmm.measure.run import with_noise_floor
+
+    P, n = sphere_iso10360_5([0.0, 0, 0], 10.0)
+    sphere = Feature("ball", "sphere", {"centre": np.zeros(3), "diameter": 20.0}, P, n, 3, {"form": (-0.05, 0.05)})
+    sigma, forms, floors = 0.015, [], []
+    cov = np.broadcast_to(np.eye(3) * sigma ** 2, (25, 3, 3))
+    for seed in range(200):
+        pts = P + np.random.default_rng(seed).normal(0, sigma, P.shape)
+        rows = {r.characteristic: r for r in with_noise_floor(feature_rows(sphere, fit_sphere(pts, cov)),
+                                                               FeatureResult(sphere, pts, cov, 0, None))}
+        forms.append(rows["form"].measured)
+        floors.append(rows["form"].noise_floor)
+    assert np.allclose(floors, sigma * 3.931, rtol=1e-3) and "noise floor 59.0 µm" in rows["form"].note
+    # the fit's residuals have 4 fewer degrees of freedom: their range is a little under the floor
+    assert 0.85 < np.mean(forms) / floors[0] < 1.0, np.mean(forms) / floors[0]
+    assert np.mean([f - floors[0] > 0.05 for f in forms]) == 0.0  # a perfect sphere is never failed

@@ -19,12 +19,19 @@ REFUSALS = {"not_homed": 508, "unreachable": 2500, "busy": 1011, "bad_payload": 
             "no_daemon": 503, "timeout": 503, "zenoh": 503}
 
 
+# the controller's fault for a contact outside an armed move: I++ calls that a collision (2504, as
+# NIST's test files answer it), not the generic "machine in error state"
+COLLISION = "probe trigger outside an armed move"
+
+
 def ipp_error(exc: DaemonError, method: str, kind: str) -> IppError:
     """The I++ error for a daemon's refusal or failure of ``kind`` (home, goto, ptmeas, where)."""
     why = str(exc)
     if exc.code == "failed":
         if "e-stop" in why:
             return IppError(500, method, why)
+        if COLLISION in why:
+            return IppError(2504, method, why)
         return IppError(1005 if kind == "home" else 1011, method, why)
     return IppError(REFUSALS.get(exc.code, 511), method, why)
 
@@ -42,8 +49,8 @@ class DaemonBackend:
         def event(key, ev):
             kind = key.rsplit("/", 1)[-1]
             if kind == "fault":
-                estop = ev.get("name") == "e-stop"
-                on_fault(IppError(500 if estop else 1000, "HealthCheck", f"{ev.get('name')}: {ev.get('text', '')}"))
+                code = {"e-stop": 500, COLLISION: 2504}.get(ev.get("name"), 1000)
+                on_fault(IppError(code, "HealthCheck", f"{ev.get('name')}: {ev.get('text', '')}"))
             elif kind == "link" and ev.get("link") == "down":
                 on_fault(IppError(503, "HealthCheck", ev.get("why", "")))
         self.c.on_event(event)

@@ -272,12 +272,12 @@ def test_a_collision_is_an_unsolicited_error_and_clear_all_errors_recovers(serve
         lines = c.transact(f"00004 GoTo(X({cx}), Y({cy + 15}), Z(45))").lines  # through the ring's wall
         # the fault's event and the move's end come by two zenoh keys, either first; one read returns
         # whatever has arrived, so read until both are here
-        wanted = ('E0000 ! Error(3, 1000, "HealthCheck"', "00004 ! Error(2, 1011")
+        # both say collision (2504), as NIST's files answer a contact outside a probing move
+        wanted = ('E0000 ! Error(3, 2504, "HealthCheck", "Collision")', '00004 ! Error(3, 2504, "GoTo", "Collision")')
         deadline = time.monotonic() + 10.0
         while not all(any(x.startswith(w) for x in lines) for w in wanted) and time.monotonic() < deadline:
             lines += c.lines(0.5)
-        assert any(x.startswith('E0000 ! Error(3, 1000, "HealthCheck"') for x in lines), lines
-        assert any(x.startswith("00004 ! Error(2, 1011") for x in lines), lines
+        assert all(any(x.startswith(w) for x in lines) for w in wanted), lines
         assert c.transact("00005 GetErrStatusE()").lines[1] == "00005 # ErrStatus(1)"
         assert c.transact("00006 ClearAllErrors()").lines == ["00006 &", "00006 %"]  # the fault too
         assert c.transact(f"00007 GoTo(X({cx}), Y({cy}), Z(20))").lines == ["00007 &", "00007 %"]

@@ -230,6 +230,25 @@ def test_stop_during_a_move_stops_the_machine(ui):
     np.testing.assert_allclose(numbers(p, ["mot-a", "mot-b", "mot-c"]), stopped_at, atol=1e-4)
 
 
+def test_a_faulted_machine_disables_motion_and_says_why(ui):
+    """A move into a part latches the controller's fault: Go, Probe and Run stay disabled, the page
+    names the fault and its remedy, and Clear fault then Home bring the machine back."""
+    p = ui["page"]
+    destination(p, np.array(scene.SPHERE_CENTRE))  # reachable for the kinematics, but inside the sphere
+    p.click("[data-testid=dest-go]")
+    p.wait_for_selector("[data-testid=blocked]:has-text('fault latched')", timeout=60_000)
+    said = p.inner_text("[data-testid=blocked]")
+    assert "probe trigger outside an armed move" in said and "Clear fault, then Home" in said, said
+    assert p.is_disabled("[data-testid=dest-go]") and p.is_disabled("[data-testid=pr-go]")
+    assert "fault latched" in p.get_attribute("[data-testid=dest-go]", "title")
+    shot(p, "fault")
+    p.click("[data-testid=clear-fault]")
+    wait(p, "!document.querySelector('[data-testid=blocked]').textContent.includes('fault latched')", None, 20_000,
+         "the fault cleared")
+    home(p)  # what the page asks for after a fault (a contact may have moved the carriages' zero)
+    p.wait_for_selector("[data-testid=blocked]", state="hidden", timeout=10_000)
+
+
 def test_kill_the_daemon_and_the_page_says_so(ui):
     p, d = ui["page"], ui["daemon"]
     lat = np.array(p.evaluate("microcmm.latencies"))

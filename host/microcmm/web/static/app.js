@@ -144,9 +144,19 @@ function honesty() {
   document.body.classList.toggle("stale", !!problem);
   const can = !problem && M.role === "operator";
   for (const el of document.querySelectorAll(".cmd")) el.disabled = !can || el.dataset.needs === "verdict";
-  $("dest-go").disabled = !can || !verdicts.dest;
-  $("pr-go").disabled = !can || !verdicts.probe;
-  $("prog-run").disabled = !can || !checkedProgram;
+  // what the machine itself must do before it moves: said beside the controls it disables
+  const blocked = !m || problem ? null : m.fault ? `fault latched: ${m.fault.name || "fault " + m.fault.code}` +
+    `${m.fault.text && m.fault.text !== m.fault.name ? " (" + m.fault.text + ")" : ""}. Clear fault, then Home` : !m.homed ? "needs homing: Home first" : null;
+  const moveWhy = blocked || "";
+  for (const [id, ok] of [["dest-go", verdicts.dest], ["pr-go", verdicts.probe], ["prog-run", checkedProgram]]) {
+    $(id).disabled = !can || !ok || !!blocked;
+    $(id).title = moveWhy;
+  }
+  for (const el of document.querySelectorAll("[data-jog]")) {
+    if (m && m.fault) { el.disabled = true; el.title = moveWhy; } else el.title = "";
+  }
+  $("blocked").textContent = blocked || "";
+  $("blocked").hidden = !blocked;
   $("conn").className = "badge " + (M.connected ? "ok" : "bad");
   if (!M.connected) $("conn").textContent = "web server lost";
   const st = $("machine-state");

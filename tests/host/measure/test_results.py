@@ -143,7 +143,8 @@ def test_the_expected_range_is_the_range_charts_d2():
     assert np.mean(z.max(1) - z.min(1)) == pytest.approx(expected_range(25), rel=0.01)
 
 
-@pytest.mark.parametrize("form, verdict", [(0.045, "pass"), (0.0588, "inconclusive"), (0.09, "inconclusive"), (0.12, "fail")])
+@pytest.mark.parametrize("form, verdict", [(0.045, "pass"), (0.0588, "inconclusive"), (0.09, "inconclusive"),
+                                           (0.12, "fail")])
 def test_a_form_fails_only_beyond_what_its_noise_could_make(form, verdict):
     """A perfect Ø 20 mm sphere measured form 58.8 µm against 50 µm and was failed; with points of
     σ 15 µm (25 points: a noise floor of 59 µm) it is inconclusive, and fails only past 50 + 59 µm."""

@@ -316,14 +316,41 @@ def feature_rows(feature, fit) -> list:
     return rows
 
 
+def minimum_zone(kind: str, points, fit, nominal):
+    """The minimum zone (``fit.zone.Zone``) of a plane's flatness, a circle's roundness (in its fitted
+    plane, from its least-squares centre) or a line's straightness (in the plane of its direction and
+    its nominal surface normal); None for the kinds whose form stays least squares' range."""
+    from ..fit import zone
+
+    P = np.asarray(points, dtype=float)
+    if kind == "plane":
+        return zone.flatness(P)
+    if kind == "circle":
+        e1, e2 = fit.extra["frame"]
+        c = fit.params["centre"]
+        return zone.roundness(np.column_stack([(P - c) @ e1, (P - c) @ e2]), centre=np.zeros(2))
+    if kind == "line":
+        d, n = fit.params["direction"], nominal["normal"]
+        n = n - (n @ d) * d
+        return zone.straightness(np.column_stack([(P - fit.params["point"]) @ d, P @ (n / np.linalg.norm(n))]))
+    return None
+
+
 def with_noise_floor(rows, f: FeatureResult) -> list:
-    """``rows`` with each form row's noise floor from ``f``'s points (their σ along the feature's normals)."""
+    """``rows`` with each form row as ISO 1101 defines it where this project computes it (the minimum
+    zone of a plane, a circle, a line; least squares' range in the note) and with its noise floor from
+    ``f``'s points (their σ along the feature's normals)."""
     forms = [r for r in rows if r.characteristic in results.FORMS]
     if forms and len(f.points):
         floor = results.noise_floor(f.covs, KINDS[f.feature.kind].normals(f.feature.nominal, f.points))
+        zone = minimum_zone(f.feature.kind, f.points, f.fit, f.feature.nominal) if len(f.points) > 2 else None
         for r in forms:
+            words = [r.note]
+            if zone is not None:
+                words = [f"minimum zone; least squares {r.measured * 1e3:.1f} µm"]
+                r.measured = zone.width
             r.noise_floor = floor
-            r.note = "; ".join(x for x in (r.note, f"noise floor {floor * 1e3:.1f} µm") if x)
+            r.note = "; ".join(x for x in (*words, f"noise floor {floor * 1e3:.1f} µm") if x)
     return rows
 
 

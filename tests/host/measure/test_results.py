@@ -170,3 +170,31 @@ def test_a_perfect_spheres_form_is_its_noise_floor_and_the_row_says_so():
     # the fit's residuals have 4 fewer degrees of freedom: their range is a little under the floor
     assert 0.85 < np.mean(forms) / floors[0] < 1.0, np.mean(forms) / floors[0]
     assert np.mean([f - floors[0] > 0.05 for f in forms]) == 0.0  # a perfect sphere is never failed
+
+
+def test_flatness_and_roundness_rows_are_the_minimum_zone_with_least_squares_beside():
+    from microcmm.fit import fit_circle
+    from microcmm.fit.zone import flatness, roundness
+    from microcmm.measure.run import with_noise_floor
+
+    rng = np.random.default_rng(185)  # test_zone's adversarial plate: least squares a third wider
+    P = np.column_stack([rng.uniform(-10, 10, (8, 2)), rng.uniform(-0.01, 0.01, 8)])
+    P[:2, 2] += 0.03
+    up = np.tile([0, 0, 1.0], (8, 1))
+    face = Feature("F", "plane", {"point": np.zeros(3), "normal": up[0]}, P, up, 3, {"flatness": (-0.05, 0.05)})
+    cov = np.broadcast_to(np.eye(3) * 1e-8, (8, 3, 3))
+    plane = fit_plane(P)
+    row = next(r for r in with_noise_floor(feature_rows(face, plane), FeatureResult(face, P, cov, 0, plane))
+               if r.characteristic == "flatness")
+    ls = float(np.ptp(fit_plane(P).residuals))
+    assert row.measured == pytest.approx(flatness(P).width, abs=1e-12) and row.measured < ls / 1.3
+    assert f"minimum zone; least squares {ls * 1e3:.1f} µm" in row.note, row.note
+    ang = np.linspace(0, 2 * np.pi, 13)[:-1]
+    r = 10 + 0.004 * np.sign(np.sin(3 * ang)) + rng.uniform(-0.001, 0.001, 12)
+    C = np.column_stack([r * np.cos(ang), r * np.sin(ang), np.full(12, 5.0)])
+    ring = Feature("R", "circle", {"centre": np.array([0, 0, 5.0]), "axis": np.array([0, 0, 1.0]), "diameter": 20.0,
+                                   "inside": False}, C, np.zeros((12, 3)), 5)
+    fit = fit_circle(C)
+    measured = FeatureResult(ring, C, np.zeros((12, 3, 3)), 0, fit)
+    row = next(r for r in with_noise_floor(feature_rows(ring, fit), measured) if r.characteristic == "roundness")
+    assert row.measured == pytest.approx(roundness(C[:, :2]).width, abs=1e-9) and row.measured <= fit.form + 1e-12

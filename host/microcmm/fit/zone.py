@@ -1,0 +1,168 @@
+"""Minimum-zone (Chebyshev) form, as ISO 1101 defines form: the narrowest zone of the tolerance's own
+shape that holds every point, beside least squares' max - min residual (always at least as wide).
+
+- :func:`flatness` ``(n, 3)`` mm: two parallel planes. Exact: the zone is the width of the points'
+  convex hull, which a vertex and a facet or two edges attain (the antipodal pairs); all are tried.
+- :func:`straightness` ``(n, 2)`` mm, a line's points in its plane: two parallel lines. Exact: one
+  side of the narrowest strip lies on an edge of the 2-D hull (rotating calipers).
+- :func:`roundness` ``(n, 2)`` mm, a circle's points in its plane: two concentric circles. Not a linear
+  programme: the radial deviations linearised about the centre make one (centre shift, inner and
+  outer radius), solved and iterated from the least-squares centre until the centre moves less than
+  1e-12 mm (the active set settles), then the zone evaluated exactly about that centre.
+
+Each returns a :class:`Zone`: its width (mm), the zone's geometry, and ``contacts``: the indices of
+the points on its boundaries, which define it (a flatness zone has 4 or more, a roundness zone 4 or more
+alternating between the circles).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+CONTACT_TOL = 1e-9  # mm: a point this close to a boundary touches it
+ROUNDNESS_ITERATIONS = 60
+
+
+@dataclass
+class Zone:
+    width: float  # mm
+    method: str  # "minimum zone"
+    params: dict = field(default_factory=dict)  # the zone: normal and point, direction, or centre and radii (mm)
+    contacts: tuple = ()  # indices of the points on the zone's boundaries
+
+
+def _hull(points: np.ndarray):
+    """The convex hull, or None where the points span less than the hull's dimension (a zone of 0)."""
+    try:
+        return ConvexHull(points)
+    except (QhullError, ValueError):
+        return None
+
+
+def _contacts(values: np.ndarray, lo: float, hi: float) -> tuple:
+    tol = CONTACT_TOL * max(1.0, float(np.max(np.abs(values))))
+    return tuple(int(i) for i in np.flatnonzero((values <= lo + tol) | (values >= hi - tol)))
+
+
+def flatness(points) -> Zone:
+    """Two parallel planes nearest each other holding ``points (n ≥ 3, 3)`` mm; params ``normal``, and
+    ``point`` (on the zone's middle plane)."""
+    P = np.asarray(points, dtype=float)
+    c = P.mean(axis=0)
+    hull = _hull(P - c)
+    if hull is None:  # coplanar to the hull's precision: no thickness to find
+        n = np.linalg.svd(P - c)[2][-1]
+        d = (P - c) @ n
+        return Zone(float(np.ptp(d)), "minimum zone", {"normal": n, "point": c}, _contacts(d, d.min(), d.max()))
+    V = hull.points[hull.vertices]
+    best_w, best_n = np.inf, None
+    # a vertex against a facet: the facet's plane and the farthest vertex behind it
+    eq = hull.equations  # (f, 4): unit outward normal, offset; n·x + offset ≤ 0 inside
+    depth = -(V @ eq[:, :3].T + eq[:, 3])  # (v, f) ≥ 0
+    k = int(np.argmin(depth.max(axis=0)))
+    best_w, best_n = float(depth[:, k].max()), eq[k, :3]
+    # two edges: the planes through each, normal to both, must both support the hull
+    w, n = _edge_pairs(hull, V)
+    if n is not None and w < best_w:
+        best_w, best_n = w, n
+    d = (P - c) @ best_n
+    return Zone(float(np.ptp(d)), "minimum zone", {"normal": best_n, "point": c + best_n * 0.5 * (d.max() + d.min())},
+                _contacts(d, d.min(), d.max()))
+
+
+def _edge_pairs(hull, V: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """The narrowest width (mm) and its normal among pairs of hull edges whose two planes, normal to
+    both edges, support the hull on opposite sides (inf, None if none does)."""
+    idx = {int(v): k for k, v in enumerate(hull.vertices)}
+    edges = {tuple(sorted((idx[int(s[i])], idx[int(s[(i + 1) % 3])]))) for s in hull.simplices for i in range(3)}
+    E = np.array(sorted(edges))
+    a, d = V[E[:, 0]], V[E[:, 1]] - V[E[:, 0]]
+    best_w, best_n = np.inf, None
+    scale = float(np.max(np.abs(V)))
+    tol = 1e-12 * scale
+
+    def at(p, side):
+        return np.abs(p - side) <= tol
+
+    for i in range(len(E)):  # one edge against all others, vectorised
+        n = np.cross(d[i], d)  # (e, 3)
+        norm = np.linalg.norm(n, axis=1)
+        ok = norm > 1e-12 * scale * scale
+        if not ok.any():
+            continue
+        n = n[ok] / norm[ok, None]
+        proj = V @ n.T  # (v, e')
+        lo, hi = proj.min(axis=0), proj.max(axis=0)
+        p_i, p_j = np.einsum("k,ek->e", a[i], n), np.einsum("ek,ek->e", a[ok], n)
+        valid = (at(p_i, lo) & at(p_j, hi)) | (at(p_i, hi) & at(p_j, lo))
+        if valid.any():
+            width = np.where(valid, hi - lo, np.inf)
+            k = int(np.argmin(width))
+            if width[k] < best_w:
+                best_w, best_n = float(width[k]), n[k]
+    return best_w, best_n
+
+
+def straightness(points) -> Zone:
+    """Two parallel lines nearest each other holding ``points (n ≥ 2, 2)`` mm (a line's points in
+    its plane); params ``direction`` (unit, 2-D) and ``point`` (on the middle line)."""
+    Q = np.asarray(points, dtype=float)
+    c = Q.mean(axis=0)
+    hull = _hull(Q - c)
+    if hull is None:  # collinear
+        u = np.linalg.svd(Q - c)[2][0]
+        m = np.array([-u[1], u[0]])
+        d = (Q - c) @ m
+        return Zone(float(np.ptp(d)), "minimum zone", {"direction": u, "point": c}, _contacts(d, d.min(), d.max()))
+    V = hull.points[hull.vertices]
+    best = (np.inf, None)
+    for i in range(len(V)):  # each hull edge as one side of the strip
+        e = V[(i + 1) % len(V)] - V[i]
+        m = np.array([-e[1], e[0]]) / np.linalg.norm(e)
+        w = float(np.ptp(V @ m))
+        if w < best[0]:
+            best = (w, m)
+    m = best[1]
+    d = (Q - c) @ m
+    return Zone(float(np.ptp(d)), "minimum zone",
+                {"direction": np.array([m[1], -m[0]]), "point": c + m * 0.5 * (d.max() + d.min())},
+                _contacts(d, d.min(), d.max()))
+
+
+def roundness(points, centre=None) -> Zone:
+    """Two concentric circles nearest each other holding ``points (n ≥ 4, 2)`` mm (a circle's points in
+    its plane), from ``centre`` (2,) (default: the points' least-squares circle); params ``centre``,
+    ``r_inner``, ``r_outer`` (mm)."""
+    from scipy.optimize import linprog
+
+    Q = np.asarray(points, dtype=float)
+    c = _ls_centre(Q) if centre is None else np.asarray(centre, dtype=float)
+    scale = float(np.max(np.linalg.norm(Q - c, axis=1)))
+    for _ in range(ROUNDNESS_ITERATIONS):
+        v = Q - c
+        r = np.linalg.norm(v, axis=1)
+        u = v / r[:, None]
+        # variables (dx, dy, r_in, r_out); r_i - u_i·δ within [r_in, r_out]; minimise r_out - r_in
+        ones, zeros = np.ones(len(Q)), np.zeros(len(Q))
+        A = np.vstack([np.column_stack([-u, zeros, -ones]), np.column_stack([u, ones, zeros])])
+        b = np.concatenate([-r, r])
+        sol = linprog([0, 0, -1, 1], A_ub=A, b_ub=b, bounds=[(-scale, scale)] * 2 + [(None, None)] * 2,
+                      method="highs")
+        if not sol.success:
+            raise ArithmeticError(f"roundness: the linearised programme failed ({sol.message})")
+        c = c + sol.x[:2]
+        if np.linalg.norm(sol.x[:2]) < 1e-12 * max(1.0, scale):
+            break
+    r = np.linalg.norm(Q - c, axis=1)
+    return Zone(float(np.ptp(r)), "minimum zone", {"centre": c, "r_inner": float(r.min()), "r_outer": float(r.max())},
+                _contacts(r, r.min(), r.max()))
+
+
+def _ls_centre(Q: np.ndarray) -> np.ndarray:
+    """The algebraic (Kåsa) circle's centre: a start near the minimum zone's for a round feature."""
+    A = np.column_stack([2 * Q, np.ones(len(Q))])
+    sol, *_ = np.linalg.lstsq(A, np.sum(Q * Q, axis=1), rcond=None)
+    return sol[:2]

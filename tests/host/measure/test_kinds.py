@@ -42,6 +42,9 @@ class Entry:
     def integer(self, key, lo=1):
         return self.data[key]
 
+    def points(self, key="points", lo=1):
+        return self.data[key]
+
     def check_number(self, key, v, positive=False, lo=None, hi=None):
         return float(v)
 

@@ -111,7 +111,8 @@ def test_conformance_with_injected_faults(micropython, seed):
     assert in_sequence + s["lost"] == last_seq + 1
     trailing = report["stats"]["tx_frames_total"] - 1 - last_seq  # lost after the last one seen
     destroyed = sum(c2h.count[k] for k in ("drop", "flip", "drop_byte", "truncate", "reorder"))
-    assert s["lost"] + trailing == destroyed
+    # and the frames the controller itself dropped for want of room (a starved peer's queue fills)
+    assert s["lost"] + trailing == destroyed + report["stats"]["tx_dropped"], report["stats"]
     assert s["duplicates"] == c2h.count["duplicate"]
     assert s["late"] == c2h.count["reorder"]
     assert s["oversize"] == c2h.count["oversize"]

@@ -47,6 +47,9 @@ ERROR_MIN = 16370  # from here up: the sensor's error codes
 IMPLAUSIBLE = 16383  # a value the driver refuses: a jump no leg makes between two of the sensor's values
 WINDOW = 64  # values over which the driver finds the sensor's clock (the earliest-read of them)
 SYNC_VALUES = 2  # values read before the stream counts as in step (a start mid-value is not an error)
+# values kept for at(): the board's laser FIFO reaches 256 frames back, the sensor's values come about as
+# often; while nobody asks (homing) the oldest go, so a long wait never grows the list (it asked 64 kB)
+VALUES_KEEP = 512
 
 
 class Receiver:
@@ -95,6 +98,8 @@ class Receiver:
             else:
                 self.last = code
             self.values.append((t, code))
+            if len(self.values) > VALUES_KEEP:
+                self.values.pop(0)
         if codes:
             self.last_read, self.lost = now, False
             if self.first is None:

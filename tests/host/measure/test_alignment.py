@@ -126,6 +126,8 @@ def test_a_turned_part_on_the_virtual_board_is_measured_in_its_own_coordinates(m
     rows, truth = by(res.rows), scene.aligned_truth()
     rot = rows[("alignment", "rotation")]
     assert rot.measured == pytest.approx(scene.ALIGNED_TURN_DEG, abs=0.05) and rot.U95 > 0, rot
+    errors = [rows[("alignment", f"origin {a}")].measured - truth["origin"][k] for k, a in enumerate("xyz")]
+    print(f"\norigin errors (µm): {np.round(np.array(errors) * 1e3, 1)}")
     for k, a in enumerate("xyz"):
         row = rows[("alignment", f"origin {a}")]
         assert abs(row.measured - truth["origin"][k]) < min(0.02, row.U95), row

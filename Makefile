@@ -6,8 +6,10 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 # the suite waits on virtual boards more than it computes: three workers on CI's two cores take it
-# from 21 to under 10 minutes; --dist loadfile keeps a module's board and its tests in one worker
-WORKERS ?= 3
+# from 21 to under 10 minutes; --dist loadfile keeps a module's board and its tests in one worker.
+# In load mode (MICROCMM_TEST_LOAD=N) the busy processes hold the cores, as on a loaded lab PC, and
+# the suite runs in one worker: three beside four busy processes starved the real-time twins
+WORKERS ?= $(if $(MICROCMM_TEST_LOAD),1,3)
 
 .PHONY: demo test test-lab soak bench clean
 

@@ -16,6 +16,7 @@ from microcmm import Machine
 from microcmm.board import sim_config
 from microcmm.board.pty_devices import LinuxRig
 from microcmm.board.virtual import FIRMWARE, PROTOCOL, micropython
+from tests import load
 
 HERE = Path(__file__).resolve().parent
 RP2 = {"board": "rp2", "machine": {"microstep": 0.09921875e-3, "home": 150.0, "travel_max": 450.0, "max_speed": 4.0},
@@ -71,7 +72,8 @@ def test_every_board_keeps_the_contract(board, tmp_path):
     assert out["slept_us"] >= 3000  # sleep_until waits for its tick
     assert all(isinstance(h, bool) for h in out["home"])
     assert out["steps"] == [120, 40, 7] and out["zeroed"] == [120, 0, 7], out
-    assert out["settled_us"] < 200000  # a serial chain: its replies within some packets' time
+    # a serial chain: its replies within some packets' time (a loaded PC's scheduler stretches it)
+    assert out["settled_us"] < 200000 * (1 if load.per_core() < 0.5 else 3 * load.stretch()), out["settled_us"]
     assert out["faults"] == [] and out.get("homed", [True] * 3) == [True] * 3, out
     frames = out["frames"]
     assert frames, "no laser frame in 3 ms"

@@ -35,9 +35,11 @@ def test_iso10360_on_a_prototype_sized_virtual_machine(capsys, tmp_path):
     by_position = {}
     for x in r["lengths"]:
         by_position.setdefault(x["position"], []).append(x)
-        assert abs(x["error_mm"]) <= x["MPE_mm"] and abs(x["error_mm"]) <= x["U95_mm"], x
-        # ISO 14253-1 with the test's U (the whole uncalibrated budget): proven only where U + |E| ≤ MPE
-        expect = "pass" if abs(x["error_mm"]) + x["U95_mm"] <= x["MPE_mm"] else "inconclusive"
+        assert abs(x["error_mm"]) <= x["U95_mm"], x  # the error model covers the machine's errors
+        # ISO 14253-1 with the test's U (the whole uncalibrated budget): proven only where U + |E| ≤ MPE,
+        # failed only where |E| - U > MPE (the uncalibrated twin's 110 mm errors pass the MPE's 100.55 µm)
+        E, U, mpe = abs(x["error_mm"]), x["U95_mm"], x["MPE_mm"]
+        expect = "pass" if E + U <= mpe else "fail" if E - U > mpe else "inconclusive"
         assert x["verdict"] == expect, x
     assert len(by_position) == 7 and all(len(v) == 5 for v in by_position.values()), sorted(by_position)
     assert [x["L_mm"] for x in by_position["1 space diagonal +x+y"]] == [10.0, 30.0, 55.0, 80.0, 110.0]

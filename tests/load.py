@@ -17,3 +17,13 @@ def per_core() -> float:
 def stretch() -> float:
     """How much longer than on an idle PC a real-time interval may take now (≥ 1)."""
     return max(1.0, per_core())
+
+
+def busy() -> bool:
+    """Whether the PC is loaded (half a runnable process per core or more): real-time bounds widen."""
+    return per_core() >= 0.5
+
+
+def loaded(factor: float) -> float:
+    """A real-time bound's multiplier: 1 on an idle PC; ``factor`` times the stretch on a loaded one."""
+    return factor * stretch() if busy() else 1.0

@@ -73,7 +73,7 @@ def test_every_board_keeps_the_contract(board, tmp_path):
     assert all(isinstance(h, bool) for h in out["home"])
     assert out["steps"] == [120, 40, 7] and out["zeroed"] == [120, 0, 7], out
     # a serial chain: its replies within some packets' time (a loaded PC's scheduler stretches it)
-    assert out["settled_us"] < 200000 * (1 if load.per_core() < 0.5 else 3 * load.stretch()), out["settled_us"]
+    assert out["settled_us"] < 200000 * load.loaded(3), out["settled_us"]
     assert out["faults"] == [] and out.get("homed", [True] * 3) == [True] * 3, out
     frames = out["frames"]
     assert frames, "no laser frame in 3 ms"

@@ -89,7 +89,7 @@ def test_probe_trigger_latches_stops_and_reports(link, board):
     latency = (ev.latch_tick - ev.trigger_tick) & 0xFFFFFFFF
     # latched in the very tick whose steps made the contact: within one 1 ms tick, or, on a host
     # whose cores are all busy (the unix port is descheduled), within the stretched tick
-    tick_us = 1100 if load.per_core() < 0.5 else 10_000
+    tick_us = 10_000 if load.busy() else 1100
     assert 0 <= latency <= tick_us, (latency, os.getloadavg())
     per_tick = max(abs(d) for d in down) * 2 * tick_us // speed_us + 2  # steps in one (stretched) tick, peak speed
     moved = [abs(done.steps[i] - ev.steps[i]) for i in range(3)]
@@ -165,7 +165,7 @@ def test_homing_finds_the_sensor(fast_link, fast_board):
     # the slow second approach (4/20 mm/s) puts the zero within a few µm of the sensor's edge (home height):
     # one tick of travel; a starved process's tick may stretch to 200 ms of board time (MAX_GAP_US), 40 µm
     off = [abs(p[2] - 150.0) for p in truth["pivots"]]
-    assert max(off) < (0.01 if load.per_core() < 0.5 else 0.045), f"zero {off} mm from the sensor's edge"
+    assert max(off) < (0.045 if load.busy() else 0.01), f"zero {off} mm from the sensor's edge"
 
 
 def test_the_clock_model_follows_the_controller(fast_board):

@@ -40,11 +40,6 @@ LINE_STOP_MS = 2 * 6.25 + 0.5
 LINUX_REACTION_MS = 20.0
 
 
-def loaded(factor: float) -> float:
-    """1 on an idle PC; ``factor`` times the load per core on a loaded one."""
-    return 1.0 if load.per_core() < 0.5 else factor * load.stretch()
-
-
 def board(kind="sim-zaber-ild", **devices):
     # powered up at home: homing from above would drive the tip through the sphere below it
     cfg = sim_config(Machine.load(), workpieces=[SPHERE], laser_noise=0.002, time_scale=2.0, devices="zaber-ild")
@@ -108,9 +103,9 @@ def test_the_host_homes_moves_and_probes_through_the_devices(rig):
         if "stop_sent_tick" in truth:  # the virtual board knows when its controller sent the stop
             reactions.append((truth["stop_sent_tick"] - truth["trigger_tick"]) / 1000)
             line = [ms - reactions[-1] for ms in stops]
-            assert all(0 < ms <= LINE_STOP_MS * loaded(4) for ms in line), f"stop to standing {line} ms, {truth}"
+            assert all(0 < ms <= LINE_STOP_MS * load.loaded(4) for ms in line), f"stop to standing {line} ms, {truth}"
         else:
-            bound = (LINE_STOP_MS + LINUX_REACTION_MS) * loaded(2)
+            bound = (LINE_STOP_MS + LINUX_REACTION_MS) * load.loaded(2)
             assert all(0 < ms <= bound for ms in stops), (stops, bound, truth)
         latencies.append(max(stops))
     print(f"\n{type(s.board).__name__}: probed errors (µm): {np.round(np.array(errors) * 1e3, 2)}; trigger to stop "

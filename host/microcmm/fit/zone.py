@@ -42,9 +42,13 @@ def _hull(points: np.ndarray):
         return None
 
 
-def _contacts(values: np.ndarray, lo: float, hi: float) -> tuple:
+def _zone(values: np.ndarray, params: dict) -> Zone:
+    """The zone of the points' ``values`` (mm: signed distances, or radii) between their extremes; its
+    contacts the points at either extreme."""
+    lo, hi = float(values.min()), float(values.max())
     tol = CONTACT_TOL * max(1.0, float(np.max(np.abs(values))))
-    return tuple(int(i) for i in np.flatnonzero((values <= lo + tol) | (values >= hi - tol)))
+    contacts = tuple(int(i) for i in np.flatnonzero((values <= lo + tol) | (values >= hi - tol)))
+    return Zone(hi - lo, "minimum zone", params, contacts)
 
 
 def flatness(points) -> Zone:
@@ -56,9 +60,8 @@ def flatness(points) -> Zone:
     if hull is None:  # coplanar to the hull's precision: no thickness to find
         n = np.linalg.svd(P - c)[2][-1]
         d = (P - c) @ n
-        return Zone(float(np.ptp(d)), "minimum zone", {"normal": n, "point": c}, _contacts(d, d.min(), d.max()))
+        return _zone(d, {"normal": n, "point": c})
     V = hull.points[hull.vertices]
-    best_w, best_n = np.inf, None
     # a vertex against a facet: the facet's plane and the farthest vertex behind it
     eq = hull.equations  # (f, 4): unit outward normal, offset; n·x + offset ≤ 0 inside
     depth = -(V @ eq[:, :3].T + eq[:, 3])  # (v, f) ≥ 0
@@ -69,8 +72,7 @@ def flatness(points) -> Zone:
     if n is not None and w < best_w:
         best_w, best_n = w, n
     d = (P - c) @ best_n
-    return Zone(float(np.ptp(d)), "minimum zone", {"normal": best_n, "point": c + best_n * 0.5 * (d.max() + d.min())},
-                _contacts(d, d.min(), d.max()))
+    return _zone(d, {"normal": best_n, "point": c + best_n * 0.5 * (d.max() + d.min())})
 
 
 def _edge_pairs(hull, V: np.ndarray) -> tuple[float, np.ndarray | None]:
@@ -116,7 +118,7 @@ def straightness(points) -> Zone:
         u = np.linalg.svd(Q - c)[2][0]
         m = np.array([-u[1], u[0]])
         d = (Q - c) @ m
-        return Zone(float(np.ptp(d)), "minimum zone", {"direction": u, "point": c}, _contacts(d, d.min(), d.max()))
+        return _zone(d, {"direction": u, "point": c})
     V = hull.points[hull.vertices]
     best = (np.inf, None)
     for i in range(len(V)):  # each hull edge as one side of the strip
@@ -127,9 +129,7 @@ def straightness(points) -> Zone:
             best = (w, m)
     m = best[1]
     d = (Q - c) @ m
-    return Zone(float(np.ptp(d)), "minimum zone",
-                {"direction": np.array([m[1], -m[0]]), "point": c + m * 0.5 * (d.max() + d.min())},
-                _contacts(d, d.min(), d.max()))
+    return _zone(d, {"direction": np.array([m[1], -m[0]]), "point": c + m * 0.5 * (d.max() + d.min())})
 
 
 def roundness(points, centre=None) -> Zone:
@@ -157,8 +157,7 @@ def roundness(points, centre=None) -> Zone:
         if np.linalg.norm(sol.x[:2]) < 1e-12 * max(1.0, scale):
             break
     r = np.linalg.norm(Q - c, axis=1)
-    return Zone(float(np.ptp(r)), "minimum zone", {"centre": c, "r_inner": float(r.min()), "r_outer": float(r.max())},
-                _contacts(r, r.min(), r.max()))
+    return _zone(r, {"centre": c, "r_inner": float(r.min()), "r_outer": float(r.max())})
 
 
 def _ls_centre(Q: np.ndarray) -> np.ndarray:

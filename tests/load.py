@@ -27,3 +27,10 @@ def busy() -> bool:
 def loaded(factor: float) -> float:
     """A real-time bound's multiplier: 1 on an idle PC; ``factor`` times the stretch on a loaded one."""
     return factor * stretch() if busy() else 1.0
+
+
+def deadman_ms(time_scale: float = 1.0, real_s: float = 1.0) -> int:
+    """A dead-man timeout (board ms) for a board whose clock runs ``time_scale`` times real time: ``real_s``
+    of real host silence, twice the stretch on a loaded PC (a starved host thread writes its heartbeat
+    late; the board's clock does not wait for it)."""
+    return int(round(1000 * real_s * time_scale * loaded(2.0)))

@@ -155,13 +155,14 @@ def test_a_run_that_measured_nothing_exits_non_zero_and_says_so(tmp_path, capsys
     from microcmm.board import VirtualBoard, sim_config
     from microcmm.cli import main
     from microcmm.journal import Journal
+    from tests import load as suite_load
     from tests.host.measure.test_runs import FACE_A
 
     prog = tmp_path / "face.toml"
     prog.write_text(programs.path("demo").read_text().split("[[feature]]")[0] + FACE_A)
     with VirtualBoard(sim_config(Machine.load(), time_scale=8.0)) as board:
         rc = main(["measure", str(prog), "--board", board.url, "--journal", str(tmp_path / "j.db"),
-                   "--deadman-ms", "4000", "--home", "--json"])
+                   "--deadman-ms", str(suite_load.deadman_ms(8.0)), "--home", "--json"])
     said = capsys.readouterr()
     said = json.loads(said.out)["error"] if said.out.strip() else said.err  # --json: the refusal as JSON
     assert rc == 2 and "the run measured nothing: all 4 probings found no surface" in said, said

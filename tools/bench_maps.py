@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""The stages' error maps (issue 29): what mapping buys. Machines drawn with their own geometry and
-device faults (each its own seed), calibrated from the shipped artefact program with and without the
-maps; the tip error over the envelope (300 poses, RMS, frame taken out) per fault set: the stages'
-half-sine position errors alone, no device faults, every fault. Prints each set's mean RMS both
-ways and their ratio, and how many machines the maps made worse.
+"""The devices' error maps (issue 29): what mapping buys. Machines drawn with their own geometry and
+device faults (each its own seed), calibrated from an artefact program (the shipped one by default)
+three ways: unmapped, the stages' maps alone, the stages' and the lasers' maps; the tip error over
+the envelope (300 poses, RMS, frame taken out) per fault set: the stages' half-sine position errors
+alone, the lasers' non-linearity alone, no device faults, every fault. Prints each set's mean RMS
+each way, the ratio of all maps to none, and how many machines the maps made worse.
 
-    .venv/bin/python tools/bench_maps.py [--machines 10] [--json]
+    .venv/bin/python tools/bench_maps.py [--machines 10] [--program FILE] [--json]
 """
 
 from __future__ import annotations
@@ -21,10 +22,12 @@ from microcmm.calibration import faults as flt
 from microcmm.measure import load
 
 NOISE = {"motor": 0.1e-3 / np.sqrt(12), "laser": 1.5e-3, "ref": 1e-3}  # mm: microstep, the virtual board's laser
-SETS = {"stages": lambda F: F.only("position_error"), "none": lambda F: flt.none(), "every fault": lambda F: F}
+SETS = {"stages": lambda F: F.only("position_error"), "lasers": lambda F: F.only("linearity"),
+        "none": lambda F: flt.none(), "every fault": lambda F: F}
+WAYS = {"unmapped": False, "stages": ("motor_map2", "motor_map3"), "all": True}  # calibrate(maps=…)
 
 
-def tip_rms_um(machine, program, seed: int, faults, maps: bool, P) -> float:
+def tip_rms_um(machine, program, seed: int, faults, maps, P) -> float:
     truth = simulate.true_theta(machine, seed=seed)
     t, _ = simulate.artefact_touches(machine, truth, program, NOISE, 0.3e-3, seed, faults=faults)
     theta = artefacts.calibrate(machine, t, maps=maps).calibration.theta
@@ -35,28 +38,31 @@ def tip_rms_um(machine, program, seed: int, faults, maps: bool, P) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--machines", type=int, default=10)
+    ap.add_argument("--program", help="an artefact program (TOML; default: the shipped artefacts program)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     machine = Machine.load()
-    program = load(programs.path("artefacts"), machine)
+    program = load(args.program or programs.path("artefacts"), machine)
     P = planning.candidates(machine, 300, seed=11)
     out = {}
     for name, pick in SETS.items():
         rows = []
         for seed in range(100, 100 + args.machines):
             F = pick(flt.draw(machine, seed))
-            rows.append([tip_rms_um(machine, program, seed, F, maps, P) for maps in (False, True)])
+            rows.append([tip_rms_um(machine, program, seed, F, maps, P) for maps in WAYS.values()])
         a = np.array(rows)
-        out[name] = {"unmapped_um": float(a[:, 0].mean()), "mapped_um": float(a[:, 1].mean()),
-                     "ratio": float(a[:, 1].mean() / a[:, 0].mean()), "worse": int(np.sum(a[:, 1] > a[:, 0])),
+        out[name] = {**{f"{way}_um": float(a[:, k].mean()) for k, way in enumerate(WAYS)},
+                     "ratio": float(a[:, 2].mean() / a[:, 0].mean()), "worse": int(np.sum(a[:, 2] > a[:, 0])),
                      "machines": args.machines}
     if args.json:
         print(json.dumps(out, indent=2))
         return
-    print(f"tip error over the envelope after calibration from artefacts, mean RMS over {args.machines} machines:")
+    print(f"tip error over the envelope after calibration from artefacts ({len(program.features)} spheres), mean RMS "
+          f"over {args.machines} machines:")
     for name, r in out.items():
-        print(f"  {name:12s} unmapped {r['unmapped_um']:5.2f} µm, mapped {r['mapped_um']:5.2f} µm: ratio "
-              f"{r['ratio']:.2f}; the maps made {r['worse']} of {r['machines']} worse")
+        print(f"  {name:12s} unmapped {r['unmapped_um']:5.2f} µm, stages mapped {r['stages_um']:5.2f} µm, stages "
+              f"and lasers {r['all_um']:5.2f} µm: ratio {r['ratio']:.2f}; the maps made {r['worse']} of "
+              f"{r['machines']} worse")
 
 
 if __name__ == "__main__":

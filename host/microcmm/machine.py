@@ -40,6 +40,7 @@ ERROR_SOURCES = {
     "leg_angle": "angle",  # beta_i: deformation of the angles between legs
 }
 DISTRIBUTIONS = ("uniform", "normal")
+MAP_KEYS = ("motor_map2", "motor_map3", "laser_map2", "laser_map3")  # [readings]' maps, mm (a calibration's)
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,8 @@ class Readings:
 
     Pivot height ``z = home + motor_offset + motor_scale · (motor reading − home) + motor_map2 · u²
     + motor_map3 · u³`` (mm; ``u`` the reading's place over the travel, :mod:`kinematics.readings`);
-    leg length ``l = dead_distance + laser_offset + laser_scale · laser reading`` (mm).
+    leg length ``l = dead_distance + laser_offset + laser_scale · laser reading + laser_map2 · v² +
+    laser_map3 · v³`` (mm; ``v`` the reading's place over the laser's range).
     """
 
     motor_scale: tuple = (1.0, 1.0, 1.0)
@@ -132,11 +134,18 @@ class Readings:
     laser_offset: tuple = (0.0, 0.0, 0.0)
     motor_map2: tuple = (0.0, 0.0, 0.0)  # mm: each stage's error map (a calibration's; zero unmapped)
     motor_map3: tuple = (0.0, 0.0, 0.0)
+    laser_map2: tuple = (0.0, 0.0, 0.0)  # mm: each laser's non-linearity map (a calibration's)
+    laser_map3: tuple = (0.0, 0.0, 0.0)
 
     @property
     def motor_map(self) -> tuple:
         """The reading model's motor arguments after offset and scale: ``(map2 (3,), map3 (3,))`` mm."""
         return np.asarray(self.motor_map2), np.asarray(self.motor_map3)
+
+    @property
+    def laser_map(self) -> tuple:
+        """The reading model's laser arguments after offset and scale: ``(map2 (3,), map3 (3,))`` mm."""
+        return np.asarray(self.laser_map2), np.asarray(self.laser_map3)
 
 
 class Solution(tuple):
@@ -231,17 +240,17 @@ class Machine:
 
     def leg_length(self, laser_mm):
         """Leg lengths ``l (..., 3)`` mm from laser readings (mm, what the lasers report) through the
-        reading model: ``dead_distance + laser_offset + laser_scale · reading``."""
+        reading model: ``dead_distance + laser_offset + laser_scale · reading`` and the laser's map."""
         rd = self.readings
         return readings.leg_length(np.asarray(laser_mm), self.dead_distance, np.asarray(rd.laser_offset),
-                                   np.asarray(rd.laser_scale))
+                                   np.asarray(rd.laser_scale), *rd.laser_map)
 
     def laser_reading(self, l):
         """Laser readings (mm) of legs ``l (..., 3)`` mm long: :meth:`leg_length`'s inverse (with the
         calibrated laser offset and scale, so a calibrated machine checks its lasers' range right)."""
         rd = self.readings
         return readings.laser_reading(np.asarray(l), self.dead_distance, np.asarray(rd.laser_offset),
-                                      np.asarray(rd.laser_scale))
+                                      np.asarray(rd.laser_scale), *rd.laser_map)
 
     def pivots(self, z):
         """Pivot centres ``(..., 3, 3)`` mm (leg, xyz) for pivot heights ``z (..., 3)`` mm."""
@@ -446,7 +455,7 @@ def _parse(root: machinefile.Table) -> dict:
             motor_offset=tuple(rd.quantities("motor_offset", "length")),
             laser_scale=tuple(rd.numbers("laser_scale", positive=True)),
             laser_offset=tuple(rd.quantities("laser_offset", "length")),
-            **{k: tuple(rd.quantities(k, "length")) for k in ("motor_map2", "motor_map3") if rd.has_quantity(k)},
+            **{k: tuple(rd.quantities(k, "length")) for k in MAP_KEYS if rd.has_quantity(k)},
         )
         rd.finish()
     if "calibration" in root.data:

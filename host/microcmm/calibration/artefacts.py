@@ -36,7 +36,10 @@ from .parameters import MAPS, NAMES, SCALES, SIZE, moved, vector
 STEP = kinematic.STEP
 MIN_TOUCHES = 6  # per sphere: 4 fix its centre and radius, two more check them (a miss leaves a check)
 PLACE_MM = 1.0  # two placements whose centres are closer than this are one placement measured twice
-# a stage map term's prior σ as a share of the stage's datasheet accuracy (the T-LSR300A's 90 µm: 10 µm),
+# a map term's prior σ as a share of its device's datasheet error: a stage's accuracy (the T-LSR300A's 90 µm:
+# 10 µm), a laser's linearity (the ILD 1302's 200 µm: 22 µm; the lasers' share tried at 1/9, 1/36 and held,
+# on 4 twins with every fault, the shipped program and one with twice its touches at two heights: tip error
+# RMS 11.5 / 11.6 / 11.7 µm and 4.6 / 4.9 / 5.2 µm),
 # chosen on twins (tools/bench_maps.py, 10 machines, tip error RMS unmapped → mapped: stages' errors alone
 # 8.5 → 5.1 µm, every device fault 12.4 → 10.1 µm, none 1.5 → 1.8 µm); twice as wide, the maps trade with
 # the geometry and a machine with every fault gets worse
@@ -108,13 +111,15 @@ class Touches:
 class Problem:
     """The whitened residuals and their exact Jacobian over ``x = (θ, tips, centres, radii, ball)``."""
 
-    def __init__(self, machine, t: Touches, maps: bool = False):
+    def __init__(self, machine, t: Touches, maps=False):
         self.t, self.home = t, machine.motor.home
-        # the stages' maps, where asked for, with a prior (each term N(0, σ²), σ = MAP_PRIOR of the stage's
-        # accuracy): the artefacts tell a map term from the geometry only weakly, and unheld it trades
-        # with the pivot paths and extrapolates wildly beyond the artefacts' poses
-        self.maps = np.array([NAMES.index(n) for n in NAMES if n.startswith(MAPS)] if maps else [], dtype=int)
-        self.map_sigma = MAP_PRIOR * machine.motor.accuracy
+        # the devices' maps, where asked for, with a prior (each term N(0, σ²), σ = MAP_PRIOR of its device's
+        # datasheet error): the artefacts tell a map term from the geometry only weakly, and unheld it
+        # trades with the pivot paths and extrapolates wildly beyond the artefacts' poses
+        groups = MAPS if maps is True else tuple(maps or ())
+        self.maps = np.array([NAMES.index(n) for n in NAMES if n.startswith(groups)] if groups else [], dtype=int)
+        self.map_sigma = np.array([MAP_PRIOR * (machine.motor.accuracy if NAMES[k].startswith("motor")
+                                                else machine.laser.linearity) for k in self.maps])
         self.measured = np.concatenate((t.z_read, t.r_read), axis=-1)  # (N, 6)
         self.w_read = 1 / np.array([t.sigma_motor] * 3 + [t.sigma_laser] * 3)
         self.cert = [(k, d[0] / 2, d[1] / 4) for k, d in enumerate(t.diameters) if d is not None]  # (k, R, σ_R)
@@ -236,10 +241,12 @@ def frame_directions(prob: Problem, x) -> np.ndarray:
     return q
 
 
-def calibrate(machine, t: Touches, max_nfev: int = 100, maps: bool = False) -> ArtefactCalibration:
+def calibrate(machine, t: Touches, max_nfev: int = 100, maps=False) -> ArtefactCalibration:
     """Identify θ (and the artefacts, and the ball) from the touches; start from the machine file.
-    ``maps``: the stages' error maps too (each motor's u² and u³ terms, :mod:`kinematics.readings`),
-    as far as the touches tell them from the geometry (the rank test says which they could not).
+    ``maps``: the devices' error maps too (each motor's and each laser's u² and u³ terms,
+    :mod:`kinematics.readings`; True: all, or the groups named, e.g. ``("motor_map2", "motor_map3")``: the
+    stages' alone), as far as the touches tell them from the geometry (the rank test says which they
+    could not).
 
     The frame is fixed by inner constraints: the solution has no part of a rigid motion against
     the start (in scaled unknowns), so the calibrated machine keeps the machine file's frame as
@@ -254,7 +261,7 @@ def calibrate(machine, t: Touches, max_nfev: int = 100, maps: bool = False) -> A
     G = frame_directions(prob, x0) * np.median(np.linalg.norm(J0, axis=0))  # rows as strong as the data's
     nuisance = list(range(SIZE, prob.size))
     keep, dropped = kinematic.identifiable(np.vstack((J0, G.T)),
-                                           nuisance + (kinematic.MAPPED if maps else kinematic.PRIORITY))
+                                           nuisance + kinematic.PRIORITY + prob.maps.tolist())
     keep = np.sort(keep)
     held_nuisance = [k for k in dropped if k >= SIZE]
     if held_nuisance:

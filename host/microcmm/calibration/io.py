@@ -27,6 +27,7 @@ import tomli_w
 
 from .. import csvtable
 from ..csvtable import TableFileError
+from ..machine import MAP_KEYS
 
 BALLS = ("leg", "motor_mm", "swivel", "x_mm", "y_mm", "z_mm")
 POSES = ("pose", "motor_a_mm", "motor_b_mm", "motor_c_mm", "laser_a_mm", "laser_b_mm", "laser_c_mm", "x_mm", "y_mm",
@@ -104,8 +105,8 @@ def write_machine(machine, path, method: str, inputs: list, calibration: dict | 
     rd = machine.readings
     base["readings"] = {"motor_scale": list(rd.motor_scale), "motor_offset_mm": list(rd.motor_offset),
                         "laser_scale": list(rd.laser_scale), "laser_offset_mm": list(rd.laser_offset)}
-    if any(rd.motor_map2) or any(rd.motor_map3):  # the stages' error maps, where a calibration mapped them
-        base["readings"].update(motor_map2_mm=list(rd.motor_map2), motor_map3_mm=list(rd.motor_map3))
+    # the stages' and the lasers' maps, where a calibration mapped them
+    base["readings"].update({f"{k}_mm": list(getattr(rd, k)) for k in MAP_KEYS if any(getattr(rd, k))})
     cal = {"method": method, "date": _today(), "base": str(machine.source), "base_sha256": machine.sha256,
            "inputs": [{"file": str(p), "sha256": sha256(p)} for p in inputs]}
     if calibration:

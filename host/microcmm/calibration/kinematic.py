@@ -200,10 +200,9 @@ class Calibration:
 
 
 # preference when parameters cannot be told apart: keep the physical one, drop the redundant; the
-# stages' maps are not in it (held at the file's) unless a calibration is asked to map (MAPPED)
+# devices' maps are not in it (held at the file's) unless a calibration is asked to map (it appends them)
 PRIORITY = [NAMES.index(n) for n in NAMES if not n.startswith(("laser_offset", *MAPS))] + \
     [NAMES.index(n) for n in NAMES if n.startswith("laser_offset")]
-MAPPED = PRIORITY + [NAMES.index(n) for n in NAMES if n.startswith(MAPS)]
 
 
 DISTINCT_MM = 0.5  # reference tips closer than this are the same pose measured again

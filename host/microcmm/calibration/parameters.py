@@ -1,8 +1,9 @@
-"""The machine's parameters as one vector θ (36,), in the units named in UNITS.
+"""The machine's parameters as one vector θ (42,), in the units named in UNITS.
 
 Per leg a, b, c: pivot path g, m (mm), h, n (slopes); per pair ab, bc, ca: β (rad); per leg:
-dead distance (mm), laser scale and offset (mm), motor scale and offset (mm), and the stage's error
-map (its u² and u³ terms, mm: :mod:`kinematics.readings`), held unless a calibration maps the stages. ``SCALES`` are
+dead distance (mm), laser scale and offset (mm), motor scale and offset (mm), the stage's error
+map and the laser's (their u² and u³ terms, mm: :mod:`kinematics.readings`), held unless a calibration
+maps the devices. ``SCALES`` are
 the parameters' typical uncertainties before calibration (the prototype budget), which make
 the Jacobian's columns comparable for the rank test and the optimiser.
 """
@@ -15,17 +16,20 @@ from ..kinematics import readings
 from ..machine import Readings
 
 GROUPS = ("g", "m", "h", "n", "beta", "dead_distance", "motor_offset", "motor_scale", "laser_scale",
-          "laser_offset", "motor_map2", "motor_map3")
+          "laser_offset", "motor_map2", "motor_map3", "laser_map2", "laser_map3")
 UNIT = {"g": "mm", "m": "mm", "h": "1", "n": "1", "beta": "rad", "dead_distance": "mm", "motor_offset": "mm",
-        "motor_scale": "1", "laser_scale": "1", "laser_offset": "mm", "motor_map2": "mm", "motor_map3": "mm"}
-# the maps' scales: a stage's position error (a T-LSR300A's 90 µm over its travel) at the travel's ends
+        "motor_scale": "1", "laser_scale": "1", "laser_offset": "mm", "motor_map2": "mm", "motor_map3": "mm",
+        "laser_map2": "mm", "laser_map3": "mm"}
+# the maps' scales: a stage's position error (a T-LSR300A's 90 µm over its travel) at the travel's ends, a
+# laser's non-linearity (the prototype budget's 50 µm reading error) at its range's ends
 SCALE = {"g": 0.05, "m": 0.05, "h": 2e-4, "n": 2e-4, "beta": 1e-3, "dead_distance": 0.11, "motor_offset": 0.25,
-         "motor_scale": 3e-4, "laser_scale": 2e-3, "laser_offset": 0.05, "motor_map2": 0.09, "motor_map3": 0.09}
-MAPS = ("motor_map2", "motor_map3")  # identified only where a calibration is asked to map the stages
+         "motor_scale": 3e-4, "laser_scale": 2e-3, "laser_offset": 0.05, "motor_map2": 0.09, "motor_map3": 0.09,
+         "laser_map2": 0.05, "laser_map3": 0.05}
+MAPS = ("motor_map2", "motor_map3", "laser_map2", "laser_map3")  # identified only where a calibration maps
 NAMES = tuple(f"{g} {part}" for g in GROUPS for part in (("ab", "bc", "ca") if g == "beta" else ("a", "b", "c")))
 UNITS = tuple(UNIT[n.split()[0]] for n in NAMES)
 SCALES = np.repeat([SCALE[g] for g in GROUPS], 3)
-SIZE = len(NAMES)  # 36: 30 of the geometry, 6 of the stages' maps
+SIZE = len(NAMES)  # 42: 30 of the geometry, 6 of the stages' maps, 6 of the lasers'
 
 
 def _slice(group: str) -> slice:
@@ -39,7 +43,8 @@ def vector(machine) -> np.ndarray:
     parts = {"g": machine.origin[:, 0], "m": machine.origin[:, 1], "h": machine.slope[:, 0],
              "n": machine.slope[:, 1], "beta": machine.beta, "dead_distance": machine.dead_distance,
              "motor_offset": rd.motor_offset, "motor_scale": rd.motor_scale, "laser_scale": rd.laser_scale,
-             "laser_offset": rd.laser_offset, "motor_map2": rd.motor_map2, "motor_map3": rd.motor_map3}
+             "laser_offset": rd.laser_offset, "motor_map2": rd.motor_map2, "motor_map3": rd.motor_map3,
+             "laser_map2": rd.laser_map2, "laser_map3": rd.laser_map3}
     return np.concatenate([np.asarray(parts[g], dtype=float) for g in GROUPS])
 
 
@@ -56,6 +61,7 @@ class Geometry:
         self.motor_offset, self.motor_scale = t["motor_offset"], t["motor_scale"]
         self.laser_scale, self.laser_offset = t["laser_scale"], t["laser_offset"]
         self.motor_map = (t["motor_map2"], t["motor_map3"])
+        self.laser_map = (t["laser_map2"], t["laser_map3"])
         self.home = home
 
     def pivot_height(self, motor_mm):
@@ -68,11 +74,11 @@ class Geometry:
 
     def leg_length(self, laser_mm):
         """Leg lengths (mm) from laser readings (mm)."""
-        return readings.leg_length(laser_mm, self.dead_distance, self.laser_offset, self.laser_scale)
+        return readings.leg_length(laser_mm, self.dead_distance, self.laser_offset, self.laser_scale, *self.laser_map)
 
     def laser_reading(self, l):
         """Laser readings (mm) of legs ``l`` (mm) long."""
-        return readings.laser_reading(l, self.dead_distance, self.laser_offset, self.laser_scale)
+        return readings.laser_reading(l, self.dead_distance, self.laser_offset, self.laser_scale, *self.laser_map)
 
 
 def apply(machine, theta):
@@ -81,7 +87,7 @@ def apply(machine, theta):
     origin = np.stack((t["g"], t["m"], np.zeros(3)), axis=-1)
     slope = np.stack((t["h"], t["n"], np.ones(3)), axis=-1)
     readings = Readings(tuple(t["motor_scale"]), tuple(t["motor_offset"]), tuple(t["laser_scale"]),
-                        tuple(t["laser_offset"]), tuple(t["motor_map2"]), tuple(t["motor_map3"]))
+                        tuple(t["laser_offset"]), *(tuple(t[k]) for k in MAPS))
     return machine.copy_with(origin=origin, slope=slope, beta=t["beta"], dead_distance=t["dead_distance"],
                              readings=readings)
 

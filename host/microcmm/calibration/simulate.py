@@ -18,8 +18,9 @@ from .parameters import GROUPS, SIZE, vector
 PERTURBATION = {"g": 0.05, "m": 0.05, "h": 50e-3 / 300, "n": 50e-3 / 300, "beta": np.radians(0.05),
                 "dead_distance": 0.11, "motor_offset": 0.25, "motor_scale": 90e-3 / 300,
                 "laser_scale": 200e-3 / 100, "laser_offset": 0.05,
-                # a true machine's stage errors are its devices' faults (faults.Faults: shapes no map has)
-                "motor_map2": 0.0, "motor_map3": 0.0}
+                # a true machine's stage and laser errors are its devices' faults (faults.Faults: shapes no
+                # map has)
+                "motor_map2": 0.0, "motor_map3": 0.0, "laser_map2": 0.0, "laser_map3": 0.0}
 NOISE = {"motor": 2.5e-3 / 2, "laser": 10e-3, "ref": 1e-3}  # mm: motor repeatability, averaged laser, master CMM
 
 

@@ -52,8 +52,9 @@ def register(sub) -> None:
     q.add_argument("--out", metavar="FILE", help="write the calibrated, qualified machine file here")
     q.add_argument("--from-journal", metavar="JOURNAL", help="fit the program's newest run in this journal again "
                    "(another noise statement, say) instead of measuring")
-    q.add_argument("--maps", action="store_true", help="map the stages' errors too (each motor's u² and u³ terms "
-                   "over its travel, with a prior of a ninth of its datasheet accuracy), written into --out")
+    q.add_argument("--maps", action="store_true", help="map the devices' errors too (each motor's u² and u³ terms "
+                   "over its travel, each laser's over its range, with a prior of a ninth of the device's "
+                   "datasheet accuracy or linearity), written into --out")
     noise_options(q, ("motor", "laser", "probe"))
     add_machine_options(q)
     add_common(q)

@@ -1,9 +1,10 @@
-"""The stages' error maps (issue 29): each motor's u² and u³ terms in the one reading model, both
-directions exact, written into and read from the calibrated machine file, and identified by the
-calibration from artefacts with their prior. On twins whose stages err by a half sine over their
-travel (a shape the map's basis is not), the tip error over the envelope after calibration falls by a
-third or more with the maps; with every device fault it is no worse, and without stage errors the maps
-cost little (within a tenth: tools/bench_maps.py gives the figures over more machines)."""
+"""The devices' error maps (issue 29): each motor's and each laser's u² and u³ terms in the one reading
+model, both directions exact, written into and read from the calibrated machine file, and identified
+by the calibration from artefacts with their prior. On twins whose stages err by a half sine over their
+travel, or whose lasers by a sine over their range (shapes the maps' basis is not), the tip error over
+the envelope after calibration falls by a third (stages) or a sixth (lasers) or more with the maps; with
+every device fault it is no worse, and without device errors the maps cost little (within a tenth:
+tools/bench_maps.py gives the figures over more machines)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from microcmm.measure import load
 
 NOISE = {"motor": 0.1e-3 / np.sqrt(12), "laser": 1.5e-3, "ref": 1e-3}  # mm: microstep, the virtual board's laser
 MAPS = [NAMES.index(n) for n in NAMES if n.startswith(("motor_map2", "motor_map3"))]
+LASER_MAPS = [NAMES.index(n) for n in NAMES if n.startswith(("laser_map2", "laser_map3"))]
 
 
 @pytest.fixture(scope="module")
@@ -38,9 +40,20 @@ def test_the_reading_model_with_maps_is_an_exact_inverse_pair(r, maps):
     np.testing.assert_allclose(readings.motor_reading(z, 150.0, offset, scale, m2, m3), r, atol=1e-9)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 100.0), min_size=3, max_size=3), st.lists(st.floats(-0.3, 0.3), min_size=6,
+                                                                          max_size=6))
+def test_the_laser_reading_model_with_maps_is_an_exact_inverse_pair(r, maps):
+    r, m2, m3 = np.array(r), np.array(maps[:3]), np.array(maps[3:])
+    dead, offset, scale = np.array([90.0, 91.0, 89.5]), np.array([0.02, -0.01, 0.0]), np.array([1.002, 0.998, 1.0])
+    length = readings.leg_length(r, dead, offset, scale, m2, m3)
+    np.testing.assert_allclose(readings.laser_reading(length, dead, offset, scale, m2, m3), r, atol=1e-9)
+
+
 def test_a_mapped_machine_file_round_trips_and_moves_its_pivots(machine, tmp_path):
     theta = vector(machine)
     theta[MAPS] = [0.01, -0.02, 0.005, 0.003, 0.0, -0.004]
+    theta[LASER_MAPS] = [0.03, 0.0, -0.01, -0.02, 0.015, 0.004]
     mapped = apply(machine, theta)
     path = io.write_machine(mapped, tmp_path / "mapped.toml", "test", [])
     back = Machine.load(path)
@@ -50,6 +63,11 @@ def test_a_mapped_machine_file_round_trips_and_moves_its_pivots(machine, tmp_pat
     np.testing.assert_allclose(back.pivot_height(r) - machine.pivot_height(r),
                                theta[MAPS[:3]] * u ** 2 + theta[MAPS[3:]] * u ** 3, atol=1e-12)
     np.testing.assert_allclose(back.motor_reading(back.pivot_height(r)), r, atol=1e-9)
+    q = np.array([[10.0, 50.0, 95.0]])  # laser readings, mm
+    v = q / readings.MAP_HALF_RANGE_MM - 1
+    np.testing.assert_allclose(back.leg_length(q) - machine.leg_length(q),
+                               theta[LASER_MAPS[:3]] * v ** 2 + theta[LASER_MAPS[3:]] * v ** 3, atol=1e-12)
+    np.testing.assert_allclose(back.laser_reading(back.leg_length(q)), q, atol=1e-9)
 
 
 def _tip_rms_um(machine, program, seed: int, faults, maps: bool, P) -> float:
@@ -57,7 +75,7 @@ def _tip_rms_um(machine, program, seed: int, faults, maps: bool, P) -> float:
     t, _ = simulate.artefact_touches(machine, truth, program, NOISE, 0.3e-3, seed, faults=faults)
     cal = artefacts.calibrate(machine, t, maps=maps).calibration
     if maps:
-        assert not set(MAPS) & set(cal.dropped), [NAMES[k] for k in cal.dropped]  # identified, not held
+        assert not set(MAPS + LASER_MAPS) & set(cal.dropped), [NAMES[k] for k in cal.dropped]  # identified
     e, _ = simulate.tip_errors(machine, cal.theta, truth, P, faults=faults)
     return float(np.sqrt(np.mean(np.sum(e * e, axis=-1)))) * 1e3
 
@@ -66,15 +84,19 @@ def _tip_rms_um(machine, program, seed: int, faults, maps: bool, P) -> float:
 def test_the_maps_take_out_the_stages_errors_and_harm_nothing_else(machine):
     program = load(programs.path("artefacts"), machine)
     P = planning.candidates(machine, 300, seed=11)
-    lines = []
-    for label, pick in (("stages", lambda F: F.only("position_error")), ("none", lambda F: flt.none()),
-                        ("every fault", lambda F: F)):
+    lines, lasers = [], []
+    for label, pick in (("stages", lambda F: F.only("position_error")), ("lasers", lambda F: F.only("linearity")),
+                        ("none", lambda F: flt.none()), ("every fault", lambda F: F)):
         for seed in (1, 2):
             F = pick(flt.draw(machine, seed))
             off, on = (_tip_rms_um(machine, program, seed, F, maps, P) for maps in (False, True))
             lines.append(f"{label}, machine {seed}: {off:.2f} µm unmapped, {on:.2f} µm mapped")
             if label == "stages":
                 assert on < 0.67 * off, lines[-1]
-            else:
+            elif label != "lasers":
                 assert on < 1.1 * off, lines[-1]
+            else:
+                lasers.append((off, on))
     print("\ntip error over the envelope after calibration from artefacts (RMS):\n  " + "\n  ".join(lines))
+    off, on = np.mean(lasers, axis=0)  # one machine's laser sines may lie near the maps' basis, or far from it
+    assert on < 0.84 * off, lines

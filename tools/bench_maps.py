@@ -7,6 +7,8 @@ alone, the lasers' non-linearity alone, no device faults, every fault. Prints ea
 each way, the ratio of all maps to none, and how many machines the maps made worse.
 
     .venv/bin/python tools/bench_maps.py [--machines 10] [--program FILE] [--json]
+
+``--program tools/artefacts-two-heights.toml``: the same artefacts measured again 50 mm higher.
 """
 
 from __future__ import annotations

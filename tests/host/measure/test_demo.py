@@ -93,13 +93,14 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
     assert again["ball_diameter_mm"] == pytest.approx(cal["ball_diameter_mm"], abs=1e-9), again
     assert [p["after"] for p in again["parameters"]] == pytest.approx([p["after"] for p in cal["parameters"]],
                                                                       abs=1e-9)
-    # and with the stages mapped: the maps identified from the board's touches, written into the file
+    # and with the devices mapped: the stages' and the lasers' maps identified from the board's touches,
+    # written into the file
     assert main(["calibrate", "artefacts", str(programs.path("artefacts")), "--from-journal", r["journal"], "--maps",
                  "--out", str(tmp_path / "mapped.toml"), "--json", *noise]) == 0
     mapped = json.loads(capsys.readouterr().out)
-    terms = [p["name"] for p in mapped["parameters"] if p["name"].startswith("motor_map")]
-    assert len(terms) == 6 and 0.5 < mapped["chi2_per_dof"] < 2.0, (terms, mapped["chi2_per_dof"])
-    assert "motor_map2_mm" in (tmp_path / "mapped.toml").read_text()
+    terms = [p["name"] for p in mapped["parameters"] if p["name"].startswith(("motor_map", "laser_map"))]
+    assert len(terms) == 12 and 0.5 < mapped["chi2_per_dof"] < 2.0, (terms, mapped["chi2_per_dof"])
+    assert {"motor_map2_mm", "laser_map3_mm"} <= set((tmp_path / "mapped.toml").read_text().split()), terms
     forms = {row["feature"]: row["measured"] for row in r["rows"] if row["characteristic"] in ("form", "flatness")}
     assert 0 < forms["reference sphere"] < 0.05  # the probing error P_FTU of the virtual machine
     with Journal(r["journal"]) as j:

@@ -103,7 +103,8 @@ def probed_point(probed, estimator: str, machine_sha256: str, program: str = "",
         t, u = probed.trigger_time
         extra = {"trigger_host_time_s": t, "trigger_host_time_u_s": u}
     if probed.readings is not None:  # what a calibration from artefacts fits: the readings, not the tip
-        extra.update(motors_mm=[float(v) for v in probed.readings[0]], lasers_mm=[float(v) for v in probed.readings[1]])
+        extra.update(motors_mm=[float(v) for v in probed.readings[0]], lasers_mm=[float(v) for v in probed.readings[1]],
+                     directions=[float(v) for v in probed.readings[2]])
     if probed.thermal is not None:
         extra.update(journal_thermal(probed.thermal))
     return Point(tuple(probed.point), tuple(probed.cov.ravel()), estimator, machine_sha256, probed.trigger_tick,

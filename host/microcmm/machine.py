@@ -40,7 +40,8 @@ ERROR_SOURCES = {
     "leg_angle": "angle",  # beta_i: deformation of the angles between legs
 }
 DISTRIBUTIONS = ("uniform", "normal")
-MAP_KEYS = ("motor_map2", "motor_map3", "laser_map2", "laser_map3")  # [readings]' maps, mm (a calibration's)
+# [readings]' maps and backlashes, mm (a calibration's)
+MAP_KEYS = ("motor_map2", "motor_map3", "laser_map2", "laser_map3", "motor_backlash")
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,8 @@ class Readings:
     """How raw readings become geometry, per leg (identity until a calibration says otherwise).
 
     Pivot height ``z = home + motor_offset + motor_scale · (motor reading − home) + motor_map2 · u²
-    + motor_map3 · u³`` (mm; ``u`` the reading's place over the travel, :mod:`kinematics.readings`);
+    + motor_map3 · u³ − motor_backlash · d / 2`` (mm; ``u`` the reading's place over the travel, ``d`` the
+    motor's direction of approach, :mod:`kinematics.readings`);
     leg length ``l = dead_distance + laser_offset + laser_scale · laser reading + laser_map2 · v² +
     laser_map3 · v³`` (mm; ``v`` the reading's place over the laser's range).
     """
@@ -136,6 +138,7 @@ class Readings:
     motor_map3: tuple = (0.0, 0.0, 0.0)
     laser_map2: tuple = (0.0, 0.0, 0.0)  # mm: each laser's non-linearity map (a calibration's)
     laser_map3: tuple = (0.0, 0.0, 0.0)
+    motor_backlash: tuple = (0.0, 0.0, 0.0)  # mm: each stage's backlash (a calibration's)
 
     @property
     def motor_map(self) -> tuple:
@@ -224,19 +227,23 @@ class Machine:
                     f"range 0…{self.laser.range:g} mm")
 
     # --------------------------------------------------------------- kinematics
-    def pivot_height(self, motor_mm):
-        """Pivot heights ``z (..., 3)`` mm from motor readings (mm, what the motors report) through the
-        reading model (:mod:`kinematics.readings`): identity until a calibration identifies each
-        motor's offset and scale."""
+    def pivot_height(self, motor_mm, direction=0.0):
+        """Pivot heights ``z (..., 3)`` mm from motor readings (mm, what the motors report) reached in
+        ``direction`` (each motor's ±1; 0 where not known) through the reading model
+        (:mod:`kinematics.readings`): identity until a calibration identifies each motor's offset and
+        scale (and maps, and backlash)."""
         rd = self.readings
         return readings.pivot_height(np.asarray(motor_mm), self.motor.home, np.asarray(rd.motor_offset),
-                                     np.asarray(rd.motor_scale), *rd.motor_map)
+                                     np.asarray(rd.motor_scale), *rd.motor_map, np.asarray(rd.motor_backlash),
+                                     direction)
 
-    def motor_reading(self, z):
-        """Motor readings (mm) that put the pivots at heights ``z (..., 3)`` mm: :meth:`pivot_height`'s inverse."""
+    def motor_reading(self, z, direction=0.0):
+        """Motor readings (mm) that put the pivots at heights ``z (..., 3)`` mm reached in ``direction``:
+        :meth:`pivot_height`'s inverse."""
         rd = self.readings
         return readings.motor_reading(np.asarray(z), self.motor.home, np.asarray(rd.motor_offset),
-                                      np.asarray(rd.motor_scale), *rd.motor_map)
+                                      np.asarray(rd.motor_scale), *rd.motor_map, np.asarray(rd.motor_backlash),
+                                      direction)
 
     def leg_length(self, laser_mm):
         """Leg lengths ``l (..., 3)`` mm from laser readings (mm, what the lasers report) through the

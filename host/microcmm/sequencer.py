@@ -73,7 +73,7 @@ class Probed:
     raw: dict | None
     trigger_time: tuple | None = None  # host time (s, time.monotonic) of the trigger and its uncertainty (s)
     readings: tuple | None = None  # (motor (3,), laser (3,)) readings (mm) at the trigger, before the reading model
-    # (the lasers' corrected to the reference temperature)
+    # (the lasers' corrected to the reference temperature), and each motor's direction of approach (3,) ±1, 0 still
     thermal: dict | None = None  # the temperatures (°C) and the leg correction (mm) it was made with
 
 
@@ -344,10 +344,11 @@ class Sequencer:
         return {"leg_C": leg, "part_C": part, "leg_correction_mm": thermal.leg_correction_mm(self.m, leg),
                 "leg_sigma_mm": thermal.leg_sigma_mm(self.m, leg)}
 
-    def tip(self, z, r, thermal_now: dict | None = None):
-        """``(P (3,) mm, cov (3, 3) mm²)`` from readings (lasers corrected), with what the correction leaves."""
+    def tip(self, z, r, thermal_now: dict | None = None, direction=0.0):
+        """``(P (3,) mm, cov (3, 3) mm²)`` from readings (lasers corrected), with what the correction leaves;
+        ``direction``: each motor's direction of approach (±1, 0 not known: its backlash)."""
         sigma = (thermal_now or self.thermal())["leg_sigma_mm"]
-        return estimate.tip(self.m, z, r, self.estimator, self.budget, leg_thermal_mm=sigma)
+        return estimate.tip(self.m, z, r, self.estimator, self.budget, leg_thermal_mm=sigma, direction=direction)
 
     def where(self):
         """The tip (mm) and its covariance as the machine measures it now."""
@@ -443,7 +444,7 @@ class Sequencer:
         self.m.inverse(start)
         self.m.inverse(end)  # both ends reachable, or refused before moving
         reached = self.move_to(start, tol=0.05)
-        pos = np.array(self.link.fresh("state").steps)
+        pos = searched_from = np.array(self.link.fresh("state").steps)
         # the search straight along the approach from where the lasers put the tip: a segment is
         # straight in pivot heights, which bends the tip's path by 0.1 mm over 10 mm
         way = path(self.m, self.heights(pos), reached.P, reached.P + (end - start), SEARCH_PATH_TOL,
@@ -467,12 +468,15 @@ class Sequencer:
             return Probed(False, None, None, None, None, None)
         ev = self.link.wait_for("probe_event", timeout=5)
         z_trig = self.motor_mm(ev.steps)
+        # each motor's direction along the search (backlash): a search is straight and short, so each motor
+        # runs one way; one that did not step keeps the last move's unknown direction (0)
+        came = np.sign(np.asarray(ev.steps) - searched_from).astype(float)
         th = self.thermal()
         r_trig = self.laser_at(ev, ev.trigger_tick) + th["leg_correction_mm"]
-        centre, cov = self.tip(z_trig, r_trig, th)
+        centre, cov = self.tip(z_trig, r_trig, th, came)
         self.move_coordinated(start, tol=RETRACT_TOL)  # straight back off the surface, whatever the strategy
         when = self.link.clock.host_time(ev.trigger_tick) if self.link.clock.ready else None
-        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when, (z_trig, r_trig),
+        return Probed(True, centre + ball * d, centre, cov, ev.trigger_tick, ev.fields, when, (z_trig, r_trig, came),
                       {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in th.items()})
 
     def laser_at(self, ev, tick: int):

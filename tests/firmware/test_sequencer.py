@@ -55,6 +55,10 @@ def test_probing_a_sphere_gives_its_centre_and_radius(seq):
         sigmas.append(np.sqrt(np.trace(res.cov)))
         err = np.linalg.norm(res.point - CENTRE) - RADIUS  # distance from the true surface
         assert abs(err) < max(3 * sigmas[-1], 0.02)
+        # each motor's direction of approach (its backlash), as the search's last millimetre runs it
+        z_in, z_out = (seq.m.inverse(res.centre + k * n)[0] for k in (0.0, 1.0))
+        ran = np.abs(z_in - z_out) > 0.01
+        np.testing.assert_array_equal(res.readings[2][ran], np.sign(z_in - z_out)[ran], err_msg=str(n))
     f = fit_sphere(np.array(points))
     assert np.linalg.norm(f.params["centre"] - CENTRE) < 0.05
     assert f.params["radius"] == pytest.approx(RADIUS, abs=0.03)

@@ -16,7 +16,8 @@ from tests.conftest import envelope_points
 
 OFF = {"g": 0.5, "m": 0.5, "dead_distance": 0.5, "beta": 2e-3, "h": 1e-3, "n": 1e-3, "motor_scale": 2.5e-3,
        "motor_offset": 0.3, "laser_scale": 0.0, "laser_offset": 0.0,
-       "motor_map2": 0.0, "motor_map3": 0.0, "laser_map2": 0.0, "laser_map3": 0.0}  # mm, rad, 1: about 1 mm
+       "motor_map2": 0.0, "motor_map3": 0.0, "laser_map2": 0.0, "laser_map3": 0.0,
+       "motor_backlash": 0.0}  # mm, rad, 1: about 1 mm
 # of tip error (no maps)
 
 

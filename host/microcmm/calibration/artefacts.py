@@ -22,6 +22,7 @@ step through the calibration model for the readings, closed forms for the artefa
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,10 @@ PLACE_MM = 1.0  # two placements whose centres are closer than this are one plac
 # 8.5 → 5.1 µm, every device fault 12.4 → 10.1 µm, none 1.5 → 1.8 µm); twice as wide, the maps trade with
 # the geometry and a machine with every fault gets worse
 MAP_PRIOR = 1 / 9
+# what ``maps="auto"`` chooses from, each device's terms as one: every subset of them is a model
+DEVICE_TERMS = {"stages": ("motor_map2", "motor_map3"), "lasers": ("laser_map2", "laser_map3"),
+                "backlash": ("motor_backlash",)}
+MODELS = [c for k in range(len(DEVICE_TERMS) + 1) for c in itertools.combinations(DEVICE_TERMS, k)]
 # the nuisance unknowns' scales (mm) for the rank test and the optimiser, like SCALES for θ
 TIP_SCALE, CENTRE_SCALE, RADIUS_SCALE = 0.01, 0.01, 1e-3
 
@@ -55,7 +60,9 @@ class Touches:
     ``z_read``, ``r_read`` ``(N, 3)`` mm: motor and laser readings at each trigger; ``sphere`` ``(N,)``:
     the index into ``names`` of the sphere each touch was on; ``diameters``: per sphere
     ``(D mm, U mm k=2)`` or None where not certified; ``lengths``: ``(i, j, L mm, U mm k=2)`` between
-    sphere centres; ``ball_radius_mm``: the stated ball's radius, the start; σ in mm.
+    sphere centres; ``ball_radius_mm``: the stated ball's radius, the start; σ in mm; ``directions``
+    ``(N, 3)``: each motor's direction of approach to its reading (±1; 0 where not known: a backlash
+    cannot then be told).
     """
 
     z_read: np.ndarray
@@ -68,12 +75,14 @@ class Touches:
     sigma_motor: float
     sigma_laser: float
     sigma_probe: float
+    directions: np.ndarray | None = None
 
     def __post_init__(self):
         self.z_read, self.r_read = (np.asarray(a, dtype=float) for a in (self.z_read, self.r_read))
         self.sphere = np.asarray(self.sphere, dtype=int)
         n = len(self.sphere)
-        for name in ("z_read", "r_read"):
+        self.directions = np.zeros((n, 3)) if self.directions is None else np.asarray(self.directions, dtype=float)
+        for name in ("z_read", "r_read", "directions"):
             a = getattr(self, name)
             if a.shape != (n, 3) or not np.isfinite(a).all():
                 raise ValueError(f"touches: {name} must be finite, shape ({n}, 3), got {a.shape}")
@@ -108,6 +117,14 @@ class Touches:
         return len(self.names)
 
 
+def _prior(machine, name: str) -> float:
+    """σ (mm) of a map term's or a backlash's prior: MAP_PRIOR of its device's datasheet error for a map; a
+    stage's datasheet backlash itself for its backlash (told well wherever its touches came both ways)."""
+    if name.startswith("motor_backlash"):
+        return machine.motor.backlash
+    return MAP_PRIOR * (machine.motor.accuracy if name.startswith("motor") else machine.laser.linearity)
+
+
 class Problem:
     """The whitened residuals and their exact Jacobian over ``x = (θ, tips, centres, radii, ball)``."""
 
@@ -118,8 +135,7 @@ class Problem:
         # trades with the pivot paths and extrapolates wildly beyond the artefacts' poses
         groups = MAPS if maps is True else tuple(maps or ())
         self.maps = np.array([NAMES.index(n) for n in NAMES if n.startswith(groups)] if groups else [], dtype=int)
-        self.map_sigma = np.array([MAP_PRIOR * (machine.motor.accuracy if NAMES[k].startswith("motor")
-                                                else machine.laser.linearity) for k in self.maps])
+        self.map_sigma = np.array([_prior(machine, NAMES[k]) for k in self.maps])
         self.measured = np.concatenate((t.z_read, t.r_read), axis=-1)  # (N, 6)
         self.w_read = 1 / np.array([t.sigma_motor] * 3 + [t.sigma_laser] * 3)
         self.cert = [(k, d[0] / 2, d[1] / 4) for k, d in enumerate(t.diameters) if d is not None]  # (k, R, σ_R)
@@ -136,7 +152,7 @@ class Problem:
         """``x`` from the machine file's θ: tips as it reports them, spheres fitted to them (each radius the
         mean distance of its tips less the stated ball's)."""
         t = self.t
-        P = estimate_tips(theta0, self.home, t.z_read, t.r_read)
+        P = estimate_tips(theta0, self.home, t.z_read, t.r_read, t.directions)
         centres = np.array([fit_sphere(P[t.sphere == k]).params["centre"] for k in range(t.m)])
         radii = [np.mean(np.linalg.norm(P[t.sphere == k] - centres[k], axis=-1)) - t.ball_radius_mm
                  for k in range(t.m)]
@@ -150,7 +166,7 @@ class Problem:
         """Readings ``(6N)``, touches ``(N)``, certified diameters and lengths, each over its σ."""
         t = self.t
         theta, P, c, R, r = self.unpack(x)
-        z, lr = predict_readings(theta, self.home, P, t.z_read)
+        z, lr = predict_readings(theta, self.home, P, t.z_read, t.directions)
         read = (self.measured - np.concatenate((z, lr), axis=-1)) * self.w_read
         touch = (np.linalg.norm(P - c[t.sphere], axis=-1) - R[t.sphere] - r) / t.sigma_probe
         cert = [(R[k] - radius) / s for k, radius, s in self.cert]
@@ -166,13 +182,13 @@ class Problem:
         for k in range(SIZE):  # readings by the parameters
             tc = theta.astype(complex)
             tc[k] += 1j * STEP
-            z, lr = predict_readings(tc, self.home, P, t.z_read)
+            z, lr = predict_readings(tc, self.home, P, t.z_read, t.directions)
             J[:6 * n, k] = -(np.concatenate((z, lr), axis=-1).imag / STEP * self.w_read).ravel()
         rows6 = np.arange(6 * n).reshape(n, 6)
         for a in range(3):  # readings by their own tip: a 6×3 block per touch
             Pc = P.astype(complex)
             Pc[:, a] += 1j * STEP
-            z, lr = predict_readings(theta.astype(complex), self.home, Pc, t.z_read)
+            z, lr = predict_readings(theta.astype(complex), self.home, Pc, t.z_read, t.directions)
             d = -np.concatenate((z, lr), axis=-1).imag / STEP * self.w_read  # (n, 6)
             J[rows6, (self.tips.start + 3 * np.arange(n) + a)[:, None]] = d
         row = 6 * n + np.arange(n)
@@ -209,6 +225,7 @@ class ArtefactCalibration:
     form_mm: np.ndarray  # (M,) mm: each sphere's range of those residuals (its probing form, calibrated)
     reading_rms_um: dict  # motor, laser
     dof: int
+    maps: dict | None = None  # where chosen (maps="auto"): the groups carried, and each model's AIC
 
 
 def _places(t: Touches, centres) -> None:
@@ -241,17 +258,34 @@ def frame_directions(prob: Problem, x) -> np.ndarray:
     return q
 
 
+def choose(machine, t: Touches, max_nfev: int = 100) -> ArtefactCalibration:
+    """The calibration of :data:`MODELS` (the devices' terms carried: none, the stages' maps, the
+    lasers', the stages' backlash, and every combination) whose Akaike information criterion (χ² + 2 ×
+    the parameters identified) is least: the data decide which terms they carry (a fixed choice is
+    up to twice as bad one way or the other: README, tools/bench_maps.py). It needs the noise stated
+    as it is: a σ stated too small makes every model's χ² large, and the largest model wins."""
+    fits = [calibrate(machine, t, max_nfev, tuple(g for d in model for g in DEVICE_TERMS[d])) for model in MODELS]
+    aic = [f.calibration.chi2_dof * f.dof + 2 * len(f.calibration.keep) for f in fits]
+    k = int(np.argmin(aic))
+    fits[k].maps = {"chosen": list(MODELS[k]), "terms": [g for d in MODELS[k] for g in DEVICE_TERMS[d]],
+                    "models": [{"devices": list(m), "aic": a, "chi2_per_dof": f.calibration.chi2_dof}
+                               for m, a, f in zip(MODELS, aic, fits, strict=True)]}
+    return fits[k]
+
+
 def calibrate(machine, t: Touches, max_nfev: int = 100, maps=False) -> ArtefactCalibration:
     """Identify θ (and the artefacts, and the ball) from the touches; start from the machine file.
     ``maps``: the devices' error maps too (each motor's and each laser's u² and u³ terms,
     :mod:`kinematics.readings`; True: all, or the groups named, e.g. ``("motor_map2", "motor_map3")``: the
-    stages' alone), as far as the touches tell them from the geometry (the rank test says which they
-    could not).
+    stages' alone; "auto": the data choose, :func:`choose`), as far as the touches tell them from the
+    geometry (the rank test says which they could not).
 
     The frame is fixed by inner constraints: the solution has no part of a rigid motion against
     the start (in scaled unknowns), so the calibrated machine keeps the machine file's frame as
     closely as a rigid motion can, and no parameter has to be held for it.
     """
+    if maps == "auto":
+        return choose(machine, t, max_nfev)
     prob = Problem(machine, t, maps)
     theta0 = vector(machine)
     x0 = prob.start(theta0)
@@ -291,7 +325,8 @@ def calibrate(machine, t: Touches, max_nfev: int = 100, maps=False) -> ArtefactC
     chi2 = float(sol.fun[:data] @ sol.fun[:data]) / dof
     is_theta = keep < SIZE
     theta = x[:SIZE]
-    before, after = (prob.measured - np.concatenate(predict_readings(th, prob.home, P, t.z_read), axis=-1)
+    before, after = (prob.measured - np.concatenate(predict_readings(th, prob.home, P, t.z_read, t.directions),
+                                                    axis=-1)
                      for th, P in ((theta0, P0), (theta, x[prob.tips].reshape(t.n, 3))))
     cal = kinematic.Calibration(theta, theta0, keep[is_theta], cov[np.ix_(is_theta, is_theta)], dropped, before,
                                 after, chi2, float(sv[0] / sv[-1]), sv, sol.nfev)
@@ -351,8 +386,8 @@ def touches(res, machine, sigma_motor: float, sigma_laser: float, sigma_probe: f
         raise ValueError("the prober returned no readings with its points (a daemon older than this host?)")
     R = np.concatenate([f.readings for f in res.features])
     sphere = np.repeat(np.arange(len(res.features)), [len(f.readings) for f in res.features])
-    return Touches(R[:, :3], R[:, 3:], sphere, *certificates(res.program), machine.probe.ball_diameter / 2,
-                   sigma_motor, sigma_laser, sigma_probe)
+    return Touches(R[:, :3], R[:, 3:6], sphere, *certificates(res.program), machine.probe.ball_diameter / 2,
+                   sigma_motor, sigma_laser, sigma_probe, R[:, 6:9])
 
 
 def probe_sigma(probe) -> float:

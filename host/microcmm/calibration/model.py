@@ -14,8 +14,9 @@ from ..kinematics.trilateration import trilaterate
 from .parameters import Geometry
 
 
-def predict_readings(theta, home: float, P, z_start):
-    """Motor and laser readings ``(z_read, r_read)`` ``(N, 3)`` mm at tips ``P (N, 3)`` for θ.
+def predict_readings(theta, home: float, P, z_start, directions=0.0):
+    """Motor and laser readings ``(z_read, r_read)`` ``(N, 3)`` mm at tips ``P (N, 3)`` for θ, each motor
+    having come in ``directions`` (±1 ``(N, 3)``; 0: not known, the middle of its backlash).
 
     ``z_start`` (N, 3): heights to start the IPKM from (the measured readings will do).
     """
@@ -25,13 +26,15 @@ def predict_readings(theta, home: float, P, z_start):
         raise ArithmeticError(f"IPKM did not converge at {int(np.sum(~converged))} reference poses")
     u = pivot_positions(g.origin, g.slope, z) - P[..., None, :]
     l = np.sqrt(np.sum(u * u, axis=-1))
-    return g.motor_reading(z), g.laser_reading(l)
+    return g.motor_reading(z, directions), g.laser_reading(l)
 
 
-def estimate_tips(theta, home: float, z_read, r_read):
-    """Tips (mm) the machine reports from its readings under θ: trilateration, all heights trusted."""
+def estimate_tips(theta, home: float, z_read, r_read, directions=0.0):
+    """Tips (mm) the machine reports from its readings under θ (the motors' ``directions`` of approach
+    as :func:`predict_readings` takes them): trilateration, all heights trusted."""
     g = Geometry(theta, home)
-    P, _ = trilaterate(pivot_positions(g.origin, g.slope, g.pivot_height(z_read)), g.leg_length(r_read))
+    P, _ = trilaterate(pivot_positions(g.origin, g.slope, g.pivot_height(z_read, directions)),
+                       g.leg_length(r_read))
     return P
 
 

@@ -1,9 +1,9 @@
-"""The machine's parameters as one vector θ (42,), in the units named in UNITS.
+"""The machine's parameters as one vector θ (45,), in the units named in UNITS.
 
 Per leg a, b, c: pivot path g, m (mm), h, n (slopes); per pair ab, bc, ca: β (rad); per leg:
 dead distance (mm), laser scale and offset (mm), motor scale and offset (mm), the stage's error
 map and the laser's (their u² and u³ terms, mm: :mod:`kinematics.readings`), held unless a calibration
-maps the devices. ``SCALES`` are
+maps the devices; and each stage's backlash (mm: :mod:`kinematics.readings`), held the same way. ``SCALES`` are
 the parameters' typical uncertainties before calibration (the prototype budget), which make
 the Jacobian's columns comparable for the rank test and the optimiser.
 """
@@ -16,20 +16,21 @@ from ..kinematics import readings
 from ..machine import Readings
 
 GROUPS = ("g", "m", "h", "n", "beta", "dead_distance", "motor_offset", "motor_scale", "laser_scale",
-          "laser_offset", "motor_map2", "motor_map3", "laser_map2", "laser_map3")
+          "laser_offset", "motor_map2", "motor_map3", "laser_map2", "laser_map3", "motor_backlash")
 UNIT = {"g": "mm", "m": "mm", "h": "1", "n": "1", "beta": "rad", "dead_distance": "mm", "motor_offset": "mm",
         "motor_scale": "1", "laser_scale": "1", "laser_offset": "mm", "motor_map2": "mm", "motor_map3": "mm",
-        "laser_map2": "mm", "laser_map3": "mm"}
+        "laser_map2": "mm", "laser_map3": "mm", "motor_backlash": "mm"}
 # the maps' scales: a stage's position error (a T-LSR300A's 90 µm over its travel) at the travel's ends, a
 # laser's non-linearity (the prototype budget's 50 µm reading error) at its range's ends
 SCALE = {"g": 0.05, "m": 0.05, "h": 2e-4, "n": 2e-4, "beta": 1e-3, "dead_distance": 0.11, "motor_offset": 0.25,
          "motor_scale": 3e-4, "laser_scale": 2e-3, "laser_offset": 0.05, "motor_map2": 0.09, "motor_map3": 0.09,
-         "laser_map2": 0.05, "laser_map3": 0.05}
-MAPS = ("motor_map2", "motor_map3", "laser_map2", "laser_map3")  # identified only where a calibration maps
+         "laser_map2": 0.05, "laser_map3": 0.05, "motor_backlash": 0.005}
+# the devices' maps and the stages' backlash: identified only where a calibration maps (Readings' order)
+MAPS = ("motor_map2", "motor_map3", "laser_map2", "laser_map3", "motor_backlash")
 NAMES = tuple(f"{g} {part}" for g in GROUPS for part in (("ab", "bc", "ca") if g == "beta" else ("a", "b", "c")))
 UNITS = tuple(UNIT[n.split()[0]] for n in NAMES)
 SCALES = np.repeat([SCALE[g] for g in GROUPS], 3)
-SIZE = len(NAMES)  # 42: 30 of the geometry, 6 of the stages' maps, 6 of the lasers'
+SIZE = len(NAMES)  # 45: 30 of the geometry, 6 of the stages' maps, 6 of the lasers', 3 backlashes
 
 
 def _slice(group: str) -> slice:
@@ -44,7 +45,7 @@ def vector(machine) -> np.ndarray:
              "n": machine.slope[:, 1], "beta": machine.beta, "dead_distance": machine.dead_distance,
              "motor_offset": rd.motor_offset, "motor_scale": rd.motor_scale, "laser_scale": rd.laser_scale,
              "laser_offset": rd.laser_offset, "motor_map2": rd.motor_map2, "motor_map3": rd.motor_map3,
-             "laser_map2": rd.laser_map2, "laser_map3": rd.laser_map3}
+             "laser_map2": rd.laser_map2, "laser_map3": rd.laser_map3, "motor_backlash": rd.motor_backlash}
     return np.concatenate([np.asarray(parts[g], dtype=float) for g in GROUPS])
 
 
@@ -62,15 +63,19 @@ class Geometry:
         self.laser_scale, self.laser_offset = t["laser_scale"], t["laser_offset"]
         self.motor_map = (t["motor_map2"], t["motor_map3"])
         self.laser_map = (t["laser_map2"], t["laser_map3"])
+        self.backlash = t["motor_backlash"]
         self.home = home
 
-    def pivot_height(self, motor_mm):
-        """Pivot heights (mm) from motor readings (mm): :func:`kinematics.readings.pivot_height`."""
-        return readings.pivot_height(motor_mm, self.home, self.motor_offset, self.motor_scale, *self.motor_map)
+    def pivot_height(self, motor_mm, direction=0.0):
+        """Pivot heights (mm) from motor readings (mm) reached in ``direction`` (±1, 0 unknown):
+        :func:`kinematics.readings.pivot_height`."""
+        return readings.pivot_height(motor_mm, self.home, self.motor_offset, self.motor_scale, *self.motor_map,
+                                     self.backlash, direction)
 
-    def motor_reading(self, z):
-        """Motor readings (mm) for pivot heights ``z`` (mm)."""
-        return readings.motor_reading(z, self.home, self.motor_offset, self.motor_scale, *self.motor_map)
+    def motor_reading(self, z, direction=0.0):
+        """Motor readings (mm) for pivot heights ``z`` (mm) reached in ``direction``."""
+        return readings.motor_reading(z, self.home, self.motor_offset, self.motor_scale, *self.motor_map,
+                                      self.backlash, direction)
 
     def leg_length(self, laser_mm):
         """Leg lengths (mm) from laser readings (mm)."""
@@ -105,6 +110,7 @@ def moved(theta, home: float, R, t):
     for group, value in (("g", origin[:, 0]), ("m", origin[:, 1]), ("h", slope[:, 0]), ("n", slope[:, 1]),
                          ("motor_scale", s[:, 2] * g.motor_scale),
                          ("motor_offset", o[:, 2] + s[:, 2] * (home + g.motor_offset) - home),
-                         ("motor_map2", s[:, 2] * g.motor_map[0]), ("motor_map3", s[:, 2] * g.motor_map[1])):
+                         ("motor_map2", s[:, 2] * g.motor_map[0]), ("motor_map3", s[:, 2] * g.motor_map[1]),
+                         ("motor_backlash", s[:, 2] * g.backlash)):
         out[_slice(group)] = value
     return out

@@ -20,7 +20,7 @@ PERTURBATION = {"g": 0.05, "m": 0.05, "h": 50e-3 / 300, "n": 50e-3 / 300, "beta"
                 "laser_scale": 200e-3 / 100, "laser_offset": 0.05,
                 # a true machine's stage and laser errors are its devices' faults (faults.Faults: shapes no
                 # map has)
-                "motor_map2": 0.0, "motor_map3": 0.0, "laser_map2": 0.0, "laser_map3": 0.0}
+                "motor_map2": 0.0, "motor_map3": 0.0, "laser_map2": 0.0, "laser_map3": 0.0, "motor_backlash": 0.0}
 NOISE = {"motor": 2.5e-3 / 2, "laser": 10e-3, "ref": 1e-3}  # mm: motor repeatability, averaged laser, master CMM
 
 
@@ -98,8 +98,9 @@ def program_touches(machine, theta_true, program, ball_radius_mm: float, seed: i
     target's normal, each touch off by the probe's noise ``probe_mm`` (σ, along the normal).
 
     Returns ``(z_read (N, 3), r_read (N, 3), sphere (N,), true ball centres (N, 3), true sphere centres
-    (M, 3))``; readings carry the motor and laser noise of ``noise`` (default :data:`NOISE`) and the
-    devices' ``faults`` (:class:`~microcmm.calibration.faults.Faults`) where given.
+    (M, 3), directions (N, 3))``; readings carry the motor and laser noise of ``noise`` (default
+    :data:`NOISE`) and the devices' ``faults`` (:class:`~microcmm.calibration.faults.Faults`) where given;
+    ``directions``: each motor's last direction (±1), the one it ran in along the approach (backlash).
     """
     noise = NOISE if noise is None else noise
     rng = np.random.default_rng(seed)
@@ -114,11 +115,12 @@ def program_touches(machine, theta_true, program, ball_radius_mm: float, seed: i
     P, normals = np.concatenate(P), np.concatenate(normals)
     z0 = machine.inverse(P, check=False)[0]
     z, r = predict_readings(theta_true, machine.motor.home, P, z0)
-    if faults is not None:  # each motor's last direction: the one it ran in along the approach (backlash)
-        directions = np.sign(z0 - machine.inverse(P + 0.1 * normals, check=False)[0])
-        z, r = faults.readings(machine, z, r, rng, np.where(directions == 0, 1.0, directions))
+    directions = np.sign(z0 - machine.inverse(P + 0.1 * normals, check=False)[0])
+    directions = np.where(directions == 0, 1.0, directions)
+    if faults is not None:
+        z, r = faults.readings(machine, z, r, rng, directions)
     return (z + rng.normal(0, noise["motor"], z.shape), r + rng.normal(0, noise["laser"], r.shape),
-            np.array(sphere), P, centres)
+            np.array(sphere), P, centres, directions)
 
 
 def rigid_fit(A, B):
@@ -134,14 +136,18 @@ def tip_errors(machine, theta, theta_true, P, faults=None, seed: int = 9, tips=N
     """Errors ``(N, 3)`` mm of the tips a machine under θ reports at the true tips ``P (N, 3)`` of the
     machine ``theta_true`` (with the devices' ``faults``, as :func:`program_touches` takes them; the
     random ones seeded), in θ's own frame: the rigid motion between the two frames (which no artefact
-    fixes) taken out. The tips by trilateration (every reading trusted), or by ``tips(θ, z, r) -> (N, 3)``
-    (an estimator: :mod:`microcmm.commissioning.coverage` passes the budget-weighted one). Returns
-    ``(errors, (R, t))``: true tips in θ's frame are ``R P + t``."""
+    fixes) taken out. Each motor comes to each tip in a direction drawn ±1 (its backlash), which the
+    reported tips know, as a journaled point's readings do. The tips by trilateration (every reading
+    trusted), or by ``tips(θ, z, r, directions) -> (N, 3)`` (an estimator:
+    :mod:`microcmm.commissioning.coverage` passes the budget-weighted one). Returns ``(errors, (R,
+    t))``: true tips in θ's frame are ``R P + t``."""
     start = machine.inverse(P, check=False)[0]
     z, r = predict_readings(theta_true, machine.motor.home, P, start)
+    rng = np.random.default_rng(seed)
+    d = rng.choice([-1.0, 1.0], z.shape)
     if faults is not None:
-        z, r = faults.readings(machine, z, r, np.random.default_rng(seed))
-    E = estimate_tips(theta, machine.motor.home, z, r) if tips is None else tips(theta, z, r)
+        z, r = faults.readings(machine, z, r, rng, d)
+    E = estimate_tips(theta, machine.motor.home, z, r, d) if tips is None else tips(theta, z, r, d)
     R, t = rigid_fit(P, E)
     return E - (P @ R.T + t), (R, t)
 
@@ -155,8 +161,9 @@ def artefact_touches(machine, theta_true, program, noise=None, probe_mm: float =
 
     noise = NOISE if noise is None else noise
     r_ball = machine.probe.ball_diameter / 2
-    z, r, sphere, _, centres = program_touches(machine, theta_true, program, r_ball, seed=seed, noise=noise,
-                                               probe_mm=probe_mm, faults=faults)
+    z, r, sphere, _, centres, d = program_touches(machine, theta_true, program, r_ball, seed=seed, noise=noise,
+                                                  probe_mm=probe_mm, faults=faults)
     names, diameters, lengths = certificates(program)
     lengths = [(i, j, float(np.linalg.norm(centres[i] - centres[j])), u) for i, j, _, u in lengths]
-    return Touches(z, r, sphere, names, diameters, lengths, r_ball, noise["motor"], noise["laser"], probe_mm), centres
+    return Touches(z, r, sphere, names, diameters, lengths, r_ball, noise["motor"], noise["laser"], probe_mm,
+                   d), centres

@@ -52,9 +52,10 @@ def register(sub) -> None:
     q.add_argument("--out", metavar="FILE", help="write the calibrated, qualified machine file here")
     q.add_argument("--from-journal", metavar="JOURNAL", help="fit the program's newest run in this journal again "
                    "(another noise statement, say) instead of measuring")
-    q.add_argument("--maps", action="store_true", help="map the devices' errors too (each motor's u² and u³ terms "
-                   "over its travel, each laser's over its range, with a prior of a ninth of the device's "
-                   "datasheet accuracy or linearity), written into --out")
+    q.add_argument("--maps", nargs="?", const="all", choices=("all", "auto"), help="map the devices' errors too "
+                   "(each motor's u² and u³ terms over its travel, each laser's over its range, each stage's "
+                   "backlash), written into --out; 'auto': only the devices' terms Akaike's criterion says the "
+                   "touches carry (default with --maps: all)")
     noise_options(q, ("motor", "laser", "probe"))
     add_machine_options(q)
     add_common(q)
@@ -116,7 +117,8 @@ def run_artefacts(args) -> dict:
         res = replay.from_file(args.from_journal, program, m, args.budget)
     else:
         res = run_program(args, m, program)
-    return _steps().artefact_fit(m, res, args.sigma_motor, args.sigma_laser, args.sigma_probe, args.out, args.maps)
+    return _steps().artefact_fit(m, res, args.sigma_motor, args.sigma_laser, args.sigma_probe, args.out,
+                                 {None: False, "all": True, "auto": "auto"}[args.maps])
 
 
 def render_artefacts(r: dict) -> None:
@@ -136,6 +138,9 @@ def render_artefacts(r: dict) -> None:
             f"{b['laser']:.1f} → {a['laser']:.2f} µm, touches {r['touch_rms_um']:.2f} µm; χ²/dof "
             f"{r['chi2_per_dof']:.3f} ({r['dof']} dof); effective ball {r['ball_diameter_mm']:.5f} mm "
             f"(U {1e3 * r['ball_U_mm']:.2f} µm)")
+    if "maps" in r:
+        models = "; ".join(f"{' + '.join(m['devices']) or 'none'}: {m['aic']:.1f}" for m in r["maps"]["models"])
+        c.print(f"device terms carried: {' + '.join(r['maps']['chosen']) or 'none'} (the least AIC of {models})")
     _render_tail(r)
 
 

@@ -110,9 +110,11 @@ def _study(machine, calibrate, machines: int, points: int, noise, first_seed: in
 
 
 def _tips(machine, estimator: str):
-    """The tips ``(N, 3)`` mm that ``estimator`` reports from readings ``z, r (N, 3)`` mm on the machine
-    under θ (the budget's weights), as :func:`simulate.tip_errors` takes them."""
-    return lambda theta, z, r: estimate.tip(apply(machine, theta), z, r, estimator, with_covariance=False)[0]
+    """The tips ``(N, 3)`` mm that ``estimator`` reports from readings ``z, r (N, 3)`` mm reached in
+    directions ``d (N, 3)`` on the machine under θ (the budget's weights), as :func:`simulate.tip_errors`
+    takes them."""
+    return lambda theta, z, r, d: estimate.tip(apply(machine, theta), z, r, estimator, with_covariance=False,
+                                               direction=d)[0]
 
 
 def _calibrated_errors(machine, program, truth, faults, noise, probe_mm: float, seed: int, grid, estimator: str,

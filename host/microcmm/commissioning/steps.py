@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import artefacts, identify, io, kinematic, planning, simulate
-from ..calibration.parameters import NAMES, UNITS, apply, vector
+from ..calibration.parameters import MAPS, NAMES, UNITS, apply, vector
 from ..calibration.record import diagonal_record, expected_chi2, has_device_faults, noise_warnings, record
 from ..errors import MicroCMMError
 from ..machine import Machine, Readings
@@ -132,7 +132,8 @@ def _parameters(cal) -> list[dict]:
 
 
 def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=None, out=None, maps=False) -> dict:
-    """Every parameter the artefacts and the redundancy identify (``maps``: the stages' error maps too),
+    """Every parameter the artefacts and the redundancy identify (``maps``: the devices' maps and backlash
+    too, as :func:`artefacts.calibrate` takes it; "auto": as many as the data carry),
     from a run ``res`` of an artefact program (:func:`artefacts.check`), and the effective ball; noise σ
     in mm (None: the devices' own,
     :func:`coverage.device_noise` of the machine file, the noise a virtual board of that file makes by
@@ -157,6 +158,8 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
               "residual_rms_after_um": _rms_um(cal.residuals_after), "touch_rms_um": fit.touch_rms_um,
               "parameters": _parameters(cal), "not_identifiable": cal.not_identifiable(),
               "ball_diameter_mm": 2 * fit.ball_radius, "ball_U_mm": 4 * fit.ball_sigma}
+    if fit.maps is not None:
+        result["maps"] = fit.maps
     residue = None
     if has_device_faults(machine):  # a Type B term: the calibration simulated with the devices' data
         residue = coverage.calibration_residue(machine, res.program, noise, noise["probe"], maps=maps)
@@ -164,7 +167,8 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
         result["ball_U_mm"] = 2 * float(np.hypot(result["ball_U_mm"] / 2, residue["ball_diameter_sigma_mm"]))
     result["warnings"] = noise_warnings(cal.chi2_dof, fit.dof, noise, expected_chi2(residue))
     if out:
-        method = "kinematic calibration from artefacts" + (", the stages mapped" if maps else "")
+        carried = fit.maps["terms"] if fit.maps is not None else list(MAPS if maps is True else maps or ())
+        method = "kinematic calibration from artefacts" + (f", mapped: {', '.join(carried)}" if carried else "")
         written = io.write_machine(apply(machine, cal.theta), out, method, [source],
                                    record(cal, noise, residue))
         ref = next(s for s in spheres if s["certified_diameter_mm"] is not None)

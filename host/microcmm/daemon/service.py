@@ -215,7 +215,7 @@ class Daemon:
     def _point_json(p: Point) -> dict:
         return {"id": p.id, "time_s": p.time_s, "point_mm": list(p.P), "cov_mm2": list(p.cov),
                 "estimator": p.estimator, "program": p.program, "feature": p.feature, "trigger_tick": p.trigger_tick,
-                **{k: p.extra[k] for k in ("motors_mm", "lasers_mm", *THERMAL_KEYS) if k in p.extra}}
+                **{k: p.extra[k] for k in ("motors_mm", "lasers_mm", "directions", *THERMAL_KEYS) if k in p.extra}}
 
     def _on_machine(self, query) -> None:
         """The machine file this daemon computes with (its text, name and sha256): a client's U and

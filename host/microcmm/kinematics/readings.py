@@ -2,7 +2,7 @@
 become the geometry the kinematics use, per leg.
 
     pivot height  z = home + motor_offset + motor_scale · (motor reading − home)
-                      + motor_map2 · u² + motor_map3 · u³                             (mm)
+                      + motor_map2 · u² + motor_map3 · u³ − motor_backlash · d / 2     (mm)
     leg length    l = dead_distance + laser_offset + laser_scale · laser reading
                       + laser_map2 · v² + laser_map3 · v³                             (mm)
 
@@ -11,7 +11,10 @@ travel (−1 at home, 0 mid-travel, +1 at its end): a stage's error map, the smo
 error beyond offset and scale (a lead screw's pitch error bends, it does not only stretch); and
 ``v = laser reading / MAP_HALF_RANGE_MM − 1`` the reading's place over the laser's measuring range: a
 laser's map, the smooth part of its non-linearity (a triangulation sensor's is a bow over its range).
-Both identified by a calibration with the geometry (zero on a file no calibration mapped).
+``d`` is the motor's direction of approach to the reading (+1 its steps counting up, −1 down, 0 not
+known: the reading then stands for the middle of the backlash, half of it either way): a stage's
+backlash, how much further a reading runs than the carriage before a reversal takes up the slack.
+All identified by a calibration with the geometry (zero on a file no calibration mapped).
 
 A *motor reading* is what a motor reports (its step count times the microstep, mm, zero at its home
 sensor plus ``home``); a *pivot height* is where the pivot's centre stands on its path. A *laser
@@ -44,14 +47,17 @@ def laser_map(laser_mm, map2, map3):
     return map2 * v * v + map3 * v * v * v
 
 
-def pivot_height(motor_mm, home, motor_offset, motor_scale, map2=0.0, map3=0.0):
-    """Pivot heights (mm) from motor readings (mm)."""
-    return home + motor_offset + motor_scale * (motor_mm - home) + stage_map(motor_mm, home, map2, map3)
+def pivot_height(motor_mm, home, motor_offset, motor_scale, map2=0.0, map3=0.0, backlash=0.0, direction=0.0):
+    """Pivot heights (mm) from motor readings (mm) reached in ``direction`` (±1, 0 unknown)."""
+    return (home + motor_offset + motor_scale * (motor_mm - home) + stage_map(motor_mm, home, map2, map3)
+            - backlash * direction / 2)
 
 
-def motor_reading(z_mm, home, motor_offset, motor_scale, map2=0.0, map3=0.0):
-    """Motor readings (mm) that put the pivots at heights ``z_mm``: :func:`pivot_height`'s inverse (the
-    map's part by fixed-point iteration, exact to rounding for any map a stage has)."""
+def motor_reading(z_mm, home, motor_offset, motor_scale, map2=0.0, map3=0.0, backlash=0.0, direction=0.0):
+    """Motor readings (mm) that put the pivots at heights ``z_mm`` reached in ``direction``:
+    :func:`pivot_height`'s inverse (the map's part by fixed-point iteration, exact to rounding for any
+    map a stage has)."""
+    z_mm = z_mm + backlash * direction / 2
     r = home + (z_mm - home - motor_offset) / motor_scale
     if not (np.any(map2) or np.any(map3)):
         return r

@@ -50,7 +50,8 @@ class DaemonProber:
                               run=self.run_id)
         if not r["hit"]:
             return Measured(False, None, None)
-        readings = np.array(r["motors_mm"] + r["lasers_mm"]) if "motors_mm" in r else None
+        readings = np.array(r["motors_mm"] + r["lasers_mm"] + r.get("directions", [0.0] * 3)) if "motors_mm" in r \
+            else None
         return Measured(True, np.array(r["point_mm"]), np.array(r["cov_mm2"]).reshape(3, 3), r["id"], readings,
                         thermal_record(r))
 

@@ -83,8 +83,10 @@ def results(program, journal, machine, budget: str = "prototype", operator=None,
     frs = []
     for f in program.features:
         pts = by_feature.get(f.name, [])
-        raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) for p in pts]
-        R = np.array(raw, dtype=float).reshape(-1, 6) if all(len(r) == 6 for r in raw) else None
+        # a point journaled before directions were (its motors' backlash then not known): 0
+        raw = [p.extra.get("motors_mm", []) + p.extra.get("lasers_mm", []) + p.extra.get("directions", [0.0] * 3)
+               for p in pts]
+        R = np.array(raw, dtype=float).reshape(-1, 9) if all(len(r) == 9 for r in raw) else None
         temps = [thermal_record(p.extra) for p in pts]
         frs.append(feature_result(program, f, [p.P for p in pts], [p.cov for p in pts],
                                   max(0, program.settings.repeats * len(f.points) - len(pts)), R, temps))

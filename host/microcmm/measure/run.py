@@ -35,7 +35,9 @@ class Measured:
     point: np.ndarray | None  # (3,) mm, surface point (ball radius compensated)
     cov: np.ndarray | None  # (3, 3) mm²
     journal_id: int | None = None
-    readings: np.ndarray | None = None  # (6,) mm: motor and laser readings at the trigger, where the prober gives them
+    # (9,): motor and laser readings (mm) at the trigger and each motor's direction of approach (±1, 0 not
+    # known), where the prober gives them
+    readings: np.ndarray | None = None
     thermal: dict | None = None  # "leg_C", "part_C" (°C), "leg_correction_mm" (3,): where the machine corrects
 
 
@@ -47,7 +49,7 @@ class FeatureResult:
     missed: int
     fit: object | None
     error: str | None = None
-    readings: np.ndarray | None = None  # (n, 6) mm: each hit's motor and laser readings, where the prober gave them
+    readings: np.ndarray | None = None  # (n, 9): each hit's readings and directions (Measured's), where given
     # each hit's "leg_C", "part_C" (n,) °C, "leg_correction_mm" (n, 3), "part_scale" (n,): where corrected
     thermal: dict | None = None
 
@@ -218,7 +220,7 @@ def probe_feature(prober, program, feature, here, ball_r, on_point=None, near: b
             if on_point:
                 on_point(feature, m)
     here = out_of(prober, here, n, solids, ball_r, s.safe_z_mm)
-    R = np.array(readings).reshape(-1, 6) if all(r is not None for r in readings) else None
+    R = np.array(readings).reshape(-1, 9) if all(r is not None for r in readings) else None
     return feature_result(program, feature, pts, covs, missed, R, temps), here
 
 

@@ -57,7 +57,7 @@ def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrat
     assert line in (d / "report" / "report.md").read_text() and paths["markdown"]
     # the counterfactual: the same readings without the leg correction put the sphere elsewhere
     sphere = res.features[0]
-    z, r = sphere.readings[:, :3], sphere.readings[:, 3:]
+    z, r = sphere.readings[:, :3], sphere.readings[:, 3:6]
     tips = estimate.tip(cal, z, r, with_covariance=False)[0]
     warm_tips = estimate.tip(cal, z, r - sphere.thermal["leg_correction_mm"], with_covariance=False)[0]
     P_raw = sphere.points + warm_tips - tips  # the same ball compensation, from the uncorrected tips

@@ -117,6 +117,11 @@ class Touches:
         return len(self.names)
 
 
+def map_groups(maps) -> tuple:
+    """The parameter groups a calibration's ``maps`` argument (False, True, or groups) carries."""
+    return MAPS if maps is True else tuple(maps or ())
+
+
 def _prior(machine, name: str) -> float:
     """σ (mm) of a map term's or a backlash's prior: MAP_PRIOR of its device's datasheet error for a map; a
     stage's datasheet backlash itself for its backlash (told well wherever its touches came both ways)."""
@@ -133,7 +138,7 @@ class Problem:
         # the devices' maps, where asked for, with a prior (each term N(0, σ²), σ = MAP_PRIOR of its device's
         # datasheet error): the artefacts tell a map term from the geometry only weakly, and unheld it
         # trades with the pivot paths and extrapolates wildly beyond the artefacts' poses
-        groups = MAPS if maps is True else tuple(maps or ())
+        groups = map_groups(maps)
         self.maps = np.array([NAMES.index(n) for n in NAMES if n.startswith(groups)] if groups else [], dtype=int)
         self.map_sigma = np.array([_prior(machine, NAMES[k]) for k in self.maps])
         self.measured = np.concatenate((t.z_read, t.r_read), axis=-1)  # (N, 6)

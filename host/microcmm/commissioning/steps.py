@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import artefacts, identify, io, kinematic, planning, simulate
-from ..calibration.parameters import MAPS, NAMES, UNITS, apply, vector
+from ..calibration.parameters import NAMES, UNITS, apply, vector
 from ..calibration.record import diagonal_record, expected_chi2, has_device_faults, noise_warnings, record
 from ..errors import MicroCMMError
 from ..machine import Machine, Readings
@@ -167,7 +167,7 @@ def artefact_fit(machine, res, sigma_motor=None, sigma_laser=None, sigma_probe=N
         result["ball_U_mm"] = 2 * float(np.hypot(result["ball_U_mm"] / 2, residue["ball_diameter_sigma_mm"]))
     result["warnings"] = noise_warnings(cal.chi2_dof, fit.dof, noise, expected_chi2(residue))
     if out:
-        carried = fit.maps["terms"] if fit.maps is not None else list(MAPS if maps is True else maps or ())
+        carried = fit.maps["terms"] if fit.maps is not None else list(artefacts.map_groups(maps))
         method = "kinematic calibration from artefacts" + (f", mapped: {', '.join(carried)}" if carried else "")
         written = io.write_machine(apply(machine, cal.theta), out, method, [source],
                                    record(cal, noise, residue))

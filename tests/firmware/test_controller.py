@@ -170,7 +170,8 @@ def test_homing_finds_the_sensor(fast_link, fast_board):
 
 def test_the_clock_model_follows_the_controller(fast_board):
     """The virtual board's clock runs 10x real time: the model sees the rate, and maps a state's tick
-    onto the moment the host received it, within a few milliseconds it states itself."""
+    onto a host time that its reception follows by the link's one-way latency, within the
+    uncertainty the model states itself."""
     import numpy as np
 
     with Link(fast_board.url) as lk:
@@ -190,8 +191,12 @@ def test_the_clock_model_follows_the_controller(fast_board):
         for tick, received in stamps[:20]:
             t, u = lk.clock.host_time(tick)
             gaps.append(received - t)
-        # within what the model states itself (a loaded PC's late samples widen both); idle, a few ms
-        assert abs(np.median(gaps)) <= 0.01 + 2 * u and (load.busy() or u < 0.005), (np.median(gaps), u)
+        # a reception follows its tick: a gap is the one-way latency less the model's error, so never
+        # below -2u; the latency is what the clock queries measure as half their round trip (idle a
+        # millisecond, on two busy cores tens of them: CI saw 54-82 ms gaps with u 15 ms)
+        latency = float(np.median([half for _, _, half in lk.clock.brackets]))
+        assert min(gaps) >= -2 * u - 0.001, (min(gaps), u)
+        assert np.median(gaps) <= latency + 2 * u + 0.01, (np.median(gaps), latency, u)
 
 
 def test_a_jog_leaves_the_end_of_travel_it_stands_on_and_stops_at_the_one_it_runs_into(link):

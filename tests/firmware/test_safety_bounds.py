@@ -36,8 +36,9 @@ def test_homing_with_a_dead_home_sensor_faults_within_the_travel():
         assert fault.code == FAULT_HOME and "motor b" in fault.text, fault.fields
         assert done.reason == DONE_FAULT
         moved = start_b - done.steps[1]
-        # the bound and at most a tick's steps more (a tick on a loaded host may be long: 1 %)
-        assert span * 1.1 <= moved <= span * 1.11, (moved, span)
+        # the firmware's bound (span + span // 10 steps, integer) and at most a tick's steps more (a
+        # tick on a loaded host may be long: 1 %); CI once stopped on the bound's very step
+        assert span + span // 10 <= moved <= span * 1.11, (moved, span)
         first = link.fresh("state")
         time.sleep(0.3)
         later = link.fresh("state")

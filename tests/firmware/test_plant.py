@@ -43,21 +43,35 @@ def test_plant_kinematics_agree_with_the_host(tmp_path):
 
 
 def test_the_plant_reads_through_the_true_machines_reading_model(tmp_path):
-    """A true machine's motor offsets (where its home sensors switch) and its lasers' scale and offset
-    reach the twin, so a calibration can be tried on every parameter it identifies."""
+    """A true machine's whole reading model reaches the twin: its motor offsets (where its home sensors
+    switch), its stages' maps and backlash, its lasers' scale, offset and maps, so a calibration can be
+    tried on every parameter it identifies."""
     nominal = Machine.load()
-    true = nominal.copy_with(readings=replace(nominal.readings, motor_offset=(0.2, -0.15, 0.1),
-                                              laser_scale=(1.002, 0.998, 1.0015), laser_offset=(0.05, -0.04, 0.03)))
-    m, out = run_plant(tmp_path, machine=true, lag_frames=0)
+    true = nominal.copy_with(readings=replace(
+        nominal.readings, motor_offset=(0.2, -0.15, 0.1), laser_scale=(1.002, 0.998, 1.0015),
+        laser_offset=(0.05, -0.04, 0.03), motor_map2=(0.03, -0.02, 0.01), motor_map3=(-0.01, 0.02, 0.015),
+        laser_map2=(0.04, -0.03, 0.02), laser_map3=(0.02, 0.01, -0.03), motor_backlash=(0.004, 0.002, 0.006)))
+    # counts as homed: the carriages powered up where the sensors switch, so a count is a reading
+    m, out = run_plant(tmp_path, machine=true, lag_frames=0, power_up=list(true.readings.motor_offset))
     assert out["home"] == [[True] * 3, [False] * 3], out["home"]  # switching at home + offset, not at home
+    last, d = np.zeros(3), np.ones(3)  # the plant starts as if it had come up
     for pose in out["poses"]:
+        steps = np.array(pose["steps"])
+        d = np.where(steps != last, np.sign(steps - last), d)
+        last = steps
+        z = true.pivot_height(true.motor.home + steps * m.motor.microstep, d)
+        pivots = np.array(pose["pivots"])
+        assert np.abs(pivots[:, 2] - z).max() < 1e-9, (pivots[:, 2], z)
+        unmapped = replace(true.readings, motor_map2=(0.0,) * 3, motor_map3=(0.0,) * 3, motor_backlash=(0.0,) * 3)
+        assert np.abs(pivots[:, 2] - true.copy_with(readings=unmapped).pivot_height(
+            true.motor.home + steps * m.motor.microstep)).max() > 1e-3  # the maps and backlash are in it
         codes = np.array(pose["codes"])
         r = true.laser_reading(np.array(pose["legs"]))
         inside = codes != 16371
         expect = np.round((r / m.laser.range + 0.01) / 1.02 * 16368)
         assert inside.any() and np.all(codes[inside] == expect[inside]), (codes, expect)
         off = np.round(((np.array(pose["legs"]) - m.dead_distance) / m.laser.range + 0.01) / 1.02 * 16368)
-        assert np.all(np.abs(codes[inside] - off[inside]) > 5)  # the scale and offset are in the codes
+        assert np.all(np.abs(codes[inside] - off[inside]) > 5)  # the scale, offset and maps are in the codes
 
 
 def test_plant_motor_errors_move_the_tip(tmp_path):

@@ -133,6 +133,10 @@ class Plant:
         # where each home sensor switches, above the home height (mm): once homed, the pivot stands there
         self.motor_offset = m.get("motor_offset", [0.0, 0.0, 0.0])
         self.backlash = m.get("backlash", [0.0, 0.0, 0.0])
+        # a true machine file's stage maps (mm): map2 u^2 + map3 u^3 of each carriage's place over the
+        # travel, u = (reading - home) / half_travel - 1, as the host's reading model states them
+        self.motor_map = m.get("motor_map", [[0.0] * 3, [0.0] * 3])
+        self.map_half_travel = m.get("map_half_travel", 150.0)
         self.position_error = m.get("position_error", [0.0, 0.0, 0.0])  # amplitude, mm, over the travel
         # where the carriages stand at power-up, above home (mm): step counts start at 0 there and mean
         # nothing absolute until homing finds the home sensor
@@ -144,6 +148,8 @@ class Plant:
         self.range, self.noise = las["range"], las["noise"]
         # the reading model's laser scale and offset (leg = dead + offset + scale * reading), per laser
         self.laser_scale, self.laser_offset = las.get("scale", [1.0] * 3), las.get("offset", [0.0] * 3)
+        self.laser_map = las.get("map", [[0.0] * 3, [0.0] * 3])  # the same for each laser, v over its range
+        self.map_half_range = las.get("map_half_range", 50.0)
         lin = las["linearity"]  # amplitude (mm) of one sine period over the range, per laser, with its phase
         self.lin = lin if isinstance(lin, list) else [lin] * 3
         self.lin_phase = las.get("linearity_phase", [0.0, 0.0, 0.0])
@@ -207,16 +213,25 @@ class Plant:
         return out
 
     # motors -----------------------------------------------------------------
+    def base(self, axis):
+        """Where the carriage's count puts it (mm): home, power-up place and scale error; the height its
+        home sensor switches on (as the reading model's offset means it)."""
+        return self.home + self.power_up[axis] + self.steps[axis] * self.microstep * self.motor_scale[axis]
+
     def carriage(self, axis):
-        """True pivot height (mm) from the step count: scale error, backlash, position error."""
-        nominal = self.steps[axis] * self.microstep
-        z = self.home + self.power_up[axis] + nominal * self.motor_scale[axis]
+        """True pivot height (mm) from the step count: scale error, map, backlash, position error."""
+        z = self.base(axis)
+        # the map follows the carriage's place, not its count (which means nothing before homing): the
+        # reading it would have once homed
+        u = (z - self.home - self.motor_offset[axis]) / self.motor_scale[axis] / self.map_half_travel - 1.0
+        z += self.motor_map[0][axis] * u * u + self.motor_map[1][axis] * u * u * u
         z -= self.last_dir[axis] * self.backlash[axis] / 2
         return z + self.position_error[axis] * math.sin((z - self.home) / 300.0 * math.pi) + self.stop_error[axis]
 
     def at_home(self, axis):
         """The magnetic home sensor: the carriage at or below its switching height."""
-        return axis not in self.dead_sensors and self.carriage(axis) <= self.home + self.motor_offset[axis]
+        switch = self.home + self.motor_offset[axis]
+        return axis not in self.dead_sensors and self.base(axis) + self.stop_error[axis] <= switch
 
     def zero(self, axis):
         """Homing found the sensor: the carriage is at home, its step count becomes 0."""
@@ -327,6 +342,14 @@ class Plant:
         """The raw code laser ``i`` reads for leg length ``length`` (mm): its dead distance, linearity,
         noise, range and resolution; the error code outside its range."""
         r = (length - self.dead[i] - self.laser_offset[i]) / self.laser_scale[i]
+        m2, m3 = self.laser_map[0][i], self.laser_map[1][i]
+        if m2 or m3:  # the map's inverse by a fixed point (its slope is small: two digits a pass)
+            r0 = r
+            for _ in range(20):
+                v = r / self.map_half_range - 1.0
+                last, r = r, r0 - (m2 * v * v + m3 * v * v * v) / self.laser_scale[i]
+                if abs(r - last) < 1e-12:
+                    break
         r += self.lin[i] * math.sin(2 * math.pi * r / self.range + self.lin_phase[i])
         r += self.rng.gauss(0.0, self.noise)
         if not 0.0 <= r <= self.range:

@@ -33,6 +33,7 @@ import tty
 from pathlib import Path
 
 from ..errors import MicroCMMError
+from ..kinematics import readings
 
 ROOT = Path(__file__).resolve().parents[3]
 FIRMWARE = ROOT / "firmware"
@@ -81,8 +82,8 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
 
     The true machine's pivot paths, angles and dead distances are the plant's, and so is its reading
     model: ``readings.motor_scale`` the motors' scale error unless ``motor_scale`` is given,
-    ``motor_offset`` where the home sensors switch (above the home height), the lasers' scale and
-    offset.
+    ``motor_offset`` where the home sensors switch (above the home height), the stages' maps and
+    backlash (``backlash``, a device fault, adds to it), the lasers' scale, offset and maps.
     ``dead_home_sensors``: axes (0 = a) whose home sensor never switches, to test bounded homing.
     ``ball_diameter``: the stylus ball the plant really has (default the machine file's); ``pretravel``:
     how far (mm) the ball goes into the surface before the probe triggers. ``thermal``: the plant's
@@ -107,7 +108,9 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
     check_workpieces(workpieces)
     for k, placed in enumerate(placements):
         check_workpieces(placed, f"placements[{k}]")
-    motor_scale = m.readings.motor_scale if motor_scale is None else motor_scale
+    rd = m.readings
+    motor_scale = rd.motor_scale if motor_scale is None else motor_scale
+    backlash = [a + b for a, b in zip(rd.motor_backlash, backlash, strict=True)]
     return {
         "machine": {"origin": m.origin.tolist(), "slope": m.slope.tolist(), "beta": m.beta.tolist(),
                     "dead_distance": m.dead_distance.tolist(), "home": m.motor.home,
@@ -115,14 +118,16 @@ def sim_config(machine, workpieces=(), time_scale=1.0, seed=1, laser_noise=None,
                     "microstep": m.motor.microstep, "max_speed": m.motor.max_speed,
                     "max_accel": m.motor.max_accel if max_accel is None else max_accel,
                     "motor_scale": list(motor_scale), "motor_offset": list(m.readings.motor_offset),
-                    "backlash": list(backlash),
+                    "backlash": [float(b) for b in backlash], "motor_map": [v.tolist() for v in rd.motor_map],
+                    "map_half_travel": readings.MAP_HALF_TRAVEL_MM,
                     "position_error": list(position_error), "power_up": list(power_up), "runout": list(runout),
                     "repeatability": motor_repeatability,
                     "dead_home_sensors": list(dead_home_sensors)},
         "laser": {"range": m.laser.range, "noise": m.laser.resolution / 3 if laser_noise is None else laser_noise,
                   "linearity": list(laser_linearity) if isinstance(laser_linearity, (list, tuple)) else laser_linearity,
                   "linearity_phase": list(linearity_phase), "scale": list(m.readings.laser_scale),
-                  "offset": list(m.readings.laser_offset),
+                  "offset": list(m.readings.laser_offset), "map": [v.tolist() for v in rd.laser_map],
+                  "map_half_range": readings.MAP_HALF_RANGE_MM,
                   "lag_frames": m.laser.lag_frames if lag_frames is None else lag_frames,
                   "period_us": round(1e6 / m.laser.rate)},
         "probe": {"ball_diameter": m.probe.ball_diameter if ball_diameter is None else ball_diameter,

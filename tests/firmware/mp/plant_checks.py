@@ -12,7 +12,8 @@ plant = Plant(cfg)
 out = {"poses": []}
 for steps in ([0, 0, 0], [1511811, 1511811, 1511811], [1000000, 2000000, 500000], [2500000, 300000, 1800000]):
     plant.move(steps)
-    out["poses"].append({"steps": steps, "tip": plant.P, "legs": plant.l, "codes": plant.laser_codes()})
+    out["poses"].append({"steps": steps, "tip": plant.P, "legs": plant.l, "codes": plant.laser_codes(),
+                          "pivots": plant.p})
 # the home sensors: carriages 1 µm below and above where each switches (home + the motor offset)
 out["home"] = []
 for dz in (-1e-3, 1e-3):

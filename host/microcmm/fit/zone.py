@@ -135,30 +135,39 @@ def straightness(points) -> Zone:
     return _zone(d, {"direction": np.array([m[1], -m[0]]), "point": c + m * 0.5 * (d.max() + d.min())})
 
 
-def chebyshev(residuals, x0, step: float, iterations: int = ROUNDNESS_ITERATIONS):
-    """The parameters ``x`` (p,) that make the range of ``residuals(x) -> (r (n,), J (n, p))`` least:
-    the range linearised about ``x`` is a linear programme (shift δ, lower and upper bound; minimise
-    their difference, HiGHS), solved, and iterated from ``x0`` until the shift is below 1e-12 of
-    ``step`` (mm: how far the parameters may move in one step at first); a step that does not narrow
-    the true range is halved (a trust region), so the iteration settles on the active set."""
+SENSES = {"range": ([-1.0, 1.0], np.ptp), "upper": ([0.0, 1.0], np.max), "lower": ([-1.0, 0.0], lambda r: -np.min(r))}
+
+
+def chebyshev(residuals, x0, step: float, iterations: int = ROUNDNESS_ITERATIONS, sense: str = "range"):
+    """The parameters ``x`` (p,) that make the range of ``residuals(x) -> (r (n,), J (n, p))`` least
+    (``sense`` "range"; "upper": the largest residual least, a circumscribed envelope; "lower": the
+    smallest residual largest, an inscribed one): the bounds linearised about ``x`` are a linear
+    programme (shift δ, lower and upper bound; HiGHS), solved, and iterated from ``x0`` until the
+    shift is below 1e-12 of ``step`` (mm: how far the parameters may move in one step at first); a
+    step that does not improve the true objective is halved (a trust region), so the iteration
+    settles on the active set."""
     from scipy.optimize import linprog
 
+    weights, objective = SENSES[sense]
     x = np.asarray(x0, dtype=float)
     r, J = residuals(x)
-    width, bound = float(np.ptp(r)), step
+    value, bound = float(objective(r)), step
     for _ in range(iterations):
         n, q = J.shape
         ones, zeros = np.ones(n), np.zeros(n)
         # variables (δ, lo, hi): r + Jδ ≥ lo and r + Jδ ≤ hi
         A = np.vstack([np.column_stack([-J, ones, zeros]), np.column_stack([J, zeros, -ones])])
-        sol = linprog(np.r_[np.zeros(q), -1.0, 1.0], A_ub=A, b_ub=np.r_[r, -r],
+        sol = linprog(np.r_[np.zeros(q), weights], A_ub=A, b_ub=np.r_[r, -r],
                       bounds=[(-bound, bound)] * q + [(None, None)] * 2, method="highs")
         if not sol.success:
             raise ArithmeticError(f"minimum zone: the linearised programme failed ({sol.message})")
         dx = sol.x[:q]
         r_new, J_new = residuals(x + dx)
-        if float(np.ptp(r_new)) <= width + 1e-15 * max(1.0, width):
-            x, r, J, width = x + dx, r_new, J_new, float(np.ptp(r_new))
+        # strictly better: where the bounds are flat to first order in some direction (two opposite
+        # contacts), the programme's step runs to the trust region's edge there, and only a step that
+        # gains more than that costs at second order may be taken
+        if float(objective(r_new)) < value:
+            x, r, J, value = x + dx, r_new, J_new, float(objective(r_new))
             if np.linalg.norm(dx) < 1e-12 * step:
                 break
         else:
@@ -196,15 +205,13 @@ def _radial(P, c) -> tuple[np.ndarray, np.ndarray]:
     return r, -v / r[:, None]
 
 
-def cylindricity(points, point, direction) -> Zone:
-    """Two coaxial cylinders nearest each other holding ``points (n ≥ 6, 3)`` mm, from the axis
-    ``point``, ``direction`` (the least-squares cylinder's); params ``point``, ``direction``,
-    ``r_inner``, ``r_outer``. The axis moves by (a, b) across itself and tilts by (α, β) per mm along
-    it, in the frame of its start: the radial distances' derivatives are −u·e and −s u·e (u the
+def _coaxial(P, point, direction):
+    """The radial distances of ``P (n, 3)`` from an axis moved from ``point``, ``direction`` by ``x`` =
+    (a, b) across itself and (α, β) of tilt per mm along it, in the frame of its start: ``(axis(x) ->
+    (point, direction), residuals(x) -> (r (n,), J (n, 4)))``; the derivatives are −u·e and −s u·e (u the
     radial unit vector, s the point's place along the axis)."""
     from .feature import perpendicular_frame
 
-    P = np.asarray(points, dtype=float)
     p0, d0 = np.asarray(point, dtype=float), np.asarray(direction, dtype=float) / np.linalg.norm(direction)
     e1, e2 = perpendicular_frame(d0)
 
@@ -219,10 +226,18 @@ def cylindricity(points, point, direction) -> Zone:
         w = v - s[:, None] * d
         r = np.linalg.norm(w, axis=1)
         u = w / r[:, None]
-        J = -np.column_stack([u @ e1, u @ e2, s * (u @ e1), s * (u @ e2)])
-        return r, J
+        return r, -np.column_stack([u @ e1, u @ e2, s * (u @ e1), s * (u @ e2)])
 
-    x = chebyshev(residuals, np.zeros(4), float(np.max(np.linalg.norm(P - p0, axis=1))))
+    return axis, residuals
+
+
+def cylindricity(points, point, direction) -> Zone:
+    """Two coaxial cylinders nearest each other holding ``points (n ≥ 6, 3)`` mm, from the axis
+    ``point``, ``direction`` (the least-squares cylinder's); params ``point``, ``direction``,
+    ``r_inner``, ``r_outer``: the axis moves and tilts (:func:`_coaxial`)."""
+    P = np.asarray(points, dtype=float)
+    axis, residuals = _coaxial(P, point, direction)
+    x = chebyshev(residuals, np.zeros(4), float(np.max(np.linalg.norm(P - np.asarray(point, dtype=float), axis=1))))
     p, d = axis(x)
     r = residuals(x)[0]
     return _zone(r, {"point": p, "direction": d, "r_inner": float(r.min()), "r_outer": float(r.max())})

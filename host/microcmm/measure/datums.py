@@ -9,9 +9,12 @@ the datums before it:
   normal turns only about the primary's direction, keeping its nominal angle to it (the narrowest
   zone found over that turn); for a tertiary the normal is fixed by the two before it and the plane
   touches the material's outermost point. ``least-squares`` (the fit's plane) on request.
-- an axis (a cylinder; a circle's centre and normal), a centre (a sphere, a point, a cone's apex)
-  by least squares: the minimax association of a round feature is not built yet, and the report
-  names the criterion used.
+- a datum of size by ISO 5459's default too, ``minimax``: a hole's (``inside``) largest inscribed, a
+  shaft's or a ball's smallest circumscribed cylinder, circle or sphere (:mod:`fit.envelope`); a
+  secondary axis the primary orients (parallel to its direction) keeps that direction, and its
+  envelope is then the circle of its points projected across it. ``least-squares`` on request.
+- a cone's axis, a line, a point by least squares (their minimax association is not built); the
+  report names the criterion used.
 
 The frame is the rigid motion ``(R, t)`` that takes the datums' nominal loci onto the associated
 ones: a program point ``p`` lies at ``R p + t`` on the machine. The primary's direction and the
@@ -29,11 +32,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from ..fit import envelope
 from ..fit import zone as zones
+from ..fit.feature import perpendicular_frame
 from .alignment import origin_rows, triad
 from .kinds import KINDS
 
 CRITERIA = ("minimax", "least-squares")
+ROUND_MINIMAX = ("cylinder", "circle", "sphere")  # the datums of size a minimax envelope associates
 DATUM_KINDS = ("plane", "cylinder", "circle", "cone", "line", "sphere", "point")
 TURN_SEARCH_RAD = np.radians(10.0)  # a secondary plane's minimax normal is sought this far about its fit's
 
@@ -116,6 +122,8 @@ def associate(datum: Datum, feature, result, R_so_far) -> tuple[str, np.ndarray,
     ``(R, turn_free)``)."""
     kind, nom = feature.kind, feature.nominal
     fitted = locus(kind, result.fit.params)
+    if datum.criterion == "minimax" and kind in ROUND_MINIMAX:
+        return _round(datum, feature, result, fitted, R_so_far)
     if fitted[0] != "plane" or datum.criterion == "least-squares":
         d = fitted[2]
         if d is not None:
@@ -136,6 +144,44 @@ def associate(datum: Datum, feature, result, R_so_far) -> tuple[str, np.ndarray,
             n = n0
             how = "minimax, its normal fixed by the datums before it"
     return "plane", _tangent(P, n), n, f"{datum.label}: {feature.name}, {how}"
+
+
+def envelope_of(kind: str, points, point, direction, inside: bool, held: bool = False):
+    """``(point (3,), direction (3,) or None, Envelope)``: the minimax circle (in the plane across
+    ``direction``), cylinder or sphere of ``points (n, 3)`` mm, from a least-squares ``point`` and
+    ``direction``; ``inside`` the largest inscribed, else the smallest circumscribed; ``held`` keeps a
+    cylinder's ``direction`` (its envelope then the circle of its points projected across it)."""
+    P = np.asarray(points, dtype=float)
+    if kind == "sphere":
+        e = envelope.round_envelope(P, point, inside)
+        return e.params["centre"], None, e
+    if kind == "circle" or held:
+        E = np.vstack(perpendicular_frame(direction))
+        e = envelope.round_envelope((P - point) @ E.T, np.zeros(2), inside)
+        return point + e.params["centre"] @ E, direction, e
+    e = envelope.cylinder_envelope(P, point, direction, inside)
+    return e.params["point"], e.params["direction"], e
+
+
+def _round(datum: Datum, feature, result, fitted, R_so_far) -> tuple[str, np.ndarray, np.ndarray | None, str]:
+    """A datum of size by ISO 5459's minimax: a hole's largest inscribed, a shaft's or a ball's smallest
+    circumscribed circle, cylinder or sphere. An axis the datums before it orient (parallel to the
+    primary's direction, or with the whole rotation fixed) keeps that direction."""
+    inside = bool(feature.nominal.get("inside", False))
+    nominal_dir = nominal_locus(feature)[2]
+    d, held = fitted[2], False
+    if R_so_far is not None and nominal_dir is not None:
+        R, turn_free = R_so_far
+        d_fixed = R @ nominal_dir
+        if turn_free is None or np.linalg.norm(np.cross(d_fixed, turn_free)) < 1e-9:
+            d, held = d_fixed, True
+    point, d, e = envelope_of(feature.kind, result.points, fitted[1], d, inside, held)
+    how = f"{e.method} {feature.kind}, Ø {2 * e.radius:.4f} mm" + (", its axis held by the datums before it"
+                                                                   if held and feature.kind != "sphere" else "")
+    note = f"{datum.label}: {feature.name}, minimax ({how})"
+    if feature.kind == "sphere":
+        return "point", point, None, note
+    return "line", point, _outward(d, nominal_dir), note
 
 
 def _phase(d, n0, axis) -> float:

@@ -305,16 +305,24 @@ def frame_text(tol: Tolerance, kind: str) -> str:
 
 def bonus(tol: Tolerance, feature, result) -> float:
     """The material condition's bonus (mm): how far the feature's size departs from its maximum (MMC)
-    or least (LMC) material size; 0 at RFS or beyond that size."""
+    or least (LMC) material size; 0 at RFS or beyond that size. The size is the envelope's the
+    condition is about (ASME Y14.5's actual envelopes): at MMC the mating one (a hole's largest
+    inscribed, a shaft's smallest circumscribed), at LMC the minimum-material one (the other way)."""
     if tol.material == "RFS":
         return 0.0
     lo, hi = feature.tolerances["diameter"]
     inside = bool(feature.nominal.get("inside", False))
     maximum_material = feature.nominal["diameter"] + (lo if inside else hi)
     least_material = feature.nominal["diameter"] + (hi if inside else lo)
-    size = result.fit.params["diameter"]
+    size = mating_diameter(feature, result, inside == (tol.material == "MMC"))
     limit = maximum_material if tol.material == "MMC" else least_material
     return max(0.0, float(size - limit) if inside == (tol.material == "MMC") else float(limit - size))
+
+
+def mating_diameter(feature, result, inscribed: bool) -> float:
+    """The diameter (mm) of a circle's, cylinder's or sphere's inscribed or circumscribed envelope."""
+    _, point, direction = dat.locus(feature.kind, result.fit.params)
+    return 2 * dat.envelope_of(feature.kind, result.points, point, direction, inscribed)[2].radius
 
 
 def profile(feature, result, frame: dat.Frame) -> float:
@@ -400,5 +408,6 @@ def _value(tol: Tolerance, program, by_name: dict, frame: dat.Frame) -> tuple[fl
         value, how = profile(f, res, frame), "twice the largest distance from the nominal surface"
     parts = [frame_text(tol, f.kind), how, *frame.notes]
     if extra:
-        parts.append(f"bonus {extra:.4f} mm from the size")
+        envelope = "mating" if tol.material == "MMC" else "minimum-material"
+        parts.append(f"bonus {extra:.4f} mm from the {envelope} envelope's size")
     return value, "; ".join(parts), extra

@@ -558,12 +558,13 @@ def _datum(t: _Entry, features: dict) -> datums.Datum:
     kind = features[name].kind
     if kind not in datums.DATUM_KINDS:
         t.fail("feature", f"a {kind} cannot be a datum (a datum is a {', '.join(datums.DATUM_KINDS)})")
-    default = "minimax" if kind == "plane" and len(features[name].points) else "least-squares"
-    criterion = t.text("criterion", default=default)
+    minimax = kind in ("plane", *datums.ROUND_MINIMAX) and len(features[name].points) > 0
+    criterion = t.text("criterion", default="minimax" if minimax else "least-squares")
     if criterion not in datums.CRITERIA:
         t.fail("criterion", f"must be one of {', '.join(datums.CRITERIA)}, got {criterion!r}")
-    if criterion == "minimax" and (kind != "plane" or not len(features[name].points)):
-        t.fail("criterion", f"the minimax association of a {kind} is not built yet: criterion = 'least-squares'")
+    if criterion == "minimax" and not minimax:
+        what = f"a {kind}" if len(features[name].points) else f"a constructed {kind} (it has no points)"
+        t.fail("criterion", f"the minimax association of {what} is not built: criterion = 'least-squares'")
     t.finish()
     return datums.Datum(label, name, criterion, t.lines.entry("datum", t.index))
 

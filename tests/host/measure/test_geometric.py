@@ -158,6 +158,47 @@ def test_the_minimax_datum_is_the_linear_programmes_tangent_plane(program):
     assert np.linalg.norm(ls.R[:, 2] - normal) > 1e-4  # least squares tilts elsewhere: the criterion matters
 
 
+def test_a_bore_datum_is_its_largest_inscribed_cylinder_held_square_to_the_primary(program, few_draws):
+    """Datum D the bore, secondary to the top A: three points of each ring a third of a turn apart on
+    a circle moved by 8 and −5 µm, the others out in the material by 2 to 15 µm, most on one side
+    (where least squares follows them). ISO 5459's minimax datum is the largest inscribed cylinder with
+    its axis held square to A: the frame's origin moves by that circle's shift, to a nanometre; least
+    squares' is microns off. The position's MMC bonus comes from that envelope's size too."""
+    rng = np.random.default_rng(3)
+    shift, R = np.array([0.008, -0.005, 0.0]), 2.015
+
+    def lobed(f, P):
+        if f.name != "bore":
+            return P
+        c = f.part_nominal["centre"]
+        v = f.points - ORIGIN - c
+        u = v * [1.0, 1.0, 0.0] / np.linalg.norm(v[:, :2], axis=1)[:, None]
+        out = 0.002 + 0.013 * (1 + u[:, 0]) / 2 * rng.uniform(0.8, 1.0, len(v))  # most on the +x side
+        bump = np.where(np.arange(len(v)) % 8 % 3 == 0, 0.0, out)
+        return c + shift + v * [0, 0, 1.0] + (R + bump)[:, None] * u
+
+    feats = measured(program, change=lobed)
+    _, _, part = _part_view(program, feats)
+    by_name = {r.feature.name: r for r in part}
+    features = {k: r.feature for k, r in by_name.items()}
+    for criterion, off in (("minimax", 1e-9), ("least-squares", None)):
+        datums = {"A": program.datums["A"], "D": dat.Datum("D", "bore", criterion, 0)}
+        frame = dat.frame(("A", "D"), datums, features, by_name)
+        moved = frame.R @ features["bore"].part_nominal["centre"] + frame.t - features["bore"].part_nominal["centre"]
+        if off is not None:
+            np.testing.assert_allclose(moved[:2], shift[:2], atol=off, err_msg=str(frame.notes))
+            assert "D: bore, minimax (maximum inscribed cylinder, Ø 4.0300 mm, its axis held by the datums " \
+                   "before it)" in frame.notes, frame.notes
+        else:
+            assert np.linalg.norm(moved[:2] - shift[:2]) > 1e-3, moved  # the criterion matters
+    assert len(frame.free_translations) == 0 and frame.free_rotation is not None
+    # the position's MMC bonus from the same envelope (the hole's mating size, 4.030), not least squares'
+    pos = by(evaluate(program, feats).rows)[("bore", "position A|B|C")]
+    assert features["bore"].part_nominal is not None and by_name["bore"].fit.params["diameter"] > 2 * R + 2e-3
+    assert pos.tolerance == pytest.approx((0.0, 0.05 + 2 * R - 4.0), abs=1e-9), pos
+    assert "bonus 0.0300 mm from the mating envelope's size" in pos.note, pos.note
+
+
 def test_u_matches_the_scatter_of_repeated_measurements(program):
     """U (k = 2) by Monte Carlo draws about one noisy measurement against the scatter of 100 others.
     Drawn about noisy points, an extreme several points share (B's outermost row, a range's ends)
@@ -317,7 +358,7 @@ def test_constructed_features_are_their_parents_closed_forms(tmp_path, machine, 
     ('from = ["top", "step"]', 'from = ["top", "bore"]', "from", "is not built"),
     ('feature = "top"\ndatums = ["D"]', 'feature = "middle"\ndatums = ["A"]', "feature", "is constructed"),
     ('label = "D"\nfeature = "middle"', 'label = "D"\nfeature = "middle"\ncriterion = "minimax"', "criterion",
-     "not built yet"),
+     "the minimax association of a constructed"),
 ])
 def test_a_bad_construction_is_refused_with_its_line(tmp_path, machine, old, new, field, why):
     text = PROGRAM.read_text() + CONSTRUCTED

@@ -12,7 +12,12 @@ machine file and calibration with their hashes, probe qualification, temperature
 
 Forms (flatness, roundness, ...) are QIF form characteristics only where the program tolerances
 them (QIF's form characteristics need a tolerance zone); otherwise the form is the measured
-feature's ``Form``. Positions along a nominal normal and a cone's angles have no QIF
+feature's ``Form``. A program's geometric tolerances are QIF's own characteristics (Parallelism ...
+Position, Coaxiality, Symmetry, SurfaceProfile) with their zone, material condition, zone shape and
+datum reference frame: the program's datums are ``DatumDefinitions`` on their features' nominals,
+each datum system a ``DatumReferenceFrame`` in order of precedence; a position's MMC/LMC bonus is its
+measurement's ``Bonus``. A constructed feature (an intersection, a mid-plane, a best fit) is
+characterised through the measured features it is made of. Positions along a nominal normal and a cone's angles have no QIF
 characteristic of their own and are ``UserDefinedLinear``/``UserDefinedAngular`` with
 ``WhatToMeasure`` saying what they are. Angles in degrees, lengths in mm (``FileUnits``).
 
@@ -37,6 +42,14 @@ AXES = {"x": "XAXIS", "y": "YAXIS", "z": "ZAXIS"}
 
 # QIF's form characteristics: they need a tolerance zone (the kinds name which of theirs are forms)
 FORMS = ("Sphericity", "Circularity", "Cylindricity", "Flatness", "Straightness", "Conicity")
+# a program's geometric tolerances (ISO 1101) as QIF names them; each to its datum reference frame
+GEOMETRIC = {"parallelism": "Parallelism", "perpendicularity": "Perpendicularity", "angularity": "Angularity",
+             "position": "Position", "coaxiality": "Coaxiality", "concentricity": "Concentricity",
+             "symmetry": "Symmetry", "profile": "SurfaceProfile"}
+ORIENTATION = ("Parallelism", "Perpendicularity", "Angularity")
+MATERIAL = {"RFS": "REGARDLESS", "MMC": "MAXIMUM", "LMC": "LEAST"}
+PRECEDENCE = ("PRIMARY", "SECONDARY", "TERTIARY")
+CENTRES = ("sphere", "point")  # a Ø zone about a centre is spherical
 
 
 def _num(v: float) -> str:
@@ -123,12 +136,65 @@ def _tolerance(doc, d, row) -> None:
     doc.sub(t, "DefinedAsLimit", "false")  # limits of the deviation from the nominal
 
 
-def _characteristic(doc, sections, qtype, row, feature_ids, device_id, planes: bool = False):
+def _zone_shape(qtype: str, tol, kind: str) -> str | None:
+    """The ZoneShape's child a geometric characteristic needs (None: QIF's has no ZoneShape)."""
+    if qtype in ORIENTATION:
+        return "DiametricalZone" if tol.diameter else "PlanarZone"
+    if qtype in ("Position", "Concentricity", "Coaxiality"):
+        if not tol.diameter:
+            return "NonDiametricalZone"
+        return "SphericalZone" if kind in CENTRES and qtype != "Coaxiality" else "DiametricalZone"
+    return None
+
+
+def _geometric_definition(doc, d, qtype: str, tol, kind: str, drf_id: str | None) -> None:
+    """A geometric tolerance's feature control frame: its zone, datum reference frame, material
+    condition and zone shape, in QIF's order."""
+    doc.sub(d, "ToleranceValue", _num(tol.zone_mm))
+    if drf_id is not None:
+        doc.sub(d, "DatumReferenceFrameId", drf_id)
+    if qtype in ORIENTATION or qtype == "Position":
+        doc.sub(d, "MaterialCondition", MATERIAL[tol.material])
+    shape = _zone_shape(qtype, tol, kind)
+    if shape is not None:
+        doc.sub(doc.sub(d, "ZoneShape"), shape)
+
+
+def _datums(doc, definitions, frames, program, ids) -> dict:
+    """The program's datums (labels, each on its feature's nominal) and one datum reference frame per
+    datum system its tolerances name; returns ``{labels: frame id}``."""
+    label_ids = {}
+    for label, datum in program.datums.items():
+        e = doc.sub(definitions, "DatumDefinition", id=doc.id())
+        doc.sub(e, "DatumLabel", label)
+        if ids.get(datum.feature):
+            doc.ids(e, "FeatureNominalIds", ids[datum.feature])
+        label_ids[label] = e.get("id")
+    out = {}
+    for system in dict.fromkeys(t.datums for t in program.geometric if t.datums):
+        f = doc.sub(frames, "DatumReferenceFrame", id=doc.id())
+        listed = doc.sub(f, "Datums", n=len(system))
+        for k, label in enumerate(system):
+            one = doc.sub(listed, "Datum")
+            simple = doc.sub(one, "SimpleDatum")
+            doc.sub(simple, "DatumDefinitionId", label_ids[label])
+            doc.sub(simple, "MaterialModifier", "NONE")  # a datum feature regardless of its size
+            doc.sub(simple, "ReferencedComponent", "ACTUAL")
+            doc.sub(doc.sub(one, "Precedence"), "PrecedenceEnum", PRECEDENCE[k])
+        doc.sub(f, "Name", "|".join(system))
+        out[system] = f.get("id")
+    return out
+
+
+def _characteristic(doc, sections, qtype, row, feature_ids, device_id, planes: bool = False, geometric=None):
     """Definition, nominal, item and measurement of one row; ``feature_ids``: ``[(nominal id, item id,
-    measurement id)]`` of the features it is of."""
+    measurement id)]`` of the features it is of; ``geometric``: ``(Tolerance, feature kind, datum
+    reference frame id or None)`` of a geometric tolerance's row."""
     defs, noms, items, meas = sections
     d = doc.sub(defs, f"{qtype}CharacteristicDefinition", id=doc.id())
-    if qtype in FORMS:
+    if geometric is not None:
+        _geometric_definition(doc, d, qtype, *geometric)
+    elif qtype in FORMS:
         doc.sub(d, "ToleranceValue", _num(row.tolerance[1]))
     else:
         if row.tolerance is not None:
@@ -140,7 +206,7 @@ def _characteristic(doc, sections, qtype, row, feature_ids, device_id, planes: b
     n = doc.sub(noms, f"{qtype}CharacteristicNominal", id=doc.id())
     doc.sub(n, "CharacteristicDefinitionId", d.get("id"))
     doc.ids(n, "FeatureNominalIds", [f[0] for f in feature_ids])
-    if qtype not in FORMS and row.nominal is not None:
+    if qtype not in FORMS and geometric is None and row.nominal is not None:
         doc.sub(n, "TargetValue", _num(row.nominal))
     if qtype == "LinearCoordinate":
         doc.sub(n, "Direction", AXES[row.characteristic.split()[-1]])
@@ -164,6 +230,8 @@ def _characteristic(doc, sections, qtype, row, feature_ids, device_id, planes: b
     if row.measured is not None:
         u = {} if row.U95 is None else {"combinedUncertainty": _num(row.U95 / K95)}
         doc.sub(m, "Value", _num(row.measured), **u)
+        if geometric is not None and qtype == "Position" and row.tolerance[1] > geometric[0].zone_mm:
+            doc.sub(m, "Bonus", _num(row.tolerance[1] - geometric[0].zone_mm))  # from the feature's size
 
 
 def _overall(rows) -> str:
@@ -203,6 +271,7 @@ def document(res, machine) -> ET.ElementTree:
         doc.sub(u, "SIUnitName", si)
         doc.sub(u, "UnitName", name)
         doc.sub(doc.sub(u, "UnitConversion"), "Factor", _num(factor))
+    datum_definitions, datum_frames = doc.sub(root, "DatumDefinitions"), doc.sub(root, "DatumReferenceFrames")
     device_id = _resources(doc, root, machine)
 
     feats = doc.sub(root, "Features")
@@ -223,6 +292,22 @@ def document(res, machine) -> ET.ElementTree:
         _checked(doc, item)
         ids[f.name] = [n.get("id"), item.get("id")]
 
+    # a constructed feature (an intersection, a mid-plane, a best fit) is QIF's characteristic of the
+    # measured features it is made of
+    made = {c.name: c for c in res.program.constructions}
+
+    def leaves(name):
+        return [name] if name not in made else [x for p in made[name].parents for x in leaves(p)]
+
+    parts = {c: [n for n in dict.fromkeys(leaves(c)) if n in ids] for c in made}
+    datum_ids = {n: [ids[x][0] for x in ([n] if n in ids else parts[n])] for n in [*ids, *parts]}
+    drf_ids = _datums(doc, datum_definitions, datum_frames, res.program, datum_ids)
+    for e in (datum_definitions, datum_frames):
+        e.set("n", str(len(e)))
+        if not len(e):
+            root.remove(e)
+    tolerances = {(t.feature, t.label): t for t in res.program.geometric}
+
     chars = doc.sub(root, "Characteristics")
     doc.sub(chars, "FormalStandardId", standard_id)
     sections = [doc.sub(chars, t) for t in ("CharacteristicDefinitions", "CharacteristicNominals",
@@ -242,19 +327,27 @@ def document(res, machine) -> ET.ElementTree:
         m = _feature_measurement(doc, measured, fr, ids[fr.feature.name][1], device_id)
         ids[fr.feature.name].append(m.get("id"))
     cms = doc.sub(doc.sub(mres, "MeasuredCharacteristics"), "CharacteristicMeasurements")
-    kinds = {fr.feature.name: fr.feature.kind for fr in res.features}
+    kinds = {fr.feature.name: fr.feature.kind for fr in res.features} | {c: made[c].kind for c in parts if parts[c]}
     derived = {d.name: d for d in res.program.derived}
+    of = {**{n: [ids[n]] for n in ids}, **{c: [ids[n] for n in names] for c, names in parts.items()}}
     for row in res.rows:
         if row.feature not in kinds and row.feature not in derived:  # the alignment's rows: in the traceability
             continue
         if row.feature in derived:
             d = derived[row.feature]
-            _characteristic(doc, [*sections, cms], "DistanceBetween", row, [ids[n] for n in d.features], device_id,
+            between = list({x[0]: x for n in d.features for x in of[n]}.values())  # each measured feature once
+            _characteristic(doc, [*sections, cms], "DistanceBetween", row, between, device_id,
                             all(kinds[n] == "plane" for n in d.features))
+            continue
+        tol = tolerances.get((row.feature, row.characteristic))
+        if tol is not None:
+            geometric = (tol, kinds[row.feature], drf_ids.get(tol.datums))
+            _characteristic(doc, [*sections, cms], GEOMETRIC[tol.characteristic], row, of[row.feature], device_id,
+                            geometric=geometric)
             continue
         qtype = _characteristic_type(kinds[row.feature], row)
         if qtype is not None:
-            _characteristic(doc, [*sections, cms], qtype, row, [ids[row.feature]], device_id)
+            _characteristic(doc, [*sections, cms], qtype, row, of[row.feature], device_id)
     for s in [*sections, cms]:
         s.set("n", str(len(s)))
     status = _overall(res.rows)

@@ -269,8 +269,25 @@ def test_the_report_and_qif_carry_each_tolerance(program, machine, tmp_path, few
     assert f"| bore | position A\\|B\\|C | 0.0000 | {row.measured:.4f} |" in md, md
     assert f"≤ {row.tolerance[1]:.4f}" in md and "value + U is within it" in md  # the zone with its bonus; the rule
     root = ET.parse(qif.write(res, machine, tmp_path / "datums.qif")).getroot()
-    maxima = [float(e.text) for e in root.iter(f"{{{qif.NS}}}MaxValue")]
-    assert any(abs(m - row.tolerance[1]) < 1e-9 for m in maxima), maxima
+    q = f"{{{qif.NS}}}"
+    by_id = {e.get("id"): e for e in root.iter() if e.get("id")}
+    labels = {e.get("id"): e.findtext(f"{q}DatumLabel") for e in root.iter(f"{q}DatumDefinition")}
+    assert sorted(labels.values()) == ["A", "B", "C"], labels
+    for d in root.iter(f"{q}DatumDefinition"):  # each datum on its feature's nominal
+        assert by_id[d.find(f"{q}FeatureNominalIds/{q}Id").text].tag.endswith("FeatureNominal")
+    pos = next(root.iter(f"{q}PositionCharacteristicDefinition"))
+    assert float(pos.findtext(f"{q}ToleranceValue")) == 0.05 and pos.findtext(f"{q}MaterialCondition") == "MAXIMUM"
+    assert pos.find(f"{q}ZoneShape/{q}DiametricalZone") is not None
+    drf = by_id[pos.findtext(f"{q}DatumReferenceFrameId")]
+    order = [(labels[d.findtext(f"{q}SimpleDatum/{q}DatumDefinitionId")],
+              d.findtext(f"{q}Precedence/{q}PrecedenceEnum")) for d in drf.iter(f"{q}Datum")]
+    assert order == [("A", "PRIMARY"), ("B", "SECONDARY"), ("C", "TERTIARY")], order
+    bonus = float(next(root.iter(f"{q}PositionCharacteristicMeasurement")).findtext(f"{q}Bonus"))
+    assert bonus == pytest.approx(row.tolerance[1] - 0.05, abs=1e-12)  # the zone with its bonus
+    for char in ("parallelism", "perpendicularity", "angularity", "profile"):
+        n = sum(1 for t in program.geometric if t.characteristic == char)
+        assert n and len(list(root.iter(f"{q}{qif.GEOMETRIC[char]}CharacteristicDefinition"))) == n, char
+    assert not [e.text for e in root.iter(f"{q}WhatToMeasure") if "A" in e.text.split(":")[0]]  # none user-defined
     why = missing()
     if why:
         pytest.skip(f"QIF not validated: {why}")
@@ -349,6 +366,18 @@ def test_constructed_features_are_their_parents_closed_forms(tmp_path, machine, 
                 ("middle", "angle")]:
         assert rows[key].U95 is not None and rows[key].U95 > 0, rows[key]
     assert "constructed: intersection of edge and top" in rows[("corner", "x")].note
+    # in QIF: each constructed feature's characteristics of the measured features it is made of
+    root, nominal_of = _valid_qif(res, program, machine, tmp_path, "constructed.qif")
+    nominal = {e.get("id"): e for e in root.iter() if e.tag.endswith("CharacteristicNominal")}
+    items = {e.findtext("{*}Name"): nominal[e.findtext("{*}CharacteristicNominalId")] for e in root.iter()
+             if e.tag.endswith("CharacteristicItem")}
+
+    def made_of(name):
+        return sorted(nominal_of[i.text] for i in items[name].findall("{*}FeatureNominalIds/{*}Id"))
+
+    assert made_of("bore foot: position A|B|C") == ["bore", "top"]
+    assert items["bore foot: position A|B|C"].tag.endswith("PositionCharacteristicNominal")
+    assert made_of("corner to foot: distance") == ["bore", "front", "side", "top"]
 
 
 @pytest.mark.parametrize("old, new, field, why", [
@@ -557,9 +586,10 @@ def test_a_slots_symmetry_is_its_median_points_about_the_datum_median_plane(tmp_
     row = exact[("slot middle", "symmetry A")]
     assert row.measured == pytest.approx(2 * (e - c + 1.5 * t), abs=1e-9), row
     assert row.note.startswith("⌯ 0.02 A"), row.note
-    noisy = by(evaluate(program, measured_at(program, part, 0.0002, np.random.default_rng(4))).rows)
-    r = noisy[("slot middle", "symmetry A")]
+    res = evaluate(program, measured_at(program, part, 0.0002, np.random.default_rng(4)))
+    r = by(res.rows)[("slot middle", "symmetry A")]
     assert r.U95 is not None and 0 < r.U95 < 0.005 and r.verdict == "pass", r
+    _symmetry_in_qif(res, program, machine, tmp_path)
     for old, new, why in (('feature = "slot middle"\ndatums', 'feature = "slot left"\ndatums', "median plane"),
                           ('from = ["left", "right"]', 'from = ["left", "slot left"]', "not nominally on")):
         bad = tmp_path / "bad.toml"
@@ -567,3 +597,35 @@ def test_a_slots_symmetry_is_its_median_points_about_the_datum_median_plane(tmp_
         with pytest.raises(ProgramError) as err:
             load(bad, machine)
         assert why in err.value.reason and err.value.line, str(err.value)
+
+
+def _valid_qif(res, program, machine, tmp_path, name: str):
+    """``(root, {nominal id: feature name})`` of the run's QIF document, schema-valid where it can be
+    checked here."""
+    import xml.etree.ElementTree as ET
+
+    from microcmm.measure import header, qif
+    from tests.host.measure.qifcheck import missing, schemas, validate
+
+    res.header = header.make(program, machine, 1.8e9, 1.8e9 + 60, operator="test")
+    path = qif.write(res, machine, tmp_path / name)
+    if missing() is None:
+        r = validate(schemas(tmp_path), path)
+        assert r.returncode == 0, r.stdout + r.stderr
+    root = ET.parse(path).getroot()
+    q = f"{{{qif.NS}}}"
+    return root, {e.findtext(f"{q}FeatureNominalId"): e.findtext(f"{q}FeatureName") for e in root.iter()
+                  if e.tag.endswith("FeatureItem")}
+
+
+def _symmetry_in_qif(res, program, machine, tmp_path):
+    """The symmetry of a constructed mid-plane to a constructed datum in QIF: a Symmetry characteristic
+    of the slot's two faces, its datum A on the outer two."""
+    from microcmm.measure import qif
+
+    root, nominal_of = _valid_qif(res, program, machine, tmp_path, "slot.qif")
+    q = f"{{{qif.NS}}}"
+    sym = next(root.iter(f"{q}SymmetryCharacteristicNominal"))
+    assert sorted(nominal_of[i.text] for i in sym.iter(f"{q}Id")) == ["slot left", "slot right"]
+    datum = next(root.iter(f"{q}DatumDefinition"))
+    assert sorted(nominal_of[i.text] for i in datum.iter(f"{q}Id")) == ["left", "right"]

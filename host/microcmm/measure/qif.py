@@ -17,9 +17,9 @@ Position, Coaxiality, Symmetry, SurfaceProfile) with their zone, material condit
 datum reference frame: the program's datums are ``DatumDefinitions`` on their features' nominals,
 each datum system a ``DatumReferenceFrame`` in order of precedence; a position's MMC/LMC bonus is its
 measurement's ``Bonus``. A constructed feature (an intersection, a mid-plane, a best fit) is
-characterised through the measured features it is made of. Positions along a nominal normal and a cone's angles have no QIF
-characteristic of their own and are ``UserDefinedLinear``/``UserDefinedAngular`` with
-``WhatToMeasure`` saying what they are. Angles in degrees, lengths in mm (``FileUnits``).
+characterised through the measured features it is made of. Positions along a nominal normal and a
+cone's angles have no QIF characteristic of their own and are ``UserDefinedLinear``/
+``UserDefinedAngular`` with ``WhatToMeasure`` saying what they are. Angles in degrees, lengths in mm (``FileUnits``).
 
 Written with the standard library's ElementTree: QIF needs no more than elements in order.
 """

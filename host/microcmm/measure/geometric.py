@@ -366,9 +366,10 @@ def _turned(P, centre, w) -> np.ndarray:
             + np.outer(v @ k, k) * (1 - np.cos(angle)))
 
 
-def rows(program, by_name: dict) -> list[Row]:
+def rows(program, by_name: dict, bonus: bool = True) -> list[Row]:
     """One row per geometric tolerance of ``program``, from ``by_name`` (feature name -> FeatureResult,
-    features and points in program coordinates)."""
+    features and points in program coordinates); ``bonus``: the material conditions' bonus in the zones
+    (its envelope is a linear programme the U's draws, which need only the values, skip)."""
     out, frames = [], {}
     for tol in program.geometric:
         needed = [tol.feature, *(program.datums[lb].feature for lb in tol.datums)]
@@ -384,17 +385,18 @@ def rows(program, by_name: dict) -> list[Row]:
             if tol.datums not in frames:
                 features = {n: r.feature for n, r in by_name.items()}
                 frames[tol.datums] = dat.frame(tol.datums, program.datums, features, by_name)
-            row.measured, row.note, extra = _value(tol, program, by_name, frames[tol.datums])
+            row.measured, row.note, extra = _value(tol, program, by_name, frames[tol.datums], bonus)
             row.tolerance = (0.0, tol.zone_mm + extra)
         out.append(row)
     return out
 
 
-def _value(tol: Tolerance, program, by_name: dict, frame: dat.Frame) -> tuple[float, str, float]:
+def _value(tol: Tolerance, program, by_name: dict, frame: dat.Frame,
+           with_bonus: bool = True) -> tuple[float, str, float]:
     """``(value mm, note, bonus mm)`` of one tolerance in its datum reference ``frame``."""
     f, res = by_name[tol.feature].feature, by_name[tol.feature]
     primary = dat.nominal_locus(by_name[program.datums[tol.datums[0]].feature].feature)
-    extra = bonus(tol, f, res) if tol.characteristic == "position" else 0.0
+    extra = bonus(tol, f, res) if tol.characteristic == "position" and with_bonus else 0.0
     if tol.characteristic in ORIENTATION:
         value, how = orientation(tol, f, res, frame, primary[2])
     elif tol.characteristic == "position":

@@ -35,7 +35,7 @@ def server(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ipp")
     path = rig.machine_file(tmp)
     m = Machine.load(path)
-    cfg = sim_config(m, workpieces=rig.workpieces(m, rig.programs()), laser_noise=0.001, time_scale=10.0)
+    cfg = sim_config(m, workpieces=rig.workpieces(m, rig.programs()), laser_noise=0.001, time_scale=5.0)
     zport, iport = free_port(), free_port()
     journal = tmp / "lab-1.db"
     with VirtualBoard(cfg) as board:
@@ -253,12 +253,12 @@ def test_move_reports_flow_at_most_ten_a_second_during_a_goto(server):
         for line in ("00001 StartSession()", "00002 Home()", "00003 GoTo(X(0), Y(0), Z(0))",
                      "E0004 OnMoveReportE(Time(0.1), Dis(0.1), X(), Y(), Z())"):
             assert c.transact(line).lines[-1].endswith("%"), line
-        ex = c.transact("00005 GoTo(X(0), Y(0), Z(30))")  # a second of real time on the 10x board
+        ex = c.transact("00005 GoTo(X(0), Y(0), Z(10))")
         reports = [grammar.parse_response(x) for x in ex.lines if x.startswith("E0004 #")]
         assert c.transact("00006 StopDaemon(E0004)").lines[-1] == "00006 %"
         zs = [r.items[2].args[0] for r in reports]
         assert 5 <= len(reports) <= 10 * ex.seconds + 2, (len(reports), ex.seconds)
-        assert all(b >= a - 0.01 for a, b in zip(zs, zs[1:], strict=False)) and zs[-1] > 15, zs
+        assert all(b >= a - 0.01 for a, b in zip(zs, zs[1:], strict=False)) and zs[-1] > 5, zs
         late = c.lines(0.5)
         assert not [x for x in late if x.startswith("E0004")]  # none after StopDaemon completed
         assert c.transact("09999 EndSession()").lines[-1] == "09999 %"

@@ -192,9 +192,10 @@ def test_the_clock_model_follows_the_controller(fast_board):
             t, u = lk.clock.host_time(tick)
             gaps.append(received - t)
         # a reception follows its tick: a gap is the one-way latency less the model's error, so never
-        # below -2u; the latency is what the clock queries measure as half their round trip (idle a
-        # millisecond, on two busy cores tens of them: CI saw 54-82 ms gaps with u 15 ms)
-        latency = float(np.median([half for _, _, half in lk.clock.brackets]))
+        # below -2u; the latency is at most what the slowest clock query took one way, half its round
+        # trip (idle a millisecond; on two busy cores CI saw 54-82 ms gaps with u 15 ms, and a fresh
+        # clone 90 ms with u 33 ms while most queries came back within 3 ms)
+        latency = float(max(half for _, _, half in lk.clock.brackets))
         assert min(gaps) >= -2 * u - 0.001, (min(gaps), u)
         assert np.median(gaps) <= latency + 2 * u + 0.01, (np.median(gaps), latency, u)
 

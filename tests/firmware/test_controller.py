@@ -192,12 +192,13 @@ def test_the_clock_model_follows_the_controller(fast_board):
             t, u = lk.clock.host_time(tick)
             gaps.append(received - t)
         # a reception follows its tick: a gap is the one-way latency less the model's error, so never
-        # below -2u; the latency is at most what the slowest clock query took one way, half its round
-        # trip (idle a millisecond; on two busy cores CI saw 54-82 ms gaps with u 15 ms, and a fresh
-        # clone 90 ms with u 33 ms while most queries came back within 3 ms)
+        # below -2u; the latency is what the slowest clock query took one way, half its round trip
+        # (idle a millisecond), and on a busy PC the reading loop's own lateness besides (two busy
+        # cores: CI saw 54-82 ms gaps with u 15 ms, a fresh clone 90 and 190 ms with u 33 and 42 ms)
         latency = float(max(half for _, _, half in lk.clock.brackets))
         assert min(gaps) >= -2 * u - 0.001, (min(gaps), u)
-        assert np.median(gaps) <= latency + 2 * u + 0.01, (np.median(gaps), latency, u)
+        bound = (latency + 2 * u + 0.01) * load.loaded(4.0)
+        assert np.median(gaps) <= bound, (np.median(gaps), latency, u, bound)
 
 
 def test_a_jog_leaves_the_end_of_travel_it_stands_on_and_stops_at_the_one_it_runs_into(link):

@@ -170,7 +170,8 @@ def test_move_and_probe_are_accepted_then_reported_and_journaled(rig, tmp_journa
     with Journal(tmp_journal) as j:
         (p,) = j.points()
         assert p.id == points[0]["id"]
-        assert p.extra["trigger_host_time_u_s"] < 0.01  # the clock model dates the trigger
+        # the clock model dates the trigger: within 10 ms idle, its queries' round trips wider when busy
+        assert p.extra["trigger_host_time_u_s"] < 0.01 * load.loaded(4.0), p.extra
         assert p.estimator == "trilateration"
 
 

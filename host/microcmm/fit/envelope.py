@@ -52,7 +52,7 @@ def round_envelope(points, centre, inside: bool) -> Envelope:
     size = float(np.max(np.linalg.norm(Q - c0, axis=1)))
     c = chebyshev(lambda c: _radial(Q, c), c0, size, sense=_sense(inside))
     e = _envelope(np.linalg.norm(Q - c, axis=1), inside, {"centre": c}, size)
-    exact = _circumcentre(Q[list(e.contacts)], c, np.linalg.norm(Q[list(e.contacts)] - c, axis=1).mean())
+    exact = _circumcentre(Q[list(e.contacts)], c, e.radius)
     if exact is not None:
         r = np.linalg.norm(Q - exact, axis=1)
         if (r.min() >= e.radius - 1e-12) if inside else (r.max() <= e.radius + 1e-12):  # no worse: it holds

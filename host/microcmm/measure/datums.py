@@ -177,7 +177,7 @@ def _round(datum: Datum, feature, result, fitted, R_so_far) -> tuple[str, np.nda
             d, held = d_fixed, True
     point, d, e = envelope_of(feature.kind, result.points, fitted[1], d, inside, held)
     how = f"{e.method} {feature.kind}, Ø {2 * e.radius:.4f} mm" + (", its axis held by the datums before it"
-                                                                   if held and feature.kind != "sphere" else "")
+                                                                   if held else "")
     note = f"{datum.label}: {feature.name}, minimax ({how})"
     if feature.kind == "sphere":
         return "point", point, None, note

@@ -366,9 +366,9 @@ def _turned(P, centre, w) -> np.ndarray:
             + np.outer(v @ k, k) * (1 - np.cos(angle)))
 
 
-def rows(program, by_name: dict, bonus: bool = True) -> list[Row]:
+def rows(program, by_name: dict, with_bonus: bool = True) -> list[Row]:
     """One row per geometric tolerance of ``program``, from ``by_name`` (feature name -> FeatureResult,
-    features and points in program coordinates); ``bonus``: the material conditions' bonus in the zones
+    features and points in program coordinates); ``with_bonus``: the material conditions' bonus in the zones
     (its envelope is a linear programme the U's draws, which need only the values, skip)."""
     out, frames = [], {}
     for tol in program.geometric:
@@ -385,7 +385,7 @@ def rows(program, by_name: dict, bonus: bool = True) -> list[Row]:
             if tol.datums not in frames:
                 features = {n: r.feature for n, r in by_name.items()}
                 frames[tol.datums] = dat.frame(tol.datums, program.datums, features, by_name)
-            row.measured, row.note, extra = _value(tol, program, by_name, frames[tol.datums], bonus)
+            row.measured, row.note, extra = _value(tol, program, by_name, frames[tol.datums], with_bonus)
             row.tolerance = (0.0, tol.zone_mm + extra)
         out.append(row)
     return out

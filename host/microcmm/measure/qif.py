@@ -299,9 +299,9 @@ def document(res, machine) -> ET.ElementTree:
     def leaves(name):
         return [name] if name not in made else [x for p in made[name].parents for x in leaves(p)]
 
-    parts = {c: [n for n in dict.fromkeys(leaves(c)) if n in ids] for c in made}
-    datum_ids = {n: [ids[x][0] for x in ([n] if n in ids else parts[n])] for n in [*ids, *parts]}
-    drf_ids = _datums(doc, datum_definitions, datum_frames, res.program, datum_ids)
+    members = {**{n: [n] for n in ids}, **{c: [n for n in dict.fromkeys(leaves(c)) if n in ids] for c in made}}
+    drf_ids = _datums(doc, datum_definitions, datum_frames, res.program,
+                      {n: [ids[x][0] for x in names] for n, names in members.items()})
     for e in (datum_definitions, datum_frames):
         e.set("n", str(len(e)))
         if not len(e):
@@ -327,9 +327,9 @@ def document(res, machine) -> ET.ElementTree:
         m = _feature_measurement(doc, measured, fr, ids[fr.feature.name][1], device_id)
         ids[fr.feature.name].append(m.get("id"))
     cms = doc.sub(doc.sub(mres, "MeasuredCharacteristics"), "CharacteristicMeasurements")
-    kinds = {fr.feature.name: fr.feature.kind for fr in res.features} | {c: made[c].kind for c in parts if parts[c]}
+    kinds = {fr.feature.name: fr.feature.kind for fr in res.features} | {c: made[c].kind for c in made if members[c]}
     derived = {d.name: d for d in res.program.derived}
-    of = {**{n: [ids[n]] for n in ids}, **{c: [ids[n] for n in names] for c, names in parts.items()}}
+    of = {n: [ids[x] for x in names] for n, names in members.items()}
     for row in res.rows:
         if row.feature not in kinds and row.feature not in derived:  # the alignment's rows: in the traceability
             continue

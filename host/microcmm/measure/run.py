@@ -401,7 +401,7 @@ def _machine_rows(program, features: list[FeatureResult], zones: bool = True) ->
             row.tolerance = d.tolerance
             row.by_draws = any(n in made for n in d.features)
             rows.append(row)
-    return rows + geometric.rows(program, by_name, bonus=zones)
+    return rows + geometric.rows(program, by_name, with_bonus=zones)
 
 
 ALIGNMENT = "alignment"  # the rows of the measured part frame: its origin and rotation on the machine

@@ -100,7 +100,7 @@ def test_the_host_homes_moves_and_probes_through_the_devices(rig):
         errors.append(err)
         truth = s.board.truth()
         stops = [(t - truth["trigger_tick"]) / 1000 for t in truth["stopped_ticks"] if t is not None]
-        assert stops, truth  # the stages that were moving
+        assert stops, truth  # the stop reached the stages (moving, or between two setpoints)
         if "stop_sent_tick" in truth:  # the virtual board knows when its controller sent the stop
             reactions.append((truth["stop_sent_tick"] - truth["trigger_tick"]) / 1000)
             line = [ms - reactions[-1] for ms in stops]

@@ -122,9 +122,10 @@ class Emulation:
             self.emulate(t + self.latency)
             self.reply(self.chain.receive(bytes([byte]), t), t + self.latency)
             for k, s in enumerate(self.stages):
-                if s.stopped:  # a stop reached a moving stage: when, for the trigger-to-stop figure
+                if s.stopped:  # the first stop to reach the stage after a trigger: the trigger-to-stop figure
                     s.stopped = False
-                    self.stopped_at[k] = int(t + self.latency)
+                    if self.stopped_at[k] is None:
+                        self.stopped_at[k] = int(t + self.latency)
         self.emulate(now)
 
     def reply(self, data, at):

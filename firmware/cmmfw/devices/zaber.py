@@ -100,7 +100,10 @@ class Stage:
         self.rebases = []  # (counts before, counts after) each time homing or a set position renumbered
         self.fail = 0  # an emulated fault: every move answered with this error number
         self.gone = False  # an emulated fault: a stage that neither answers nor moves
-        self.stopped = False  # a stop found it moving (for the emulator's latency figure)
+        # a stop reached it (for the emulator's trigger-to-stop figure): moving, or standing between two
+        # setpoints' moves, which a probing search on a starved controller meets (the figure then still
+        # says when the stage would have stopped)
+        self.stopped = False
 
     def handle(self, command, data):
         """The reply ``(command, datum)`` now, or None where the reply comes when the move ends."""
@@ -125,7 +128,7 @@ class Stage:
             self.target, self.status, self.command, self.velocity = None, MOVING_AT_SPEED, command, float(data)
             return None
         if command == STOP:
-            self.stopped = self.status != IDLE
+            self.stopped = True
             self.target, self.status, self.velocity = None, IDLE, 0.0  # held at once: a stop is a stop
             return STOP, int(self.position)
         if command == SET_TARGET_SPEED:

@@ -179,7 +179,10 @@ def test_a_bore_measured_by_eight_ptmeas_lies_on_the_ring(server, capsys):
             ijk.append(v["IJK"])
     P = np.array(points)  # ball centres, I++ mm: on a circle of the ring's radius less the ball's
     dev = np.hypot(P[:, 0] - cx, P[:, 1] - cy) - (ring["radius"] - m.probe.ball_diameter / 2)
-    assert np.abs(dev).max() < 0.010, dev
+    # the plant's lasers read 14-bit codes over 100 mm (6.1 µm, ±3 µm each, barely dithered by their 1 µm
+    # noise) and the trigger is dated on a 5x board: ~3 µm RMS through the legs' geometry, 10.3 µm once
+    # in CI; the stated U cannot bound it (the file's budget: 163 µm per point), so the plant's does
+    assert np.abs(dev).max() < 0.015 and np.sqrt(np.mean(dev ** 2)) < 0.006, dev
     assert np.allclose(P[:, 2], z, atol=0.010) and np.allclose(np.linalg.norm(ijk, axis=1), 1.0)
     with sqlite3.connect(server["journal"]) as db:
         rows = db.execute("SELECT x_mm, y_mm, z_mm, cov_mm2 FROM points WHERE program = 'ippdme' "

@@ -68,7 +68,9 @@ def wait_fault(seq, text, timeout=5.0):
     raise AssertionError(f"no fault with {text!r}; faults: {seq.faults}")
 
 
-@pytest.fixture(scope="module", params=["sim-zaber-ild", "linux"])
+# the linux board's run here (a minute and a half) is in the lab tier: the default tier keeps its board
+# contract on the same emulators (tests/firmware/test_boards.py) and this module through the virtual board
+@pytest.fixture(scope="module", params=["sim-zaber-ild", pytest.param("linux", marks=pytest.mark.lab)])
 def rig(request):
     m = Machine.load()
     with board(request.param) as b, Link(b.url) as link:

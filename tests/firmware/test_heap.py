@@ -7,8 +7,8 @@ heap (the launcher's HEAP_BYTES) through stalls and reading pauses, and counts: 
 heap's free figure the same at the end as at the start, what the host did not read dropped and counted
 (by the relay, as a USB host that stops reading loses a device's data, and by the host's frame counter).
 The transmit queue's own bound is tested in tests/protocol/test_reliable.py.
-The default tier runs one minute of board time on each, the lab tier five minutes through the device
-emulators, and `make soak` an hour on the plain twin.
+The default tier runs one minute of board time on the plain twin, the lab tier five minutes through the
+device emulators, and `make soak` an hour on the plain twin.
 """
 
 from __future__ import annotations
@@ -69,9 +69,8 @@ HOUR = pytest.mark.soak, pytest.mark.timeout(5500)  # an hour of board time: `ma
 
 
 @pytest.mark.parametrize("devices, scale, board_s", [
-    (None, 5.0, 60.0), ("zaber-ild", 4.0, 60.0),
-    pytest.param(None, 5.0, 3600.0, marks=HOUR), pytest.param("zaber-ild", 4.0, 300.0, marks=LAB),
-], ids=["sim", "zaber-ild", "sim-1h", "zaber-ild-5min"])
+    (None, 5.0, 60.0), pytest.param(None, 5.0, 3600.0, marks=HOUR), pytest.param("zaber-ild", 4.0, 300.0, marks=LAB),
+], ids=["sim", "sim-1h", "zaber-ild-5min"])
 def test_a_starved_board_keeps_its_heap_and_runs_on(devices, scale, board_s):
     cfg = sim_config(Machine.load(), laser_noise=0.002, time_scale=scale, power_up=NEUTRAL, devices=devices)
     with VirtualBoard(cfg) as board:

@@ -109,17 +109,21 @@ def test_conformance_with_injected_faults(micropython, seed):
     in_sequence = s["rx_frames"] - s["duplicates"] - s["late"]
     last_seq = host.rx_seq  # every frame counts: acks (never handed to the caller) may come after the last state
     assert in_sequence + s["lost"] == last_seq + 1
-    trailing = report["stats"]["tx_frames_total"] - 1 - last_seq  # lost after the last one seen
+    p = report["stats"]
+    trailing = p["tx_frames_total"] - 1 - last_seq  # lost after the last one seen
     destroyed = sum(c2h.count[k] for k in ("drop", "flip", "drop_byte", "truncate", "reorder"))
+    # frames the controller queued that never reached the relay: sent after the host stopped reading
+    # (a controller the scheduler starved past the host's half second of quiet: one, twice in a busy suite)
+    unsent = p["tx_frames"] - c2h.frames
+    assert unsent >= 0, (p["tx_frames"], c2h.frames)
     # and the frames the controller itself dropped for want of room (a starved peer's queue fills)
-    assert s["lost"] + trailing == destroyed + report["stats"]["tx_dropped"], report["stats"]
+    assert s["lost"] + trailing == destroyed + p["tx_dropped"] + unsent, (s["lost"], trailing, destroyed, unsent, p)
     assert s["duplicates"] == c2h.count["duplicate"]
     assert s["late"] == c2h.count["reorder"]
     assert s["oversize"] == c2h.count["oversize"]
     damaged = c2h.count["flip"] + c2h.count["drop_byte"] + c2h.count["truncate"] + c2h.count["garbage"]
     assert host.decoder.rejected() >= damaged > 0
     # host -> controller: the controller saw the damage too and suppressed the duplicates
-    p = report["stats"]
     rejected = sum(p[k] for k in cmmwire.framing.REJECTS)
     assert rejected >= h2c.count["flip"] + h2c.count["drop_byte"] + h2c.count["truncate"] \
         + h2c.count["garbage"] and p["oversize"] == h2c.count["oversize"]

@@ -106,6 +106,7 @@ def explain(name, cmd, ours, want, erred_before):
 
 
 @nist
+@pytest.mark.lab  # two minutes of homing and motion on the 5x board: the lab tier (CI runs it beside make test)
 def test_the_nist_command_files_replay_with_the_reply_shapes_of_their_res_files(server, capsys):
     table, unexplained = [], []
     with Client("127.0.0.1", server["port"], timeout_s=120) as c:

@@ -175,16 +175,25 @@ def test_the_clock_model_follows_the_controller(fast_board):
     import numpy as np
 
     with Link(fast_board.url) as lk:
+        # each state's reception, stamped where the link reads it (as the model's own samples are):
+        # the model is judged against that, not against when this loop got round to the state
+        stamps = []
+        lk.handlers.setdefault("state", []).append(lambda m: stamps.append((m.tick, time.monotonic())))
         # a loaded PC delays some samples by tenths of a second: a longer look, a wider bound
         deadline = time.monotonic() + 3.0 * load.loaded(2.0)
         while time.monotonic() < deadline:
             lk.poll(0.001)
             lk.drain()
-        assert lk.clock.rate == pytest.approx(10e6, rel=0.02 * load.loaded(3.0))
-        # each state's reception, stamped where the link reads it (as the model's own samples are):
-        # the model is judged against that, not against when this loop got round to the state
-        stamps = []
-        lk.handlers.setdefault("state", []).append(lambda m: stamps.append((m.tick, time.monotonic())))
+        # the rate against the states' own: in each tenth of the look the least delayed reception (as NTP
+        # filters its samples), a line through those; a starved twin's world waits, so a busy PC's board
+        # runs under its 10x (8.1x seen beside two xdist workers) and the model must see that, not 10x
+        T, R = np.array(stamps[len(stamps) // 20:]).T  # past the first (a link that just opened)
+        late = R - (T - T[0]) / 10e6
+        quiet = [k[np.argmin(late[k])] for k in np.array_split(np.arange(len(T)), 10)]
+        seen = 1.0 / np.polyfit(T[quiet], R[quiet], 1)[0]
+        assert lk.clock.rate == pytest.approx(seen, rel=0.01 * load.loaded(2.0)), (lk.clock.rate, seen)
+        assert load.busy() or lk.clock.rate == pytest.approx(10e6, rel=0.02), lk.clock.rate
+        stamps.clear()
         while len(stamps) < 20:
             lk.poll(0.01)
         gaps = []

@@ -11,6 +11,7 @@
 import math
 
 ERROR_CODE = 16371  # ILD 13xx: no valid target (out of range)
+CODE_SPAN = 16368  # ILD 13xx: codes over 102 % of the range, from 1 % below its start
 REST_TICKS = 20  # ticks without a step after which a motor's next step starts a new move
 REPEAT_RAMP_MM = 1.0
 
@@ -153,6 +154,11 @@ class Plant:
         lin = las["linearity"]  # amplitude (mm) of one sine period over the range, per laser, with its phase
         self.lin = lin if isinstance(lin, list) else [lin] * 3
         self.lin_phase = las.get("linearity_phase", [0.0, 0.0, 0.0])
+        # the code's scale (codes per mm) and offset, once: every float operation on the unix port
+        # allocates (32 B), and the lasers' frames were most of the twin's garbage (3 kB a frame)
+        self.code_per_mm = CODE_SPAN / (1.02 * self.range)
+        self.code_at_zero = 0.01 * CODE_SPAN / 1.02 + 0.5
+        self.lin_k = 2 * math.pi / self.range
         # repeatability: σ (mm) of where a carriage stops, a new error drawn as each move starts and
         # reached over its first REPEAT_RAMP_MM (a jump at the start of a retract would touch again)
         self.repeatability = m.get("repeatability", 0.0)
@@ -350,11 +356,12 @@ class Plant:
                 last, r = r, r0 - (m2 * v * v + m3 * v * v * v) / self.laser_scale[i]
                 if abs(r - last) < 1e-12:
                     break
-        r += self.lin[i] * math.sin(2 * math.pi * r / self.range + self.lin_phase[i])
-        r += self.rng.gauss(0.0, self.noise)
+        if self.lin[i]:
+            r += self.lin[i] * math.sin(self.lin_k * r + self.lin_phase[i])
+        r += self.rng.gauss(0.0, self.noise)  # drawn even when 0: the noise's sequence stays the seed's
         if not 0.0 <= r <= self.range:
             return ERROR_CODE
-        return int((r / self.range + 0.01) / 1.02 * 16368 + 0.5)
+        return int(r * self.code_per_mm + self.code_at_zero)
 
     # probe --------------------------------------------------------------------
     def penetration(self):

@@ -29,6 +29,7 @@ def calibrated(tmp_path_factory):
     return kinematically_calibrated(tmp_path_factory.mktemp("thermal"))
 
 
+@pytest.mark.lab  # the demo program on an 8x board after a calibration: 100 s of CPU, the lab tier's
 def test_a_warming_machine_measures_within_u_and_says_what_it_corrected(calibrated):
     machine, true, power_up, cal, d = calibrated
     assert cal.thermal == machine.thermal  # the calibrated file keeps the machine's [thermal]

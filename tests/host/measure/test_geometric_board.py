@@ -6,15 +6,15 @@ it by no more than U and the width the points' noise alone gives a zone, its noi
 fall on both sides of their limits (the bore's 30 µm lean in a Ø 10 µm zone fails, the rest pass), and
 the run's QIF document is valid. The plant's ball has no pre-travel (a qualified probe's effective
 diameter is the file's; sizes against a qualified probe are test_qualify's), and the plant is the
-machine file itself with the design budget's laser noise and U: what a machine's own errors do to U
-is the calibration's business, not this test's. Not yet within U: the side's perpendicularity to A,
-true 0, measures 6.3 µm (U 3 µm, noise floor 3 µm): the board measures this vertical face about a
-milliradian off vertical even on this exact twin, a systematic the points' covariance does not
-state; the test prints it and holds its verdict only, until that is found."""
+machine file itself with the design budget's laser noise and U, less the lasers' resolution: the
+plant's lasers read the ILD's 14-bit codes (6.2 µm), which the budget then states (the side's
+perpendicularity to A, true 0, read 6.3 µm against a U of 3 µm while it did not). What a machine's
+own errors do to U is the calibration's business, not this test's."""
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,12 +23,14 @@ import pytest
 from microcmm import Machine, scene
 from microcmm.board import VirtualBoard, sim_config
 from microcmm.estimate import DEFAULT_ESTIMATOR
+from microcmm.machine import ErrorSource
 from microcmm.measure import LocalProber, header, load, measure, report
 from microcmm.measure.kinds import KINDS
 from microcmm.measure.results import noise_floor
 from microcmm.sequencer import session
 from tests.host.measure.qifcheck import missing, schemas, validate
 
+CODE_SPAN = 16368  # ILD 13xx: the codes over 102 % of the range
 PROGRAM = Path(__file__).with_name("programs") / "gdt_board.toml"
 ALPHA, BETA = 5e-3, 3e-3  # rad: the block's tilt about x, the step's about y
 BLOCK_LO, BLOCK_HI = np.array(scene.BLOCK_LO), np.array(scene.BLOCK_HI)
@@ -75,11 +77,22 @@ def truth(program) -> dict:
     on_step = step - (((step - top) @ n_s) / n_s[2])[:, None] * [0, 0, 1.0]  # straight down onto it
     return {("bore", "perpendicularity A"): float(np.linalg.norm(seg - (seg @ n_a) * n_a)),
             ("bore", "position A|B|C"): 2 * float(rho.max()),
-            ("step", "parallelism A"): float(np.ptp(on_step @ n_a))}
+            ("step", "parallelism A"): float(np.ptp(on_step @ n_a)),
+            ("side", "perpendicularity A"): 0.0}  # a face of the block: square to its top
+
+
+def with_the_twins_lasers(machine: Machine) -> Machine:
+    """The machine with its design budget's laser reading the twin's own: the plant's lasers read the
+    ILD 1302's 14-bit codes (102 % of the range over 16368 codes, 6.2 µm), a resolution that the design
+    budget's laser (ε 0.02 µm) does not have, rectangular within ±half a code (GUM F.2.2.1)."""
+    budget = machine.budgets["design"]
+    code_mm = 1.02 * machine.laser.range / CODE_SPAN
+    sources = {**budget.sources, "laser_reading": ErrorSource("laser_reading", code_mm / 2, "uniform")}
+    return machine.copy_with(budgets={**machine.budgets, "design": replace(budget, sources=sources)})
 
 
 def test_geometric_tolerances_on_the_virtual_board_lie_within_u_of_the_plants_truth(tmp_path):
-    machine = Machine.load()
+    machine = with_the_twins_lasers(Machine.load())
     program = load(PROGRAM, machine)
     # the machine as its file states it, its lasers' noise the design budget's: the evaluation is tested,
     # not the machine's own errors, whose spatial correlation U does not carry yet (issue 33)
@@ -103,10 +116,8 @@ def test_geometric_tolerances_on_the_virtual_board_lie_within_u_of_the_plants_tr
         floor = noise_floor(f.covs, KINDS[f.feature.kind].normals(f.feature.nominal, f.points)) if r.zone else 0.0
         assert r.U95 is not None and -r.U95 <= r.measured - t <= r.U95 + floor, (key, r, t, floor, lines)
     assert true[("bore", "perpendicularity A")] == pytest.approx(6 * np.sin(ALPHA), rel=1e-6)
-    side = rows[("side", "perpendicularity A")]
-    print(f"side perpendicularity A: {side.measured:.4f} mm, true 0, U {side.U95:.4f}, {side.verdict}")
-    verdicts = {k: rows[k].verdict for k in [*true, ("top", "flatness"), ("bore", "diameter"),
-                                             ("side", "perpendicularity A")]}
+    # the top's flatness (true 0) has no U yet (a form row states its noise floor): its verdict only
+    verdicts = {k: rows[k].verdict for k in [*true, ("top", "flatness"), ("bore", "diameter")]}
     assert verdicts[("bore", "perpendicularity A")] == "fail", lines  # 30 µm in a Ø 10 µm zone
     for k in (("bore", "position A|B|C"), ("step", "parallelism A"), ("side", "perpendicularity A"),
               ("top", "flatness"), ("bore", "diameter")):

@@ -53,6 +53,10 @@ from .runtime import gc_on_demand, mem_alloc, mem_free, ticks_diff, ticks_us
 
 LOOP_US = 1000
 GC_BYTES = 32768  # collect once this much has been allocated (a pass takes ~0.5 ms on the unix port)
+# the loop looks at the heap's figure every this many ticks of slack: mem_alloc() walks the whole
+# allocation table (50 us for the unix port's 512 kB, a third of an idle tick; longer on a Pico), and a
+# tick allocates a few kB at most, so a collection falls due at most a few tens of kB late
+HEAP_LOOK_TICKS = 8
 WATCHDOG_MS = 2000  # a loop stopped this long is restarted (real time); ticks are 1 ms
 HOME_SLACK_US = 30000000  # the back-off and the slow second approach (about 5 s at any speed), and margin
 LASER_ERROR_CODE = 16370  # and above: the ILD 13xx's error codes (no target, out of range)
@@ -541,6 +545,7 @@ class Controller:
         board.watchdog_start(WATCHDOG_MS)
         next_tick = board.ticks_us()
         last_alloc = self.gc_base
+        looks = 0
         while self.running:
             now = board.ticks_us()
             t0 = ticks_us()
@@ -553,7 +558,9 @@ class Controller:
                 s["loop_max"] = took
             next_tick += LOOP_US
             # collect in this tick's slack when a good part of it is left: never inside a tick's work
-            if ticks_diff(ticks_us(), t0) < LOOP_US // 3:
+            looks += 1
+            if looks >= HEAP_LOOK_TICKS and ticks_diff(ticks_us(), t0) < LOOP_US // 3:
+                looks = 0
                 alloc = mem_alloc()
                 if alloc < last_alloc:  # the safety net collected (the heap was full): count it
                     s["gc_count"] += 1

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Firmware figures under the MicroPython unix port: loop rate and jitter, probe
-trigger-to-latch latency, step rate per axis and laser batches per second on the sim board.
+trigger-to-latch latency, step rate per axis and laser batches per second on the sim board, and
+the share of a core an idle virtual board takes at its time scales (what the suite's boards cost).
 
     .venv/bin/python tools/bench_firmware.py [--ticks 20000] [--json]
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import tempfile
 import time
@@ -76,12 +78,28 @@ def on_board(probes: int = 5) -> dict:
     return out
 
 
+def idle_cpu(scales=(1.0, 5.0, 10.0), seconds: float = 10.0) -> dict:
+    """The share of one core (0..1) an idle virtual board's process takes over ``seconds``, per time scale."""
+    def cpu_s(pid: int) -> float:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+    out = {}
+    for scale in scales:
+        with VirtualBoard(sim_config(Machine.load(), time_scale=scale)) as board:
+            time.sleep(2.0)  # past its boot
+            c0 = cpu_s(board.proc.pid)
+            time.sleep(seconds)
+            out[f"{scale:g}x"] = (cpu_s(board.proc.pid) - c0) / seconds
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=20_000)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    r = {"loop": loop_timing(args.ticks), "board": on_board()}
+    r = {"loop": loop_timing(args.ticks), "board": on_board(), "idle_cpu": idle_cpu()}
     if args.json:
         print(json.dumps(r, indent=2))
         return
@@ -94,6 +112,7 @@ def main() -> None:
     print(f"max step rate per axis (at the 4 mm/s limit): {b['max_step_rate_per_axis']:.0f} steps/s")
     print(f"laser batches: {b['laser_batches_per_s']:.2f} /s sustained (30 expected), {b['laser_frames_lost']} "
           f"frames lost, {b['link_lost_frames']} link frames lost")
+    print("an idle virtual board's share of a core: " + ", ".join(f"{k} {v:.0%}" for k, v in r["idle_cpu"].items()))
 
 
 if __name__ == "__main__":

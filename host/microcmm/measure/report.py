@@ -92,8 +92,8 @@ def tolerance_text(tol, zone: bool = False) -> str:
 DECISION_RULE = ("Verdicts follow ISO 14253-1: *pass* when the deviation ± U lies inside the tolerance "
                  "(conformance proven), *fail* when it lies wholly outside (nonconformance proven), "
                  "*inconclusive* otherwise; a form with no stated U is judged on its value; a geometric "
-                 "tolerance's zone is one-sided: *pass* when value + U is within it, *fail* when value − U "
-                 "is beyond it.")
+                 "tolerance's zone, and a tolerated form's, is one-sided: *pass* when value + U is within "
+                 "it, *fail* when value − U is beyond it.")
 
 
 def _num(v, sign=False) -> str:

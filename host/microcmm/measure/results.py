@@ -55,18 +55,19 @@ class Row:
     def verdict(self) -> str | None:
         """ISO 14253-1 against the tolerance: "pass" when the deviation ± U lies inside it
         (conformance proven), "fail" when it lies wholly outside (nonconformance proven),
-        "inconclusive" between. A form (a range, which the points' noise can only enlarge) passes on its
-        value and fails only when its value less its noise floor is over the limit. None: no
-        tolerance, or nothing measured."""
+        "inconclusive" between. A zone (a geometric tolerance's, a tolerated form's) is one-sided: "pass"
+        when value + U is within its limit, "fail" when value − U is over it. A form without U (a range,
+        which the points' noise can only enlarge) passes on its value and fails only when its value less
+        its noise floor is over the limit. None: no tolerance, or nothing measured."""
         if self.tolerance is None or self.deviation is None:
             return None
         lo, hi = self.tolerance
+        if self.noise_floor is not None and self.U95 is None:  # a form without U (yet): see the docstring
+            d = self.deviation
+            return "pass" if d <= hi else "fail" if d - self.noise_floor > hi else "inconclusive"
         if self.zone:  # one-sided: nothing below the zone's width can fail
             d, u = self.deviation, self.U95 or 0.0
             return "pass" if d + u <= hi else "fail" if d - u > hi else "inconclusive"
-        if self.noise_floor is not None:  # noise only adds to a range: below the limit passes, above it
-            d = self.deviation  # fails only once the noise floor could not have made the excess
-            return "pass" if d <= hi else "fail" if d - self.noise_floor > hi else "inconclusive"
         d, u = self.deviation, self.U95 or 0.0
         if lo + u <= d <= hi - u:
             return "pass"

@@ -355,17 +355,24 @@ def minimum_zone(kind: str, points, fit, nominal):
 def with_noise_floor(rows, f: FeatureResult, zones: bool = True) -> list:
     """``rows`` with each form row as ISO 1101 defines it where this project computes it (the minimum
     zone of a plane, a circle, a line, a sphere, a cylinder; least squares' range in the note) and with
-    its noise floor from ``f``'s points (their σ along the feature's normals)."""
+    its noise floor from ``f``'s points (their σ along the feature's normals).
+
+    A form the program tolerates (a drawing's ⏥, ○, ⌭ …) is a zone like any geometric tolerance: its U
+    by draws of the points (:func:`drawn_u95`, which computes its minimum zone even where ``zones`` is
+    False) and ISO 14253-1's one-sided verdict. An untoleranced form states its noise floor only: its U
+    would cost every measurement the draws."""
     forms = [r for r in rows if r.characteristic in results.FORMS]
     if forms and len(f.points):
         floor = results.noise_floor(f.covs, KINDS[f.feature.kind].normals(f.feature.nominal, f.points))
-        zone = minimum_zone(f.feature.kind, f.points, f.fit, f.feature.nominal) if zones and len(f.points) > 2 \
-            else None
+        toleranced = any(r.tolerance is not None for r in forms)
+        zone = minimum_zone(f.feature.kind, f.points, f.fit, f.feature.nominal) \
+            if (zones or toleranced) and len(f.points) > 2 else None
         for r in forms:
             words = [r.note]
             if zone is not None:
                 words = [f"minimum zone; least squares {r.measured * 1e3:.1f} µm"]
                 r.measured = zone.width
+                r.zone = r.by_draws = r.tolerance is not None
             r.noise_floor = floor
             r.note = "; ".join(x for x in (*words, f"noise floor {floor * 1e3:.1f} µm") if x)
     return rows

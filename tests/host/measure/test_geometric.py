@@ -205,8 +205,8 @@ def test_u_matches_the_scatter_of_repeated_measurements(program):
     reads as one point's, so U may stand up to about a third above the scatter; never far below."""
     sigma = 0.001
     u = by(evaluate(program, measured(program, sigma, np.random.default_rng(11))).rows)
-    keys = [k for k, r in u.items() if r.zone]
-    assert len(keys) == len(program.geometric)
+    keys = [k for k, r in u.items() if r.zone]  # the geometric tolerances and the tolerated forms
+    assert len(keys) == len(program.geometric) + 1 and ("top", "flatness") in keys, keys
     rng = np.random.default_rng(12)
     samples = np.array([[by(_rows(program, measured(program, sigma, rng), zones=False))[k].measured for k in keys]
                         for _ in range(100)])

@@ -8,7 +8,8 @@ the run's QIF document is valid. The plant's ball has no pre-travel (a qualified
 diameter is the file's; sizes against a qualified probe are test_qualify's), and the plant is the
 machine file itself with the design budget's laser noise and U, less the lasers' resolution: the
 plant's lasers read the ILD's 14-bit codes (6.2 µm), which the budget then states (the side's
-perpendicularity to A, true 0, read 6.3 µm against a U of 3 µm while it did not). What a machine's
+perpendicularity to A, true 0, read 6.3 µm against a U of 3 µm while it did not). The top's
+flatness, tolerated, is a zone with its U like the others (true 0: the plant's faces are planes). What a machine's
 own errors do to U is the calibration's business, not this test's."""
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def truth(program) -> dict:
     return {("bore", "perpendicularity A"): float(np.linalg.norm(seg - (seg @ n_a) * n_a)),
             ("bore", "position A|B|C"): 2 * float(rho.max()),
             ("step", "parallelism A"): float(np.ptp(on_step @ n_a)),
-            ("side", "perpendicularity A"): 0.0}  # a face of the block: square to its top
+            ("side", "perpendicularity A"): 0.0,  # a face of the block: square to its top
+            ("top", "flatness"): 0.0}  # the plant's faces are planes
 
 
 def with_the_twins_lasers(machine: Machine) -> Machine:
@@ -116,8 +118,7 @@ def test_geometric_tolerances_on_the_virtual_board_lie_within_u_of_the_plants_tr
         floor = noise_floor(f.covs, KINDS[f.feature.kind].normals(f.feature.nominal, f.points)) if r.zone else 0.0
         assert r.U95 is not None and -r.U95 <= r.measured - t <= r.U95 + floor, (key, r, t, floor, lines)
     assert true[("bore", "perpendicularity A")] == pytest.approx(6 * np.sin(ALPHA), rel=1e-6)
-    # the top's flatness (true 0) has no U yet (a form row states its noise floor): its verdict only
-    verdicts = {k: rows[k].verdict for k in [*true, ("top", "flatness"), ("bore", "diameter")]}
+    verdicts = {k: rows[k].verdict for k in [*true, ("bore", "diameter")]}
     assert verdicts[("bore", "perpendicularity A")] == "fail", lines  # 30 µm in a Ø 10 µm zone
     for k in (("bore", "position A|B|C"), ("step", "parallelism A"), ("side", "perpendicularity A"),
               ("top", "flatness"), ("bore", "diameter")):

@@ -152,6 +152,16 @@ def test_a_form_fails_only_beyond_what_its_noise_could_make(form, verdict):
     assert row.verdict == verdict
 
 
+@pytest.mark.parametrize("form, verdict", [(0.006, "pass"), (0.008, "inconclusive"), (0.0125, "inconclusive"),
+                                           (0.014, "fail")])
+def test_a_tolerated_form_with_its_u_is_a_one_sided_zone(form, verdict):
+    """A flatness the drawing tolerates (⏥ 0.010) with its U by draws (3 µm): ISO 14253-1's one-sided
+    rule, as every geometric zone (value + U within the limit passes, value − U over it fails), the
+    noise floor (4 µm) only reported."""
+    row = Row("top", "flatness", 0.0, form, 0.003, tolerance=(0.0, 0.01), noise_floor=0.004, zone=True)
+    assert row.verdict == verdict
+
+
 def test_a_perfect_spheres_form_is_its_noise_floor_and_the_row_says_so():
     from microcmm.fit import fit_sphere
     from microcmm.measure.run import with_noise_floor

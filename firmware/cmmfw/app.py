@@ -88,6 +88,9 @@ class Controller:
         self.triggered = None
         self.jog = None
         self.done_pending = None  # (segment id, reason, since us): a move ended, the motors not yet settled
+        # a probing segment whose setpoints ended while its motors still move (a serial chain follows some
+        # ms behind): its search goes on until they stand, and a contact then is the search's
+        self.search_settling = None
         self.last_rx = board.ticks_us()
         self.last_state = 0  # board tick at which the next state is due
         self.last_stats = 0
@@ -258,6 +261,7 @@ class Controller:
 
     def send_done(self, segment_id, now, reason):
         self.done_pending = None
+        self.search_settling = None
         self.link.event("move_done", {"segment_id": segment_id, "tick": now & 0xFFFFFFFF,
                                       "steps": self.board.step_positions(), "reason": reason})
 
@@ -338,6 +342,7 @@ class Controller:
         if target is not None:
             board.set_steps(target)
         if done is not None:
+            self.search_settling = done.id if done.flags & SEGMENT_PROBE and not self.motion.moving() else None
             self.move_done(done.id, now, DONE_COMPLETE)
 
     def step_homing(self, now):
@@ -418,13 +423,20 @@ class Controller:
         now = self.board.ticks_us()  # the instant the loop takes it over from the IRQ's latch
         self.stats["irq_max"] = max(self.stats["irq_max"], now - tick)
         seg = self.motion.head()  # an armed search is a chain of segments: a contact may fall between two
-        if self.armed_until is None or seg is None or not seg.flags & SEGMENT_PROBE:
+        if seg is not None and seg.flags & SEGMENT_PROBE:
+            seg_id = seg.id
+        elif seg is None and self.done_pending is not None and self.search_settling is not None:
+            seg_id = self.search_settling  # the search's setpoints ended, its stages not yet
+            self.done_pending = (self.done_pending[0], DONE_PROBE, self.done_pending[2])
+        else:
+            seg_id = None
+        if self.armed_until is None or seg_id is None:
             self.stop_all(DONE_FAULT)
             self.latch(FAULT_PROBE, frame, "probe trigger outside an armed move")
             return
         self.stop_all(DONE_PROBE)
         self.armed_until = None
-        self.triggered = (tick, now, steps, frame, seg.id)
+        self.triggered = (tick, now, steps, frame, seg_id)
         self.post_trigger = frame + PROBE_WINDOW  # send once the frames after it have arrived
 
     def collect_lasers(self, now):

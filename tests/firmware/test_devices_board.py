@@ -122,6 +122,25 @@ def test_the_host_homes_moves_and_probes_through_the_devices(rig):
     assert all(stats["implausible"] == 0 and stream["lost_high"] + stream["lost_low"] <= 1 for stats, stream in lasers)
 
 
+def test_a_contact_while_the_stages_follow_the_searchs_end_is_the_searchs(rig):
+    """A serial chain follows its setpoints some ms behind (one packet at a time, 6.25 ms each): a search
+    whose setpoints end a few µm past the surface meets it while the stages still run on. That contact
+    is the search's: it was "probe trigger outside an armed move", a latched fault, the search read as
+    ended without contact and its retract refused (issue 33's intermittent mid-program fault)."""
+    s = rig
+    n = np.array([0.0, 0.0, 1.0])
+    s.probe_speed = 1.0  # mm/s: the stages' lag behind the setpoints (10-20 ms) is then past the margin
+    try:
+        for overtravel in (0.008, 0.005):  # mm past the surface; the probe triggers 1 µm into it
+            s.move_to(CENTRE + 16 * n + [0, 0, 8.0], tol=0.05)
+            res = s.probe(CENTRE + RADIUS * n, -n, prepos_mm=1.0, overtravel_mm=overtravel)
+            assert res.hit and not s.faults, (overtravel, res, s.faults)
+            err = np.linalg.norm(res.point - CENTRE) - RADIUS
+            assert abs(err) < max(3 * np.sqrt(np.trace(res.cov)), 0.01), (overtravel, err, res.cov)
+    finally:
+        s.probe_speed = PROBE_SPEED
+
+
 def test_a_stage_that_answers_with_an_error_is_a_latched_fault_naming_it(rig):
     s = rig
     s.link.command("clear_fault", code=0)

@@ -27,6 +27,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 CONTACT_TOL = 1e-9  # mm: a point this close to a boundary touches it
 ROUNDNESS_ITERATIONS = 60
+FORM_GAIN_MM = 1e-10  # a form's zone is final once its linearised programme gains less (0.1 nm)
 
 
 @dataclass
@@ -138,14 +139,18 @@ def straightness(points) -> Zone:
 SENSES = {"range": ([-1.0, 1.0], np.ptp), "upper": ([0.0, 1.0], np.max), "lower": ([-1.0, 0.0], lambda r: -np.min(r))}
 
 
-def chebyshev(residuals, x0, step: float, iterations: int = ROUNDNESS_ITERATIONS, sense: str = "range"):
+def chebyshev(residuals, x0, step: float, iterations: int = ROUNDNESS_ITERATIONS, sense: str = "range",
+              gain_mm: float = -1.0):
     """The parameters ``x`` (p,) that make the range of ``residuals(x) -> (r (n,), J (n, p))`` least
     (``sense`` "range"; "upper": the largest residual least, a circumscribed envelope; "lower": the
     smallest residual largest, an inscribed one): the bounds linearised about ``x`` are a linear
     programme (shift δ, lower and upper bound; HiGHS), solved, and iterated from ``x0`` until the
-    shift is below 1e-12 of ``step`` (mm: how far the parameters may move in one step at first); a
-    step that does not improve the true objective is halved (a trust region), so the iteration
-    settles on the active set."""
+    shift is below 1e-12 of ``step`` (mm: how far the parameters may move in one step at first), or
+    (``gain_mm`` ≥ 0) once the programme itself gains no more than ``gain_mm`` (the point is
+    stationary to that); a step that does not improve the true objective is halved (a trust region),
+    so the iteration settles on the active set. A form's zone stops at :data:`FORM_GAIN_MM`: halving
+    the region on to 1e-12 of it cost some 40 programmes a sphere's zone, for gains below what HiGHS
+    resolves; an envelope or a datum's iterates to the end (the tests prove its balance to 1e-9)."""
     from scipy.optimize import linprog
 
     weights, objective = SENSES[sense]
@@ -161,6 +166,8 @@ def chebyshev(residuals, x0, step: float, iterations: int = ROUNDNESS_ITERATIONS
                       bounds=[(-bound, bound)] * q + [(None, None)] * 2, method="highs")
         if not sol.success:
             raise ArithmeticError(f"minimum zone: the linearised programme failed ({sol.message})")
+        if value - sol.fun <= gain_mm:  # the linearised programme gains (almost) nothing: stationary
+            break
         dx = sol.x[:q]
         r_new, J_new = residuals(x + dx)
         # strictly better: where the bounds are flat to first order in some direction (two opposite
@@ -183,7 +190,7 @@ def roundness(points, centre=None) -> Zone:
     ``r_inner``, ``r_outer`` (mm)."""
     Q = np.asarray(points, dtype=float)
     c0 = _ls_centre(Q) if centre is None else np.asarray(centre, dtype=float)
-    c = chebyshev(lambda c: _radial(Q, c), c0, float(np.max(np.linalg.norm(Q - c0, axis=1))))
+    c = chebyshev(lambda c: _radial(Q, c), c0, float(np.max(np.linalg.norm(Q - c0, axis=1))), gain_mm=FORM_GAIN_MM)
     r = np.linalg.norm(Q - c, axis=1)
     return _zone(r, {"centre": c, "r_inner": float(r.min()), "r_outer": float(r.max())})
 
@@ -193,7 +200,7 @@ def sphericity(points, centre) -> Zone:
     the minimum zone), from ``centre`` (3,) (its least-squares one); params as :func:`roundness`'s."""
     P = np.asarray(points, dtype=float)
     c0 = np.asarray(centre, dtype=float)
-    c = chebyshev(lambda c: _radial(P, c), c0, float(np.max(np.linalg.norm(P - c0, axis=1))))
+    c = chebyshev(lambda c: _radial(P, c), c0, float(np.max(np.linalg.norm(P - c0, axis=1))), gain_mm=FORM_GAIN_MM)
     r = np.linalg.norm(P - c, axis=1)
     return _zone(r, {"centre": c, "r_inner": float(r.min()), "r_outer": float(r.max())})
 
@@ -237,7 +244,8 @@ def cylindricity(points, point, direction) -> Zone:
     ``r_inner``, ``r_outer``: the axis moves and tilts (:func:`_coaxial`)."""
     P = np.asarray(points, dtype=float)
     axis, residuals = _coaxial(P, point, direction)
-    x = chebyshev(residuals, np.zeros(4), float(np.max(np.linalg.norm(P - np.asarray(point, dtype=float), axis=1))))
+    x = chebyshev(residuals, np.zeros(4), float(np.max(np.linalg.norm(P - np.asarray(point, dtype=float), axis=1))),
+                  gain_mm=FORM_GAIN_MM)
     p, d = axis(x)
     r = residuals(x)[0]
     return _zone(r, {"point": p, "direction": d, "r_inner": float(r.min()), "r_outer": float(r.max())})
@@ -271,7 +279,7 @@ def conicity(points, apex, direction, half_angle) -> Zone:
         J = np.column_stack([(normal_distance(x + h * k) - normal_distance(x - h * k)) / (2 * h) for k in np.eye(5)])
         return normal_distance(x), J
 
-    x = chebyshev(residuals, np.zeros(5), 0.1 * size)
+    x = chebyshev(residuals, np.zeros(5), 0.1 * size, gain_mm=FORM_GAIN_MM)
     a, d, t = cone(x)
     e = normal_distance(x)
     return _zone(e, {"apex": a, "direction": d, "half_angle": float(t), "e_inner": float(e.min()),

@@ -70,9 +70,14 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
             key = f"{row['feature']}/{row['characteristic']}"
             if key in truth and row["U95"] is not None:
                 frame_bound = run is r and ("centre" in key or "position" in key)
-                assert abs(row["measured"] - truth[key]) <= (2.0 if frame_bound else k) * row["U95"], (row, truth[key])
+                bound = (2.0 if frame_bound else k) * row["U95"]
+                # a zone (the sphere's tolerated form) reads above its truth by the points' noise too
+                above = bound + (row["noise_floor"] or 0.0 if row["zone"] else 0.0)
+                assert -bound <= row["measured"] - truth[key] <= above, (row, truth[key])
                 checked += 1
-        assert checked == 7  # diameter, centre x y z, both faces' positions, the block's length
+        # diameter, centre x y z, the sphere's form (tolerated: a zone with its U), both faces' positions,
+        # the block's length
+        assert checked == 8
     u = {run_name: {(row["feature"], row["characteristic"]): row["U95"] for row in run["rows"]}
          for run_name, run in (("before", r["before"]), ("after", r))}
     # the virtual machine has its devices' faults: what calibration leaves of the motors' 90 µm accuracy

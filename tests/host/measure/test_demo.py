@@ -72,7 +72,7 @@ def test_the_demo_measures_within_its_uncertainty_while_a_monitor_watches(tmp_pa
                 frame_bound = run is r and ("centre" in key or "position" in key)
                 bound = (2.0 if frame_bound else k) * row["U95"]
                 # a zone (the sphere's tolerated form) reads above its truth by the points' noise too
-                above = bound + (row["noise_floor"] or 0.0 if row["zone"] else 0.0)
+                above = bound + ((row["noise_floor"] or 0.0) if row["zone"] else 0.0)
                 assert -bound <= row["measured"] - truth[key] <= above, (row, truth[key])
                 checked += 1
         # diameter, centre x y z, the sphere's form (tolerated: a zone with its U), both faces' positions,

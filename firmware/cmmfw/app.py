@@ -423,17 +423,17 @@ class Controller:
         now = self.board.ticks_us()  # the instant the loop takes it over from the IRQ's latch
         self.stats["irq_max"] = max(self.stats["irq_max"], now - tick)
         seg = self.motion.head()  # an armed search is a chain of segments: a contact may fall between two
+        settling = seg is None and self.done_pending is not None and self.search_settling is not None
         if seg is not None and seg.flags & SEGMENT_PROBE:
             seg_id = seg.id
-        elif seg is None and self.done_pending is not None and self.search_settling is not None:
-            seg_id = self.search_settling  # the search's setpoints ended, its stages not yet
-            self.done_pending = (self.done_pending[0], DONE_PROBE, self.done_pending[2])
-        else:
-            seg_id = None
+        else:  # the search's setpoints ended, its stages not yet: the contact is still the search's
+            seg_id = self.search_settling if settling else None
         if self.armed_until is None or seg_id is None:
             self.stop_all(DONE_FAULT)
             self.latch(FAULT_PROBE, frame, "probe trigger outside an armed move")
             return
+        if settling:  # the pending move_done then says probe, as a contact mid-segment does
+            self.done_pending = (self.done_pending[0], DONE_PROBE, self.done_pending[2])
         self.stop_all(DONE_PROBE)
         self.armed_until = None
         self.triggered = (tick, now, steps, frame, seg_id)

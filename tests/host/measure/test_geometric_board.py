@@ -28,10 +28,9 @@ from microcmm.machine import ErrorSource
 from microcmm.measure import LocalProber, header, load, measure, report
 from microcmm.measure.kinds import KINDS
 from microcmm.measure.results import noise_floor
-from microcmm.sequencer import session
+from microcmm.sequencer import laser_mm, session
 from tests.host.measure.qifcheck import missing, schemas, validate
 
-CODE_SPAN = 16368  # ILD 13xx: the codes over 102 % of the range
 PROGRAM = Path(__file__).with_name("programs") / "gdt_board.toml"
 ALPHA, BETA = 5e-3, 3e-3  # rad: the block's tilt about x, the step's about y
 BLOCK_LO, BLOCK_HI = np.array(scene.BLOCK_LO), np.array(scene.BLOCK_HI)
@@ -85,10 +84,10 @@ def truth(program) -> dict:
 
 def with_the_twins_lasers(machine: Machine) -> Machine:
     """The machine with its design budget's laser reading the twin's own: the plant's lasers read the
-    ILD 1302's 14-bit codes (102 % of the range over 16368 codes, 6.2 µm), a resolution that the design
+    ILD 1302's 14-bit codes (one code 6.2 µm, as the host decodes them), a resolution that the design
     budget's laser (ε 0.02 µm) does not have, rectangular within ±half a code (GUM F.2.2.1)."""
     budget = machine.budgets["design"]
-    code_mm = 1.02 * machine.laser.range / CODE_SPAN
+    code_mm = float(np.diff(laser_mm([[0] * 3, [1] * 3], machine.laser)[:, 0])[0])  # the decoder's one code
     sources = {**budget.sources, "laser_reading": ErrorSource("laser_reading", code_mm / 2, "uniform")}
     return machine.copy_with(budgets={**machine.budgets, "design": replace(budget, sources=sources)})
 

@@ -88,8 +88,9 @@ def test_probe_trigger_latches_stops_and_reports(link, board):
     ev = link.wait_for("probe_event", timeout=5)
     latency = (ev.latch_tick - ev.trigger_tick) & 0xFFFFFFFF
     # latched in the very tick whose steps made the contact: within one 1 ms tick, or, on a host
-    # whose cores are all busy (the unix port is descheduled), within the stretched tick
-    tick_us = 10_000 if load.busy() else 1100
+    # whose cores are all busy (the unix port is descheduled), within the stretched tick (10.7 ms seen at a
+    # load average of 4.7 on two cores: the bound widens with the load, as the suite's others do)
+    tick_us = 10_000 * load.stretch() if load.busy() else 1100
     assert 0 <= latency <= tick_us, (latency, os.getloadavg())
     per_tick = max(abs(d) for d in down) * 2 * tick_us // speed_us + 2  # steps in one (stretched) tick, peak speed
     moved = [abs(done.steps[i] - ev.steps[i]) for i in range(3)]

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from cmmwire.table import FAULT_LASER
 from microcmm import Machine
 from microcmm.board import sim_config
 from microcmm.board.pty_devices import LinuxRig
@@ -74,7 +75,11 @@ def test_every_board_keeps_the_contract(board, tmp_path):
     assert out["steps"] == [120, 40, 7] and out["zeroed"] == [120, 0, 7], out
     # a serial chain: its replies within some packets' time (a loaded PC's scheduler stretches it)
     assert out["settled_us"] < 200000 * load.loaded(3), out["settled_us"]
-    assert out["faults"] == [] and out.get("homed", [True] * 3) == [True] * 3, out
+    # a stand-in sensor's line loses bytes only while this process is starved past its buffer (a real
+    # receiver's FIFO empties every tick): the board must then say garbled, and say nothing else
+    lost = out.get("overruns", [0, 0, 0])
+    unexplained = [f for f in out["faults"] if not (f[0] == FAULT_LASER and lost[f[1]] and "garbled" in f[2])]
+    assert unexplained == [] and out.get("homed", [True] * 3) == [True] * 3, (lost, out)
     frames = out["frames"]
     assert frames, "no laser frame in 200 ms"
     assert [f[0] for f in frames] == list(range(frames[0][0], frames[0][0] + len(frames)))  # consecutive

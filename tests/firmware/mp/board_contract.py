@@ -41,6 +41,8 @@ if b.homes_itself:
         b.sleep_until(b.ticks_us() + 1000)
     out["homed"] = [b.home_done(k) for k in range(3)]
 out["faults"] = b.faults()
+if "bench" in sys.modules:  # the stand-ins' devices: bytes their lines lost while this process was starved
+    out["overruns"] = sys.modules["bench"].bench().overruns()
 frames = list(b.laser_frames())
 if b.homes_itself:  # frames from sensors on lines of their own come when all three have a value
     for _ in range(200):  # within 200 ms, a millisecond at a time: a loaded PC delays the emulators' bytes

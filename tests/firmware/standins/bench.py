@@ -6,6 +6,9 @@ import json
 import time
 
 _bench = None
+# us the world runs on between two runs at most once: each of a tick's reads (the chain, three sensors)
+# ran it anew, 110 us each, more than the board itself; a byte at 38400 baud takes 260 us
+RUN_QUANTUM_US = 250
 
 
 class _RunFirst:
@@ -33,6 +36,7 @@ class Bench:
         from cmmfw.devices.line import Line
 
         self.t0 = time.ticks_us()
+        self.ran = -RUN_QUANTUM_US
         d, m = cfg["devices"], cfg["machine"]
         self.zaber = Line(d.get("zaber_baud", 9600), self.clock)
         self.lasers = [Line(d.get("ild_baud", 38400), self.clock) for _ in range(3)]
@@ -43,8 +47,15 @@ class Bench:
     def clock(self):
         return time.ticks_diff(time.ticks_us(), self.t0)
 
+    def overruns(self):
+        """Bytes each sensor's line lost to a full buffer (a, b, c): a process starved that long."""
+        return [line.fifos[1].overruns for line in self.lasers]
+
     def run(self):
-        self.em.run(self.clock())
+        now = self.clock()
+        if now - self.ran >= RUN_QUANTUM_US:
+            self.ran = now
+            self.em.run(now)
 
 
 def bench():

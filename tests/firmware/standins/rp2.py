@@ -61,7 +61,9 @@ class StateMachine:
         return self.line.any()
 
     def get(self):
-        return self.line.read(1)[0] << 24
+        # what rx_fifo counted, without running the devices again: a byte a time, each running the
+        # world on, cost more than the world itself and, on a starved PC, fell further behind per byte
+        return self.line.end.read(1)[0] << 24
 
     def active(self, v):
         self.on = v

@@ -341,6 +341,14 @@ class Controller:
         target, done = self.motion.update(now, board.step_positions())
         if target is not None:
             board.set_steps(target)
+        if done is not None and done.flags & SEGMENT_PROBE:
+            # a contact in a search segment's last steps is its own, before its end is told (a starved
+            # loop's tick of 200 ms is a third of a search segment; with no segment queued behind, the
+            # contact once came after the end and was a fault: "probe trigger outside an armed move")
+            trig = board.probe_latch()
+            if trig is not None:
+                self.on_trigger(now, trig, done.id)
+                return
         if done is not None:
             self.search_settling = done.id if done.flags & SEGMENT_PROBE and not self.motion.moving() else None
             self.move_done(done.id, now, DONE_COMPLETE)
@@ -418,13 +426,17 @@ class Controller:
         self.latch(FAULT_INTERNAL, 0, ("internal error: %r" % (exc,))[:200])
         self.flush()
 
-    def on_trigger(self, now, trig):
+    def on_trigger(self, now, trig, ended=None):
+        """A contact latched by the board; ``ended``: the probing segment whose last steps this tick's
+        were (its end not yet told: the contact's move_done is its own)."""
         tick, steps, frame = trig
         now = self.board.ticks_us()  # the instant the loop takes it over from the IRQ's latch
         self.stats["irq_max"] = max(self.stats["irq_max"], now - tick)
         seg = self.motion.head()  # an armed search is a chain of segments: a contact may fall between two
         settling = seg is None and self.done_pending is not None and self.search_settling is not None
-        if seg is not None and seg.flags & SEGMENT_PROBE:
+        if ended is not None:
+            seg_id = ended
+        elif seg is not None and seg.flags & SEGMENT_PROBE:
             seg_id = seg.id
         else:  # the search's setpoints ended, its stages not yet: the contact is still the search's
             seg_id = self.search_settling if settling else None
@@ -434,6 +446,8 @@ class Controller:
             return
         if settling:  # the pending move_done then says probe, as a contact mid-segment does
             self.done_pending = (self.done_pending[0], DONE_PROBE, self.done_pending[2])
+        if ended is not None and not self.motion.moving():
+            self.move_done(ended, now, DONE_PROBE)  # nothing queued behind it for stop_all to end
         self.stop_all(DONE_PROBE)
         self.armed_until = None
         self.triggered = (tick, now, steps, frame, seg_id)

@@ -11,10 +11,10 @@ import subprocess
 import time
 from pathlib import Path
 
-from cmmwire.table import DONE_FAULT, FAULT_HOME, STATE_HOMED_A, STATE_HOMING, STATE_MOVING
+from cmmwire.table import DONE_FAULT, DONE_PROBE, FAULT_HOME, STATE_HOMED_A, STATE_HOMING, STATE_MOVING
 from microcmm import Machine
 from microcmm.board import VirtualBoard, sim_config
-from microcmm.board.virtual import FIRMWARE, micropython
+from microcmm.board.virtual import FIRMWARE, PROTOCOL, micropython
 from microcmm.link import Link
 from tests.firmware.conftest import configure, start
 
@@ -121,3 +121,20 @@ def test_a_long_tick_latches_the_crossing_and_places_its_frames(tmp_path):
     first, last, n = out["newest"]
     assert n == out["fifo"] and last - first == n - 1, out["newest"]
     assert first > out["last"] + 1, (first, out["last"])
+
+
+def test_a_contact_in_a_search_segments_last_tick_is_the_searchs(tmp_path):
+    """A starved board's tick runs up to 200 ms of board time, a third of a search segment: a contact
+    inside a segment's last tick, with none queued behind it (the host sends the search a segment at
+    a time), came after the segment's end had been told and latched "probe trigger outside an armed
+    move" (an I++ bore measured beside a busy suite, the lab tier's plain twin). It is the search's."""
+    cfg = sim_config(Machine.load(), laser_noise=0.0, lag_frames=0, power_up=[150.0] * 3)  # mid-travel
+    (tmp_path / "sim.json").write_text(json.dumps(cfg))
+    r = subprocess.run([micropython(), str(HERE / "mp" / "search_end_contact.py"), str(FIRMWARE), str(PROTOCOL.parent),
+                        str(tmp_path / "sim.json")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["codes"] == [0, 0] and out["penetration"] > 0, out
+    told = [t for t in out["told"] if t[0] in ("move_done", "probe_event", "fault")]
+    assert out["fault"] == 0 and not [t for t in told if t[0] == "fault"], told
+    assert [t[:3] for t in told] == [["move_done", DONE_PROBE, 7], ["probe_event", None, 7]], told

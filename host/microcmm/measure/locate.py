@@ -93,7 +93,10 @@ def stages(gauge: layout.StepGauge) -> list:
     reach = 0.5 * min(gauge.tooth_mm[1:]) - EDGE_MM
     middle = lambda j: 0.5 * w if j == 0 else float(gauge.lengths_mm[j - 1]) - 0.5 * w  # noqa: E731
     placed = np.sin(np.radians(PLACED_DEG))
-    out, j, unknown = [(0, lambda along: PLACED_MM + along * placed, False)], 0, placed
+    # a touch runs along the nominal axes and meets a face turned by up to PLACED_DEG: 1/cos further
+    # (a gauge 2 mm off along its axis and 3° turned put face 0 2.0027 mm along the first touch)
+    oblique = 1.0 / np.cos(np.radians(PLACED_DEG))
+    out, j, unknown = [(0, lambda along: (PLACED_MM + along * placed) * oblique, False)], 0, placed
     while j < len(gauge.lengths_mm):
         far = [i for i in range(j + 1, len(gauge.lengths_mm) + 1) if LOCATED_MM + middle(i) * unknown <= reach]
         j = max(far or [j + 1])

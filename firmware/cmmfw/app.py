@@ -596,7 +596,21 @@ class Controller:
                     alloc = self.gc_base
                 last_alloc = alloc
             board.watchdog_feed(s["heap_free"], s["heap_low"])
+            if self.idle():  # the next tick when the board's buffers need it, or the next state is due
+                wake = now + board.idle_tick_us
+                if self.state_period_us and self.last_state < wake:
+                    wake = self.last_state
+                if wake > next_tick:
+                    next_tick = wake
             board.sleep_until(next_tick)
+
+    def idle(self):
+        """Nothing moves, homes, is armed, owed (a done, a probe event) or waits to go out: the loop
+        may tick as seldom as the board allows (a command then starts a few ms later, nothing else
+        changes: a contact or a fault is latched by the board, the dead-man watches only motion)."""
+        return not (self.motion.moving() or self.jog is not None or self.homing is not None
+                    or self.done_pending is not None or self.armed_until is not None
+                    or self.post_trigger is not None or self.link.pending())
 
     def collect(self):
         """One collection in the loop's slack, timed; the heap figures (bytes) around it."""

@@ -71,6 +71,8 @@ def test_every_board_keeps_the_contract(board, tmp_path):
     assert all(lo < hi for lo, hi in zip(out["travel_min"], out["travel_max"], strict=True))
     assert all(v > 0 for v in out["step_fm"] + out["speed_max"] + out["accel_max"]) and out["laser_period_us"] > 0
     assert out["slept_us"] >= 3000  # sleep_until waits for its tick
+    # an idle loop's tick: the hardware boards' receivers hold 2 ms (a PIO's FIFO), the sim boards' far more
+    assert out["idle_tick_us"] == (5000 if board.startswith("sim") else 1000), out["idle_tick_us"]
     assert all(isinstance(h, bool) for h in out["home"])
     assert out["steps"] == [120, 40, 7] and out["zeroed"] == [120, 0, 7], out
     # a serial chain: its replies within some packets' time (a loaded PC's scheduler stretches it)

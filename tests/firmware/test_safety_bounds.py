@@ -138,3 +138,24 @@ def test_a_contact_in_a_search_segments_last_tick_is_the_searchs(tmp_path):
     told = [t for t in out["told"] if t[0] in ("move_done", "probe_event", "fault")]
     assert out["fault"] == 0 and not [t for t in told if t[0] == "fault"], told
     assert [t[:3] for t in told] == [["move_done", DONE_PROBE, 7], ["probe_event", None, 7]], told
+
+
+def test_an_idle_loop_ticks_as_seldom_as_its_board_allows(tmp_path):
+    """Nothing moving, armed or owed, the sim board's loop ticks every 5 ms (woken for each state on
+    its schedule): an idle virtual board took half a core at 5x, and the suite's boards idle most of
+    the time. Once a segment is queued, every tick is the loop's 1 ms again."""
+    cfg = sim_config(Machine.load(), power_up=[150.0] * 3)
+    (tmp_path / "sim.json").write_text(json.dumps(cfg))
+    r = subprocess.run([micropython(), str(HERE / "mp" / "loop_ticks.py"), str(FIRMWARE), str(PROTOCOL.parent),
+                        str(tmp_path / "sim.json")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["code"] == [0] and out["idle_tick_us"] == 5000, out
+    asked = out["asked"]
+    gaps = [b - a for a, b in zip(asked, asked[1:], strict=False)]
+    idle, moving = gaps[:38], gaps[40:]
+    assert max(idle) == 5000 and idle.count(5000) >= len(idle) // 2, idle
+    assert moving == [out["loop_us"]] * len(moving), moving
+    due = [t for t in out["states"] if t <= asked[39]][1:]  # after the first, sent at the loop's start
+    # each state on its schedule: within a period of the one before (a tick is never late for it)
+    assert len(due) >= 10 and all(b - a == out["period_us"] for a, b in zip(due, due[1:], strict=False)), due

@@ -31,6 +31,9 @@ class Board:
     step_fm = travel_min = travel_max = speed_max = accel_max = None
     laser_period_us = 0
     laser_fifo = LASER_FIFO  # frames laser_frames keeps for a late loop
+    # us an idle loop (nothing moving, armed or owed) may leave between its ticks without the board
+    # losing input: a tick's, where a receiver's FIFO holds two ms of a sensor (a PIO's 8 bytes)
+    idle_tick_us = 1000
 
     # time
     def ticks_us(self):

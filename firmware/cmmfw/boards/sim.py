@@ -33,6 +33,9 @@ MAX_GAP_US = 200000
 
 class SimBoard(Board):
     name = "sim"
+    # its FIFOs hold a laser_fifo of frames and a pty's kilobytes: an idle loop ticks every 5 ms, and a
+    # virtual board at 5x that does nothing takes a fifth of its loop's work (the suite's boards idle most)
+    idle_tick_us = 5000
 
     def __init__(self, cfg):
         self.cfg = cfg

@@ -19,6 +19,7 @@ missing = [k for k in dir(Board) if not k.startswith("_") and not hasattr(b, k)]
 out["missing"] = missing
 out["step_fm"], out["travel_min"], out["travel_max"] = b.step_fm, b.travel_min, b.travel_max
 out["speed_max"], out["accel_max"], out["laser_period_us"] = b.speed_max, b.accel_max, b.laser_period_us
+out["idle_tick_us"] = b.idle_tick_us
 t0 = b.ticks_us()
 b.sleep_until(t0 + 3000)
 out["slept_us"] = b.ticks_us() - t0

@@ -74,6 +74,19 @@ def test_the_plant_reads_through_the_true_machines_reading_model(tmp_path):
         assert np.all(np.abs(codes[inside] - off[inside]) > 5)  # the scale, offset and maps are in the codes
 
 
+def test_the_lasers_noise_is_standard_normal(tmp_path):
+    """The lasers' noise comes from a table of 4096 normal deviates (Box–Muller's 14 float allocations a
+    draw were most of an idle twin's garbage): the table has mean 0 and variance 1 (float32), and
+    20000 draws hold the normal's shares within 1, 2 and 3 σ to their sampling error (about 3.5σ)."""
+    _, out = run_plant(tmp_path)
+    n = out["normal"]
+    assert abs(n["table"][0]) < 1e-6 and abs(n["table"][1] - 1.0) < 1e-6, n["table"]
+    assert abs(n["mean"]) < 0.03 and abs(n["var"] - 1.0) < 0.035, n
+    for got, want in zip(n["within"], (0.6827, 0.9545, 0.9973), strict=True):
+        assert abs(got - want) < 3.5 * np.sqrt(want * (1 - want) / 20000) + 2e-3, (n["within"], got, want)
+    assert n["distinct"] > 3500, n["distinct"]  # the draws reach (nearly) every entry of the table
+
+
 def test_plant_motor_errors_move_the_tip(tmp_path):
     m, out = run_plant(tmp_path, motor_scale=(1.001, 1.0, 1.0), backlash=(0.005, 0.0, 0.0))
     z = m.motor.home + np.array(out["poses"][2]["steps"]) * m.motor.microstep

@@ -9,11 +9,13 @@
 # legs' fixed parts (the dead distances) and the workpieces, read by sensors with their own errors.
 
 import math
+from array import array
 
 ERROR_CODE = 16371  # ILD 13xx: no valid target (out of range)
 CODE_SPAN = 16368  # ILD 13xx: codes over 102 % of the range, from 1 % below its start
 REST_TICKS = 20  # ticks without a step after which a motor's next step starts a new move
 REPEAT_RAMP_MM = 1.0
+NORMAL_BITS = 12  # the lasers' noise: draws from a table of 4096 standard normal deviates
 
 
 def sub(a, b):
@@ -41,18 +43,39 @@ def unit(a):
 
 
 class Noise:
-    """xorshift32 and Box–Muller: MicroPython's random has no gauss() and no generator objects."""
+    """xorshift32 and Box–Muller: MicroPython's random has no gauss() and no generator objects.
+
+    ``normal()``, for the lasers' 2250 draws a second of board time: a table entry at a random index.
+    Box–Muller allocated 14 floats a draw on the unix port (32 B each), most of the twin's garbage
+    and a quarter of an idle 10x board's core in collections; the table's deviates are made by it
+    once, then shifted and scaled to mean 0 and variance 1 exactly (its tails end near 3.5 σ)."""
 
     def __init__(self, seed):
         self.x = (seed * 2654435761) & 0xFFFFFFFF or 1
+        n = 1 << NORMAL_BITS
+        t = self.table = array("f", bytes(4 * n))  # one block first: a list grown by 4096 floats fragments
+        for k in range(n):
+            t[k] = self.gauss(0.0, 1.0)
+        mean = sum(t) / n
+        rms = math.sqrt(sum((v - mean) * (v - mean) for v in t) / n)
+        for k in range(n):
+            t[k] = (t[k] - mean) / rms
 
-    def uniform(self):
+    def step(self):
+        """The next 32-bit state (an int: no allocation)."""
         x = self.x
         x ^= (x << 13) & 0xFFFFFFFF
         x ^= x >> 17
         x ^= (x << 5) & 0xFFFFFFFF
         self.x = x
-        return (x + 0.5) / 4294967296.0
+        return x
+
+    def normal(self):
+        """A standard normal deviate from the table."""
+        return self.table[self.step() >> (32 - NORMAL_BITS)]
+
+    def uniform(self):
+        return (self.step() + 0.5) / 4294967296.0
 
     def gauss(self, mu, sigma):
         return mu + sigma * math.sqrt(-2.0 * math.log(self.uniform())) * math.cos(2 * math.pi * self.uniform())
@@ -159,6 +182,8 @@ class Plant:
         self.code_per_mm = CODE_SPAN / (1.02 * self.range)
         self.code_at_zero = 0.01 * CODE_SPAN / 1.02 + 0.5
         self.lin_k = 2 * math.pi / self.range
+        self.code_max = self.range * self.code_per_mm + self.code_at_zero  # the range's end, in codes
+        self.noise_codes = self.noise * self.code_per_mm
         # repeatability: σ (mm) of where a carriage stops, a new error drawn as each move starts and
         # reached over its first REPEAT_RAMP_MM (a jump at the start of a retract would touch again)
         self.repeatability = m.get("repeatability", 0.0)
@@ -184,6 +209,7 @@ class Plant:
         self.l = None
         self.history = []  # true leg lengths at the last laser frames: the sensors' pipeline lag
         self.warm(0.0)
+        self.code_lines()
         self.update()
 
     # temperature ------------------------------------------------------------
@@ -198,6 +224,8 @@ class Plant:
         self.T = T
         a = th.get("leg_cte_per_K", 0.0)
         self.dead = [d * (1.0 + a * (T - 20.0)) for d in self.dead20]
+        if self.l is not None:  # built: the dead distances moved the codes
+            self.code_lines()
         k = 1.0 + th.get("part_cte_per_K", 0.0) * (T - 20.0)
         for w in self.workpieces:
             w.expand(k)
@@ -344,9 +372,24 @@ class Plant:
         l = self.history[0]
         return [self.code(i, l[i]) for i in range(3)]
 
+    def code_lines(self):
+        """Each laser's code as a straight line in the leg's length (codes, codes per mm), or None where
+        its map or linearity bends it: five float operations a code instead of thirty."""
+        self.lines = []
+        for i in range(3):
+            if self.laser_map[0][i] or self.laser_map[1][i] or self.lin[i]:
+                self.lines.append(None)
+            else:
+                gain = self.code_per_mm / self.laser_scale[i]
+                self.lines.append((self.code_at_zero - (self.dead[i] + self.laser_offset[i]) * gain, gain))
+
     def code(self, i, length):
         """The raw code laser ``i`` reads for leg length ``length`` (mm): its dead distance, linearity,
         noise, range and resolution; the error code outside its range."""
+        line = self.lines[i]
+        if line is not None:
+            c = line[0] + length * line[1] + self.noise_codes * self.rng.normal()
+            return int(c) if self.code_at_zero <= c <= self.code_max else ERROR_CODE
         r = (length - self.dead[i] - self.laser_offset[i]) / self.laser_scale[i]
         m2, m3 = self.laser_map[0][i], self.laser_map[1][i]
         if m2 or m3:  # the map's inverse by a fixed point (its slope is small: two digits a pass)
@@ -358,7 +401,7 @@ class Plant:
                     break
         if self.lin[i]:
             r += self.lin[i] * math.sin(self.lin_k * r + self.lin_phase[i])
-        r += self.rng.gauss(0.0, self.noise)  # drawn even when 0: the noise's sequence stays the seed's
+        r += self.noise * self.rng.normal()  # drawn even when 0: the noise's sequence stays the seed's
         if not 0.0 <= r <= self.range:
             return ERROR_CODE
         return int(r * self.code_per_mm + self.code_at_zero)

@@ -45,4 +45,11 @@ out["placed"] = []
 for k in (-1, 0, -1) if cfg["placements"] else ():
     plant.place_artefact(k)
     out["placed"].append([[wp.clearance(p, 2.0) for p in cfg.get("probe_points", [])] for wp in plant.workpieces])
+# the lasers' noise: draws from the table of normal deviates (their moments, the shares within 1-3 σ)
+draws = [plant.rng.normal() for _ in range(20000)]
+mean = sum(draws) / len(draws)
+out["normal"] = {"mean": mean, "var": sum((d - mean) * (d - mean) for d in draws) / len(draws),
+                 "within": [sum(1 for d in draws if abs(d) <= k) / len(draws) for k in (1, 2, 3)],
+                 "distinct": len(set(draws)), "table": [sum(plant.rng.table) / len(plant.rng.table),
+                                                        sum(v * v for v in plant.rng.table) / len(plant.rng.table)]}
 print(json.dumps(out))

@@ -361,7 +361,9 @@ class Sequencer:
         self._check_abort()
         steps = [int(s) for s in steps]
         dist = max(abs(s) for s in steps) * self.micro
-        ramp = ramp_us
+        # no shorter than the motors' acceleration allows at this speed: a search's 50 ms ramp at 2 mm/s
+        # asked 40 mm/s² of 20, and the controller refused the segment ("bad value")
+        ramp = max(ramp_us, math.ceil(speed_mm_s / self.m.motor.max_accel * 1e6))
         # rounded up: a duration a µs short makes the peak a hair over the motors' maximum, and the
         # controller refuses the segment at exactly the advertised speed
         duration = math.ceil(dist / speed_mm_s * 1e6) + ramp

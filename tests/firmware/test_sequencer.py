@@ -93,6 +93,21 @@ def test_moves_at_the_motors_top_speed_are_accepted_in_26_directions(seq):
             assert got.error_mm <= 0.05, (u, got)
 
 
+def test_a_search_at_the_motors_top_speed_is_accepted(seq):
+    """A search's segments ramp in 50 ms, which at more than 1 mm/s asks more than the motors' 20 mm/s²:
+    at 2 mm/s the controller refused the first ("segment refused: bad value"). The ramp now follows
+    the speed; at the motors' top speed the search runs and finds the sphere's top."""
+    fast = Sequencer(seq.link, seq.m, probe_speed_mm_s=seq.m.motor.max_speed)
+    fast.seg_id = seq.seg_id + 200  # its own segment ids on the shared link
+    n = np.array([0.0, 0.0, 1.0])
+    seq.move_to(CENTRE + [30.0, 0, 25.0], tol=0.05)  # round the sphere, then above it
+    seq.move_to(CENTRE + [0, 0, 25.0], tol=0.05)
+    res = fast.probe(CENTRE + RADIUS * n, -n, prepos_mm=3.0, overtravel_mm=1.5)
+    assert res.hit
+    # at 4 mm/s the probe overtravels a few µm before the stop: the point is dated at the trigger
+    assert abs(np.linalg.norm(res.point - CENTRE) - RADIUS) < max(3 * np.sqrt(np.trace(res.cov)), 0.02)
+
+
 def test_a_missed_surface_is_a_result(seq):
     res = seq.probe(CENTRE + [30.0, 0, 0], [-1.0, 0, 0], prepos_mm=2.0, overtravel_mm=1.0)  # nothing there
     assert not res.hit and res.point is None

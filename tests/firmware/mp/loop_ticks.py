@@ -6,27 +6,11 @@ import sys
 
 sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])
-from cmmfw.app import LOOP_US, Controller  # noqa: E402
-from cmmfw.boards.sim import SimBoard  # noqa: E402
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from cmmfw.app import LOOP_US  # noqa: E402
+from driven import Msg, driven  # noqa: E402
 
-
-class Msg:
-    def __init__(self, name, **fields):
-        self.name = name
-        for k in fields:
-            setattr(self, k, fields[k])
-
-
-cfg = json.load(open(sys.argv[3]))
-cfg["truth_port"] = None
-board = SimBoard(cfg)
-now = [1000]
-board.ticks_us = lambda: now[0]
-board.serial_read = lambda: b""
-board.serial_write = lambda data: None
-c = Controller(board)
-c.configured = True
-c.deadman_us = 1 << 40  # no host to be silent here
+c, board, now = driven(sys.argv[3])
 c.state_period_us = 12000
 asked, states, code = [], [], []
 send = c.link.send

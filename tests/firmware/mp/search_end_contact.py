@@ -6,29 +6,12 @@ import sys
 
 sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[2])
-from cmmfw.app import Controller  # noqa: E402
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from cmmfw.boards.plant import Workpiece  # noqa: E402
-from cmmfw.boards.sim import SimBoard  # noqa: E402
 from cmmfw.motion import Segment  # noqa: E402
+from driven import Msg, driven  # noqa: E402
 
-
-class Msg:
-    def __init__(self, name, **fields):
-        self.name = name
-        for k in fields:
-            setattr(self, k, fields[k])
-
-
-cfg = json.load(open(sys.argv[3]))
-cfg["truth_port"] = None
-board = SimBoard(cfg)
-now = [1000]
-board.ticks_us = lambda: now[0]
-board.serial_read = lambda: b""  # no host: what the controller tells it is recorded below
-board.serial_write = lambda data: None
-c = Controller(board)
-c.configured = True
-c.deadman_us = 1 << 40  # no host to be silent here
+c, board, now = driven(sys.argv[3])
 told = []
 send = c.link.send
 
@@ -40,7 +23,7 @@ def on_send(name, fields):  # events go out through send too
 
 
 c.link.send = on_send
-mm = 1 / cfg["machine"]["microstep"]
+mm = 1 / board.cfg["machine"]["microstep"]
 T, ramp, down = 1000000, 200000, [-int(1.0 * mm)] * 3  # the tip 1 mm down in a second
 seg = Segment(7, 0, T, ramp, ramp, down, 1)
 seg.origin = [0, 0, 0]

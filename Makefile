@@ -10,6 +10,10 @@ BIN := $(VENV)/bin
 # In load mode (MICROCMM_TEST_LOAD=N) the busy processes hold the cores, as on a loaded lab PC, and
 # the suite runs in one worker: three beside four busy processes starved the real-time twins
 WORKERS ?= $(if $(MICROCMM_TEST_LOAD),1,3)
+# one BLAS thread a process: the workers, their boards and daemons already fill the cores, and
+# OpenBLAS's own threads (one a core by default) spin while they wait for work; every process a test
+# starts inherits it
+TEST_ENV := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 
 .PHONY: demo test test-lab soak bench clean
 
@@ -24,13 +28,13 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(BIN)/ruff check host tests tools protocol firmware
-	$(BIN)/pytest -n $(WORKERS) --dist loadfile
+	$(TEST_ENV) $(BIN)/pytest -n $(WORKERS) --dist loadfile
 
 test-lab: $(VENV)/.installed
-	$(BIN)/pytest -m lab
+	$(TEST_ENV) $(BIN)/pytest -m lab
 
 soak: $(VENV)/.installed
-	$(BIN)/pytest -m soak -s
+	$(TEST_ENV) $(BIN)/pytest -m soak -s
 
 bench: $(VENV)/.installed
 	$(BIN)/python tools/bench_kinematics.py

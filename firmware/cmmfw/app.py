@@ -341,15 +341,15 @@ class Controller:
         target, done = self.motion.update(now, board.step_positions())
         if target is not None:
             board.set_steps(target)
-        if done is not None and done.flags & SEGMENT_PROBE:
-            # a contact in a search segment's last steps is its own, before its end is told (a starved
-            # loop's tick of 200 ms is a third of a search segment; with no segment queued behind, the
-            # contact once came after the end and was a fault: "probe trigger outside an armed move")
-            trig = board.probe_latch()
-            if trig is not None:
-                self.on_trigger(now, trig, done.id)
-                return
         if done is not None:
+            if done.flags & SEGMENT_PROBE:
+                # a contact in a search segment's last steps is its own, before its end is told (a starved
+                # loop's tick of 200 ms is a third of a search segment; with no segment queued behind, the
+                # contact once came after the end and was a fault: "probe trigger outside an armed move")
+                trig = board.probe_latch()
+                if trig is not None:
+                    self.on_trigger(now, trig, done.id)
+                    return
             self.search_settling = done.id if done.flags & SEGMENT_PROBE and not self.motion.moving() else None
             self.move_done(done.id, now, DONE_COMPLETE)
 

@@ -224,8 +224,7 @@ class Plant:
         self.T = T
         a = th.get("leg_cte_per_K", 0.0)
         self.dead = [d * (1.0 + a * (T - 20.0)) for d in self.dead20]
-        if self.l is not None:  # built: the dead distances moved the codes
-            self.code_lines()
+        self.code_lines()  # the dead distances moved the codes
         k = 1.0 + th.get("part_cte_per_K", 0.0) * (T - 20.0)
         for w in self.workpieces:
             w.expand(k)

@@ -33,8 +33,8 @@ MAX_GAP_US = 200000
 
 class SimBoard(Board):
     name = "sim"
-    # its FIFOs hold a laser_fifo of frames and a pty's kilobytes: an idle loop ticks every 5 ms, and a
-    # virtual board at 5x that does nothing takes a fifth of its loop's work (the suite's boards idle most)
+    # its FIFOs hold a laser_fifo of frames and a pty's kilobytes: an idle loop ticks every 5 ms (an idle
+    # 5x board took half a core at 1 ms, and the suite's boards idle most of the time)
     idle_tick_us = 5000
 
     def __init__(self, cfg):
